@@ -1,0 +1,1 @@
+"""Embedded configurations: the paper's Table 1 benchmark and its presets."""

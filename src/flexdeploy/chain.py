@@ -1,0 +1,373 @@
+"""Chain dynamics: kinematics, mass matrix M(q), inertia and internal forces, tangents.
+
+Generalized coordinates ``q = [theta_1 .. theta_n, e_1, .., e_n]``: the joint angles
+(radians, each positive in its joint's sense ``s_i``) and each link's elastic DOFs
+``e_i`` (see :mod:`flexdeploy.elements.beam`). Frame angles are linear in ``q``::
+
+    beta_1 = s_1 theta_1
+    beta_i = beta_{i-1} + psi_{i-1}(l_{i-1}) + s_i theta_i          (beta = B q)
+
+    r_1 = 0,   r_{i+1} = r_i + T(beta_i) [l_i, w_i(l_i)]
+    material point of link i:  r = r_i + T(beta_i) c,  c = [x - y psi_i(x), y + w_i(x)]
+
+Every quadrature point of every link (two per station through the thickness, so the
+section rotary inertia is in) and every tip mass is a mass point ``p`` with position
+``r_p(q)``, Jacobian ``J_p = dr_p/dq`` and acceleration ``a_p = J_p qdd + Jdot_p qd``.
+The generalized inertia force is ``Q = sum_p m_p J_p^T (a_p - g) + M_rot qdd`` (``M_rot``:
+joint and tip rotary inertias, whose angles are linear in q), so that ``M = dQ/dqdd``,
+``C_t = dQ/dqd`` and ``K_t = dQ/dq`` are exact derivatives of one expression; the
+geometric part of ``K_t`` (from ``dJ_p/dq``) comes out symmetric. All of it follows
+from the kinetic energy of SPEC §1 without further approximation; the tests check it
+against finite differences of the Lagrangian.
+
+The residual of the equations of motion is ``R(q, qd, qdd) = Q + f_int - f_ext`` with
+``f_int = K e + C_d e_dot`` and ``f_ext`` the springs ``k_s (theta0 - theta)`` and the
+joint torques (``constant``: ``+tau``; ``friction``: ``-tau tanh(theta_dot / omega_reg)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .elements import LinkFE, discretize
+from .model import Model
+
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d T(beta)/d beta = T S
+
+
+def _rot(beta: float) -> np.ndarray:
+    c, s = np.cos(beta), np.sin(beta)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass
+class PointState:
+    """Per-mass-point kinematics, stacked over all points (P points, n_q coordinates)."""
+
+    r: np.ndarray  # (P, 2) global positions [m]
+    J: np.ndarray  # (P, 2, n_q) dr/dq
+    a: np.ndarray | None = None  # (P, 2) accelerations [m/s^2]
+    E: np.ndarray | None = None  # (P, 2, n_q) da/dqd
+    D: np.ndarray | None = None  # (P, 2, n_q) da/dq at fixed qd, qdd
+    tips: np.ndarray | None = None  # (n, 2) global tip positions of each link
+
+
+class Chain:
+    """The discretized chain of a :class:`~flexdeploy.model.Model` (no time stepping here)."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        n = model.n_links
+        self.n_links = n
+        self.fe: list[LinkFE] = [discretize(lk, model.beam_theory, model.mesh) for lk in model.links]
+        self.slices: list[slice] = []
+        off = n
+        for fe in self.fe:
+            self.slices.append(slice(off, off + fe.n_dof))
+            off += fe.n_dof
+        self.n_q = off
+        nq = self.n_q
+        self.sense = np.array([j.sense for j in model.joints], dtype=float)
+        self.theta_index = np.arange(n)
+
+        B = np.zeros((n, nq))
+        for i in range(n):
+            B[i, : i + 1] = self.sense[: i + 1]
+            for j in range(i):
+                B[i, self.slices[j]] += self.fe[j].Npsi_tip
+        self.B = B
+
+        # mass points, link by link
+        self.point_link = np.concatenate([np.full(fe.m_p.size, i) for i, fe in enumerate(self.fe)])
+        self.m_p = np.concatenate([fe.m_p for fe in self.fe])
+        self._ranges = []
+        start = 0
+        for fe in self.fe:
+            self._ranges.append(slice(start, start + fe.m_p.size))
+            start += fe.m_p.size
+        # local C_p (P_i, 2, n_dof_i) and d_p = [x, y]
+        self._Cloc = []
+        self._dloc = []
+        for fe in self.fe:
+            C = np.zeros((fe.m_p.size, 2, fe.n_dof))
+            C[:, 0, :] = -fe.y_p[:, None] * fe.Npsi_p
+            C[:, 1, :] = fe.Nw_p
+            self._Cloc.append(C)
+            self._dloc.append(np.stack([fe.x_p, fe.y_p], axis=1))
+        self._Ctip = []
+        for fe in self.fe:
+            C = np.zeros((2, fe.n_dof))
+            C[1, :] = fe.Nw_tip
+            self._Ctip.append(C)
+
+        # rotary inertias: joint i (angle beta_i), tip rotary inertia (beta_i + psi_i(l_i))
+        rot_rows, rot_J = [], []
+        for i, (lk, jt) in enumerate(zip(model.links, model.joints)):
+            if jt.rotary_inertia_kg_m2 > 0:
+                rot_rows.append(B[i].copy())
+                rot_J.append(jt.rotary_inertia_kg_m2)
+            if lk.tip_rotary_inertia_kg_m2 > 0:
+                row = B[i].copy()
+                row[self.slices[i]] += self.fe[i].Npsi_tip
+                rot_rows.append(row)
+                rot_J.append(lk.tip_rotary_inertia_kg_m2)
+        self.rot_rows = np.array(rot_rows).reshape(-1, nq)
+        self.rot_J = np.array(rot_J)
+        self.M_rot = (self.rot_rows.T * self.rot_J) @ self.rot_rows
+
+        # internal (elastic, damping) and joint terms
+        self.K = np.zeros((nq, nq))
+        self.C_damp = np.zeros((nq, nq))
+        a_m, b_k = model.rayleigh_mass_1_s, model.rayleigh_stiffness_s
+        for fe, sl in zip(self.fe, self.slices):
+            if fe.n_dof:
+                self.K[sl, sl] = fe.K
+                if a_m or b_k:
+                    self.C_damp[sl, sl] = a_m * fe.mass_matrix() + b_k * fe.K
+        self.k_s = np.array([j.spring_stiffness_nm_per_rad for j in model.joints])
+        self.theta0 = np.array([j.theta0 for j in model.joints])
+        self.tau = np.array([j.torque_nm for j in model.joints])
+        self.is_friction = np.array([j.torque_model == "friction" for j in model.joints])
+        self.omega_reg = np.radians(model.friction_rate_deg_s)
+        self.gravity = np.array(model.gravity_m_s2, dtype=float)
+        self.has_gravity = bool(np.any(self.gravity))
+
+    # ------------------------------------------------------------------ layout
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(q0, qd0)``: joint angles and rates from the model, elastic DOFs at rest."""
+        q = np.zeros(self.n_q)
+        v = np.zeros(self.n_q)
+        for i, jt in enumerate(self.model.joints):
+            q[i] = jt.theta_init
+            v[i] = jt.omega_init
+        return q, v
+
+    # -------------------------------------------------------------- kinematics
+    def points(self, q: np.ndarray, qd: np.ndarray | None = None, qdd: np.ndarray | None = None,
+               derivatives: bool = False) -> PointState:
+        """Positions and Jacobians of all mass points; with ``qd, qdd`` also accelerations,
+        and with ``derivatives`` their derivatives ``E = da/dqd`` and ``D = da/dq``."""
+        nq, n = self.n_q, self.n_links
+        P = self.m_p.size
+        beta = self.B @ q
+        want_a = qd is not None
+        if want_a:
+            if qdd is None:
+                qdd = np.zeros(nq)
+            bd = self.B @ qd
+            bdd = self.B @ qdd
+        r = np.empty((P, 2))
+        J = np.empty((P, 2, nq))
+        a = np.empty((P, 2)) if want_a else None
+        E = np.empty((P, 2, nq)) if derivatives else None
+        D = np.empty((P, 2, nq)) if derivatives else None
+        tips = np.empty((n, 2))
+        R = np.zeros(2)
+        JR = np.zeros((2, nq))
+        AR = np.zeros(2)
+        ER = np.zeros((2, nq)) if derivatives else None
+        DR = np.zeros((2, nq)) if derivatives else None
+        for i in range(n):
+            T = _rot(beta[i])
+            Bi = self.B[i]
+            sl = self.slices[i]
+            rg = self._ranges[i]
+            e = q[sl]
+            Cl = self._Cloc[i]
+            Ct = self._Ctip[i]
+            c_p = self._dloc[i] + Cl @ e
+            c_t = np.array([self.fe[i].length, 0.0]) + Ct @ e
+            for c, C, dst in ((c_p, Cl, rg), (c_t[None, :], Ct[None], None)):
+                TSc = (c @ _S.T) @ T.T
+                rr = R + c @ T.T
+                JJ = JR[None] + TSc[:, :, None] * Bi[None, None, :]
+                JJ[:, :, sl] += np.einsum("ab,pbk->pak", T, C)
+                if want_a:
+                    cd = C @ qd[sl]
+                    cdd = C @ qdd[sl]
+                    g = (c @ _S.T) * bdd[i] - c * bd[i] ** 2 + 2.0 * (cd @ _S.T) * bd[i] + cdd
+                    aa = AR + g @ T.T
+                if derivatives:
+                    w1 = (-2.0 * bd[i] * c + 2.0 * (cd @ _S.T)) @ T.T
+                    EE = ER[None] + w1[:, :, None] * Bi[None, None, :]
+                    EE[:, :, sl] += 2.0 * bd[i] * np.einsum("ab,pbk->pak", T @ _S, C)
+                    TSg = (g @ _S.T) @ T.T
+                    DD = DR[None] + TSg[:, :, None] * Bi[None, None, :]
+                    DD[:, :, sl] += np.einsum("ab,pbk->pak", T @ (bdd[i] * _S - bd[i] ** 2 * np.eye(2)), C)
+                if dst is not None:
+                    r[dst], J[dst] = rr, JJ
+                    if want_a:
+                        a[dst] = aa
+                    if derivatives:
+                        E[dst], D[dst] = EE, DD
+                else:  # tip of link i: root of link i + 1
+                    R, JR = rr[0], JJ[0]
+                    tips[i] = R
+                    if want_a:
+                        AR = aa[0]
+                    if derivatives:
+                        ER, DR = EE[0], DD[0]
+        return PointState(r, J, a, E, D, tips)
+
+    def _geometric(self, q: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """``d(sum_p m_p J_p^T at_p)/dq`` at fixed point accelerations ``at`` (symmetric)."""
+        nq = self.n_q
+        beta = self.B @ q
+        G = np.zeros((nq, nq))
+        F_out = np.zeros(2)  # sum of m a over all links beyond the current one
+        for i in reversed(range(self.n_links)):
+            T = _rot(beta[i])
+            Bi = self.B[i]
+            sl = self.slices[i]
+            rg = self._ranges[i]
+            m = self.m_p[rg]
+            e = q[sl]
+            # ancestors' view: link i's tip carries everything beyond it
+            if i < self.n_links - 1 and np.any(F_out):
+                U = T.T @ F_out
+                c_t = np.array([self.fe[i].length, 0.0]) + self._Ctip[i] @ e
+                v1 = np.zeros(nq)
+                v1[sl] = (U @ _S) @ self._Ctip[i]
+                s2 = c_t @ U
+                G += np.outer(Bi, v1) + np.outer(v1, Bi) - s2 * np.outer(Bi, Bi)
+            # own points
+            u = at[rg] @ T  # T^T a for each point
+            c_p = self._dloc[i] + self._Cloc[i] @ e
+            v1 = np.zeros(nq)
+            v1[sl] = np.einsum("p,pa,pak->k", m, u @ _S, self._Cloc[i])
+            s2 = np.einsum("p,pa,pa->", m, c_p, u)
+            G += np.outer(Bi, v1) + np.outer(v1, Bi) - s2 * np.outer(Bi, Bi)
+            F_out = F_out + m @ at[rg]
+        return G
+
+    # ----------------------------------------------------------------- inertia
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [SI, mixed kg m^2 / kg m / kg by coordinate], symmetric positive definite."""
+        ps = self.points(q)
+        Jm = ps.J * self.m_p[:, None, None]
+        return np.einsum("pak,pal->kl", Jm, ps.J) + self.M_rot
+
+    def inertia_force(self, q, qd, qdd) -> np.ndarray:
+        """Generalized inertia force ``Q = M(q) qdd + (velocity terms) - (gravity)``."""
+        ps = self.points(q, qd, qdd)
+        at = ps.a - self.gravity
+        return np.einsum("p,pak,pa->k", self.m_p, ps.J, at) + self.M_rot @ qdd
+
+    def inertia_tangents(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(Q, M, C_t, K_t)``: the inertia force and its exact derivatives by qdd, qd, q."""
+        ps = self.points(q, qd, qdd, derivatives=True)
+        at = ps.a - self.gravity
+        Jm = ps.J * self.m_p[:, None, None]
+        Q = np.einsum("pak,pa->k", Jm, at) + self.M_rot @ qdd
+        M = np.einsum("pak,pal->kl", Jm, ps.J) + self.M_rot
+        Ct = np.einsum("pak,pal->kl", Jm, ps.E)
+        Kt = np.einsum("pak,pal->kl", Jm, ps.D) + self._geometric(q, at)
+        return Q, M, Ct, Kt
+
+    # ------------------------------------------------------- internal/external
+    def joint_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Torque of each joint's ``torque`` model [N m], positive in the joint's sense."""
+        w = qd[: self.n_links]
+        return np.where(self.is_friction, -self.tau * np.tanh(w / self.omega_reg), self.tau)
+
+    def joint_torque_rate_derivative(self, qd: np.ndarray) -> np.ndarray:
+        w = qd[: self.n_links]
+        th = np.tanh(w / self.omega_reg)
+        return np.where(self.is_friction, -self.tau / self.omega_reg * (1.0 - th * th), 0.0)
+
+    def spring_torque(self, q: np.ndarray) -> np.ndarray:
+        return self.k_s * (self.theta0 - q[: self.n_links])
+
+    def internal_force(self, q, qd) -> np.ndarray:
+        """``f_int - f_ext`` (everything but inertia and gravity) [N, N m]."""
+        f = self.K @ q + self.C_damp @ qd
+        f[: self.n_links] -= self.spring_torque(q) + self.joint_torque(qd)
+        return f
+
+    def internal_tangents(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
+        """``(d f/dq, d f/dqd)`` of :meth:`internal_force`."""
+        Kq = self.K.copy()
+        n = self.n_links
+        Kq[np.arange(n), np.arange(n)] += self.k_s
+        Cq = self.C_damp.copy()
+        Cq[np.arange(n), np.arange(n)] -= self.joint_torque_rate_derivative(qd)
+        return Kq, Cq
+
+    def residual(self, q, qd, qdd) -> np.ndarray:
+        """Equations of motion ``R(q, qd, qdd) = 0``."""
+        return self.inertia_force(q, qd, qdd) + self.internal_force(q, qd)
+
+    def residual_and_tangent(self, q, qd, qdd, c_q: float, c_qd: float, c_qdd: float):
+        """``(R, A, M)``: the residual, the Newton matrix
+        ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` and the mass matrix.
+
+        One matrix product assembles ``A``: ``sum_p m_p J_p^T (c_q D_p + c_qd E_p + c_qdd J_p)``."""
+        ps = self.points(q, qd, qdd, derivatives=True)
+        at = ps.a - self.gravity
+        nq = self.n_q
+        Jf = ps.J.reshape(-1, nq)
+        Jm = (ps.J * self.m_p[:, None, None]).reshape(-1, nq)
+        R = Jm.T @ at.reshape(-1) + self.M_rot @ qdd + self.internal_force(q, qd)
+        M = Jm.T @ Jf + self.M_rot
+        X = (c_q * ps.D + c_qd * ps.E).reshape(-1, nq)
+        Kq, Cq = self.internal_tangents(q, qd)
+        A = Jm.T @ X + c_qdd * M + c_q * (self._geometric(q, at) + Kq) + c_qd * Cq
+        return R, A, M
+
+    # ---------------------------------------------------------------- outputs
+    def kinetic_energy(self, q, qd) -> float:
+        ps = self.points(q)
+        v = ps.J @ qd
+        rot = self.rot_rows @ qd
+        return 0.5 * float(self.m_p @ np.sum(v * v, axis=1) + self.rot_J @ rot**2)
+
+    def strain_energy(self, q) -> float:
+        return 0.5 * float(q @ self.K @ q)
+
+    def spring_energy(self, q) -> float:
+        d = self.theta0 - q[: self.n_links]
+        return 0.5 * float(self.k_s @ d**2)
+
+    def gravity_energy(self, q) -> float:
+        if not self.has_gravity:
+            return 0.0
+        ps = self.points(q)
+        return -float(self.m_p @ (ps.r @ self.gravity))
+
+    def angular_momentum(self, q, qd) -> float:
+        """Angular momentum of the whole structure about joint 1 (the origin) [N m s]."""
+        ps = self.points(q)
+        v = ps.J @ qd
+        h = self.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0])
+        return float(h + self.rot_J @ (self.rot_rows @ qd) * 1.0)
+
+    def tip_deflection(self, q) -> np.ndarray:
+        """``w_i(l_i)`` of each link in its own frame [m] (0 for rigid links)."""
+        return np.array([fe.Nw_tip @ q[sl] if fe.n_dof else 0.0 for fe, sl in zip(self.fe, self.slices)])
+
+    def root_moment(self, q) -> np.ndarray:
+        """Bending moment at each link's root, ``EI psi'(0)`` (EB: ``EI w''(0)``) [N m];
+        positive when it bends the link towards +y of its frame. NaN for rigid links."""
+        return np.array([fe.EI * (fe.kappa_root @ q[sl]) if fe.n_dof else np.nan
+                         for fe, sl in zip(self.fe, self.slices)])
+
+    def tip_positions(self, q) -> np.ndarray:
+        """Global tip position of each link [m], shape (n, 2)."""
+        return self.points(q).tips
+
+    def shape(self, q, n_per_link: int = 30) -> list[np.ndarray]:
+        """Global centreline of each link, for drawing: list of (k, 2) arrays [m]."""
+        beta = self.B @ q
+        R = np.zeros(2)
+        out = []
+        for i, fe in enumerate(self.fe):
+            x = np.linspace(0.0, fe.length, n_per_link)
+            Nw, _ = fe.fields_at(x)
+            w = Nw @ q[self.slices[i]] if fe.n_dof else np.zeros_like(x)
+            T = _rot(beta[i])
+            pts = R + np.stack([x, w], axis=1) @ T.T
+            out.append(pts)
+            R = pts[-1]
+        return out

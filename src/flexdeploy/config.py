@@ -1,0 +1,210 @@
+"""TOML configuration: reading, ``--set`` overrides, presets, and writing the resolved form.
+
+Layout (key names are the public contract)::
+
+    title = "..."                      # optional
+    [model]   beam_theory, gravity_m_s2, rayleigh_mass_1_s, rayleigh_stiffness_s,
+              friction_rate_deg_s
+    [[links]] length_m, width_m + thickness_m | area_m2 + inertia_m4, density_kg_m3,
+              youngs_modulus_pa, poisson_ratio | shear_modulus_pa, shear_coefficient,
+              tip_mass_kg, tip_rotary_inertia_kg_m2
+    [[joints]] sense, rotary_inertia_kg_m2, spring_stiffness_nm_per_rad, pre_rotation_deg,
+              torque_nm, torque_model, initial_angle_deg, initial_rate_deg_s, lock_angle_deg
+    [mesh]    elements_per_link, element_order, shear_integration
+    [solver]  dt_s, t_end_s, scheme, rho_inf, newton_rtol, newton_atol, newton_max_iter,
+              max_step_cuts, lock_tol_rad, stop_at_lock
+    [output]  every
+
+Unknown keys are errors (with a "did you mean" suggestion). Overrides use dotted paths:
+``solver.dt_s=2.5e-4``, ``links.2.thickness_m=8.9e-3`` (1-based), ``joints.*.torque_nm=0``.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import tomllib
+from dataclasses import fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .model import ConfigError, Joint, Link, Mesh, Model, Output, Solver
+
+_SECTIONS = {"model": None, "mesh": Mesh, "solver": Solver, "output": Output}
+_MODEL_KEYS = ("beam_theory", "gravity_m_s2", "rayleigh_mass_1_s", "rayleigh_stiffness_s",
+               "friction_rate_deg_s")
+_TOP = ("title", "model", "links", "joints", "mesh", "solver", "output")
+
+PRESETS = {
+    "paper-natural": "paper_natural.toml",
+}
+
+
+def _keys(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls) if f.name != "name")
+
+
+def _unknown(path: str, key: str, allowed: tuple[str, ...]) -> ConfigError:
+    near = difflib.get_close_matches(key, allowed, n=1)
+    hint = f'; did you mean "{near[0]}"?' if near else f"; allowed: {', '.join(allowed)}"
+    return ConfigError(path, key, "unknown key" + hint)
+
+
+def _check_table(path: str, table: Any, allowed: tuple[str, ...]) -> dict:
+    if not isinstance(table, dict):
+        raise ConfigError(path, table, "must be a table")
+    for k in table:
+        if k not in allowed:
+            raise _unknown(f"{path}.{k}", k, allowed)
+    return table
+
+
+def model_from_dict(data: dict) -> Model:
+    """Validate a parsed configuration and build the :class:`Model`."""
+    if not isinstance(data, dict):
+        raise ConfigError("config", data, "must be a TOML document")
+    for k in data:
+        if k not in _TOP:
+            raise _unknown(k, k, _TOP)
+    if "title" in data and not isinstance(data["title"], str):
+        raise ConfigError("title", data["title"], "must be a string")
+    model_tab = _check_table("model", data.get("model", {}), _MODEL_KEYS)
+    links_raw = data.get("links")
+    joints_raw = data.get("joints")
+    if links_raw is None:
+        raise ConfigError("links", None, "at least one [[links]] table is required")
+    if joints_raw is None:
+        raise ConfigError("joints", None, "one [[joints]] table per link is required")
+    if not isinstance(links_raw, list):
+        raise ConfigError("links", links_raw, "must be an array of tables ([[links]])")
+    if not isinstance(joints_raw, list):
+        raise ConfigError("joints", joints_raw, "must be an array of tables ([[joints]])")
+    links = []
+    for i, t in enumerate(links_raw, start=1):
+        _check_table(f"links[{i}]", t, _keys(Link))
+        for req in ("length_m", "density_kg_m3", "youngs_modulus_pa"):
+            if req not in t:
+                raise ConfigError(f"links[{i}].{req}", None, "is required")
+        links.append(Link(**t, name=f"links[{i}]"))
+    joints = []
+    for i, t in enumerate(joints_raw, start=1):
+        _check_table(f"joints[{i}]", t, _keys(Joint))
+        joints.append(Joint(**t, name=f"joints[{i}]"))
+    parts = {}
+    for sec, cls in _SECTIONS.items():
+        if cls is None:
+            continue
+        tab = _check_table(sec, data.get(sec, {}), _keys(cls))
+        parts[sec] = cls(**tab)
+    kw = dict(model_tab)
+    if "gravity_m_s2" in kw and isinstance(kw["gravity_m_s2"], list):
+        kw["gravity_m_s2"] = tuple(kw["gravity_m_s2"])
+    return Model(links=tuple(links), joints=tuple(joints), **kw, **parts)
+
+
+def model_to_dict(model: Model, title: str | None = None) -> dict:
+    """The fully resolved configuration (every key, defaults filled in) as plain data."""
+    out: dict[str, Any] = {}
+    if title:
+        out["title"] = title
+    out["model"] = {k: (list(getattr(model, k)) if k == "gravity_m_s2" else getattr(model, k))
+                    for k in _MODEL_KEYS}
+    out["links"] = [{k: getattr(lk, k) for k in _keys(Link) if getattr(lk, k) is not None}
+                    for lk in model.links]
+    out["joints"] = [{k: getattr(jt, k) for k in _keys(Joint) if getattr(jt, k) is not None}
+                     for jt in model.joints]
+    for sec in ("mesh", "solver", "output"):
+        obj = getattr(model, sec)
+        out[sec] = {k: getattr(obj, k) for k in _keys(type(obj))}
+    return out
+
+
+def dumps(model: Model, title: str | None = None) -> str:
+    import tomli_w
+
+    return tomli_w.dumps(model_to_dict(model, title))
+
+
+def read_toml(path: str | Path) -> dict:
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ConfigError("CONFIG", str(p), "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError("CONFIG", str(p), "is a directory, expected a TOML file") from None
+    except PermissionError:
+        raise ConfigError("CONFIG", str(p), "cannot be read (permission denied)") from None
+    except UnicodeDecodeError:
+        raise ConfigError("CONFIG", str(p), "is not UTF-8 text") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("CONFIG", str(p), f"is not valid TOML ({exc})") from None
+
+
+def preset_dict(name: str) -> dict:
+    """The configuration of a named preset (see :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise _unknown("--preset", name, tuple(PRESETS))
+    text = resources.files("flexdeploy.benchmarks").joinpath(PRESETS[name]).read_text("utf-8")
+    return tomllib.loads(text)
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # bare word: a string
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """Apply ``section.key=value`` overrides (TOML values; bare words are strings)."""
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError("--set", item, "must look like section.key=value")
+        path, _, text = item.partition("=")
+        parts = path.strip().split(".")
+        value = _parse_value(text.strip())
+        if parts[0] in ("links", "joints"):
+            if len(parts) != 3:
+                raise ConfigError("--set", item, f"must look like {parts[0]}.N.key=value (N from 1, or *)")
+            arr = data.get(parts[0])
+            if not isinstance(arr, list):
+                raise ConfigError("--set", item, f"the configuration has no [[{parts[0]}]] tables")
+            if parts[1] == "*":
+                targets = arr
+            else:
+                try:
+                    idx = int(parts[1])
+                except ValueError:
+                    raise ConfigError("--set", item, f"{parts[0]} index must be an integer from 1 or *") from None
+                if not 1 <= idx <= len(arr):
+                    raise ConfigError("--set", item, f"{parts[0]} index must be from 1 to {len(arr)}")
+                targets = [arr[idx - 1]]
+            for t in targets:
+                t[parts[2]] = value
+        elif len(parts) == 2 and parts[0] in _SECTIONS:
+            data.setdefault(parts[0], {})[parts[1]] = value
+        elif len(parts) == 1 and parts[0] == "title":
+            data["title"] = value
+        else:
+            raise ConfigError("--set", item, "path must be section.key (model, mesh, solver, output), "
+                              "links.N.key or joints.N.key")
+    return data
+
+
+def load_model(path: str | Path | None = None, overrides: list[str] | None = None,
+               preset: str | None = None) -> tuple[Model, str | None]:
+    """``(model, title)`` from a TOML file, a preset, or the embedded paper benchmark."""
+    if path is not None and preset is not None:
+        raise ConfigError("--preset", preset, "give either a CONFIG file or --preset, not both")
+    if path is not None:
+        data = read_toml(path)
+    else:
+        data = preset_dict(preset or "paper-natural")
+    data = apply_overrides(data, overrides or [])
+    title = data.get("title")
+    return model_from_dict(data), title

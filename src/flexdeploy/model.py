@@ -1,0 +1,368 @@
+"""Model description: frozen dataclasses, validated once at construction.
+
+The chain (all angles in the horizontal plane, joint ``i`` unfolding in sense ``s_i``)::
+
+        joint 1        joint 2                joint 3
+    ////  o================o====================o=========== ...
+    ground  \\_ link 1 _/   \\____ link 2 ____/    \\_ link 3
+            beta_1 = s_1 theta_1
+                           beta_2 = beta_1 + psi_1(l_1) + s_2 theta_2
+
+Each link carries a floating frame at its root (clamped: ``w(0) = psi(0) = 0``),
+a tip mass at ``x = l``; each joint a torsion spring with potential
+``0.5 * k_s * (theta0 - theta)**2``, a torque, a rotary inertia that rotates with
+the link it drives, and optionally a lock (latch) angle.
+
+Units: SI throughout; angles that cross the configuration interface are in degrees
+(``*_deg``) and converted to radians by the properties of these classes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
+TORQUE_MODELS = ("constant", "friction")
+SCHEMES = ("newmark", "generalized-alpha")
+SHEAR_INTEGRATIONS = ("reduced", "full")
+
+
+class ConfigError(ValueError):
+    """A bad input value: names the field, the value and what is allowed."""
+
+    def __init__(self, field_name: str, value: Any, allowed: str):
+        self.field = field_name
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{field_name} = {value!r}: {allowed}")
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(name, value, "must be a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(name, value, "must be a finite number")
+    return v
+
+
+def _positive(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v <= 0.0:
+        raise ConfigError(name, value, "must be a finite number > 0")
+    return v
+
+
+def _nonneg(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v < 0.0:
+        raise ConfigError(name, value, "must be a finite number >= 0")
+    return v
+
+
+def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ConfigError(name, value, "must be one of " + ", ".join(f'"{a}"' for a in allowed))
+    return value
+
+
+def _int_range(name: str, value: Any, lo: int, hi: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(name, value, "must be an integer")
+    if value < lo or (hi is not None and value > hi):
+        rng = f"from {lo} to {hi}" if hi is not None else f">= {lo}"
+        raise ConfigError(name, value, f"must be an integer {rng}")
+    return value
+
+
+@dataclass(frozen=True)
+class Link:
+    """One beam link.
+
+    Give the section either as ``width_m`` + ``thickness_m`` (rectangle: ``A = b t``,
+    ``I = b t^3 / 12``) or as ``area_m2`` + ``inertia_m4`` (then ``thickness_m`` is
+    optional and only reported). Shear modulus: ``shear_modulus_pa`` if given, else
+    ``E / (2 (1 + poisson_ratio))`` with ``poisson_ratio`` defaulting to 0.33.
+    """
+
+    length_m: float
+    density_kg_m3: float
+    youngs_modulus_pa: float
+    width_m: float | None = None
+    thickness_m: float | None = None
+    area_m2: float | None = None
+    inertia_m4: float | None = None
+    poisson_ratio: float | None = None
+    shear_modulus_pa: float | None = None
+    shear_coefficient: float = 5.0 / 6.0
+    tip_mass_kg: float = 0.0
+    tip_rotary_inertia_kg_m2: float = 0.0
+    name: str = "links[?]"  # used in error messages only
+
+    def __post_init__(self) -> None:
+        n = self.name
+        _positive(f"{n}.length_m", self.length_m)
+        _positive(f"{n}.density_kg_m3", self.density_kg_m3)
+        _positive(f"{n}.youngs_modulus_pa", self.youngs_modulus_pa)
+        _positive(f"{n}.shear_coefficient", self.shear_coefficient)
+        _nonneg(f"{n}.tip_mass_kg", self.tip_mass_kg)
+        _nonneg(f"{n}.tip_rotary_inertia_kg_m2", self.tip_rotary_inertia_kg_m2)
+        has_bt = self.width_m is not None or self.thickness_m is not None
+        has_ai = self.area_m2 is not None or self.inertia_m4 is not None
+        if self.area_m2 is not None and self.inertia_m4 is not None:
+            _positive(f"{n}.area_m2", self.area_m2)
+            _positive(f"{n}.inertia_m4", self.inertia_m4)
+            if self.width_m is not None:
+                raise ConfigError(f"{n}.width_m", self.width_m,
+                                  "give either width_m + thickness_m or area_m2 + inertia_m4, not both")
+            if self.thickness_m is not None:
+                _positive(f"{n}.thickness_m", self.thickness_m)
+        elif has_ai:
+            missing = "inertia_m4" if self.inertia_m4 is None else "area_m2"
+            raise ConfigError(f"{n}.{missing}", None, "area_m2 and inertia_m4 must be given together")
+        elif has_bt:
+            if self.width_m is None:
+                raise ConfigError(f"{n}.width_m", None, "width_m and thickness_m must be given together")
+            if self.thickness_m is None:
+                raise ConfigError(f"{n}.thickness_m", None, "width_m and thickness_m must be given together")
+            _positive(f"{n}.width_m", self.width_m)
+            _positive(f"{n}.thickness_m", self.thickness_m)
+        else:
+            raise ConfigError(f"{n}.width_m", None,
+                              "the section is missing: give width_m + thickness_m or area_m2 + inertia_m4")
+        if self.poisson_ratio is not None and self.shear_modulus_pa is not None:
+            raise ConfigError(f"{n}.shear_modulus_pa", self.shear_modulus_pa,
+                              "give either poisson_ratio or shear_modulus_pa, not both")
+        if self.poisson_ratio is not None:
+            nu = _finite(f"{n}.poisson_ratio", self.poisson_ratio)
+            if not -1.0 < nu < 0.5:
+                raise ConfigError(f"{n}.poisson_ratio", self.poisson_ratio, "must lie in (-1, 0.5)")
+        if self.shear_modulus_pa is not None:
+            _positive(f"{n}.shear_modulus_pa", self.shear_modulus_pa)
+
+    @property
+    def area(self) -> float:
+        """Cross-section area A [m^2]."""
+        if self.area_m2 is not None:
+            return float(self.area_m2)
+        return float(self.width_m) * float(self.thickness_m)
+
+    @property
+    def inertia(self) -> float:
+        """Second moment of area I [m^4] about the bending axis."""
+        if self.inertia_m4 is not None:
+            return float(self.inertia_m4)
+        return float(self.width_m) * float(self.thickness_m) ** 3 / 12.0
+
+    @property
+    def shear_modulus(self) -> float:
+        """G [Pa]; from ``poisson_ratio`` (default 0.33) when not given directly."""
+        if self.shear_modulus_pa is not None:
+            return float(self.shear_modulus_pa)
+        nu = 0.33 if self.poisson_ratio is None else float(self.poisson_ratio)
+        return self.youngs_modulus_pa / (2.0 * (1.0 + nu))
+
+    @property
+    def EI(self) -> float:
+        return self.youngs_modulus_pa * self.inertia
+
+    @property
+    def kGA(self) -> float:
+        return self.shear_coefficient * self.shear_modulus * self.area
+
+    @property
+    def rhoA(self) -> float:
+        """Mass per unit length [kg/m]."""
+        return self.density_kg_m3 * self.area
+
+    @property
+    def rhoI(self) -> float:
+        """Section rotary inertia per unit length [kg m]."""
+        return self.density_kg_m3 * self.inertia
+
+    @property
+    def mass(self) -> float:
+        """Beam mass plus tip mass [kg]."""
+        return self.rhoA * self.length_m + self.tip_mass_kg
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One revolute joint; every angle, rate, torque and lock angle is positive in ``sense``."""
+
+    sense: int = 1
+    rotary_inertia_kg_m2: float = 0.0
+    spring_stiffness_nm_per_rad: float = 0.0
+    pre_rotation_deg: float = 0.0
+    torque_nm: float = 0.0
+    torque_model: str = "constant"
+    initial_angle_deg: float = 0.0
+    initial_rate_deg_s: float = 0.0
+    lock_angle_deg: float | None = None
+    name: str = "joints[?]"
+
+    def __post_init__(self) -> None:
+        n = self.name
+        if isinstance(self.sense, bool) or self.sense not in (1, -1):
+            raise ConfigError(f"{n}.sense", self.sense, "must be +1 (counter-clockwise) or -1")
+        _nonneg(f"{n}.rotary_inertia_kg_m2", self.rotary_inertia_kg_m2)
+        _nonneg(f"{n}.spring_stiffness_nm_per_rad", self.spring_stiffness_nm_per_rad)
+        _finite(f"{n}.pre_rotation_deg", self.pre_rotation_deg)
+        _finite(f"{n}.torque_nm", self.torque_nm)
+        _choice(f"{n}.torque_model", self.torque_model, TORQUE_MODELS)
+        if self.torque_model == "friction" and self.torque_nm < 0:
+            raise ConfigError(f"{n}.torque_nm", self.torque_nm,
+                              "must be >= 0 with torque_model = \"friction\" (it always opposes the rate)")
+        _finite(f"{n}.initial_angle_deg", self.initial_angle_deg)
+        _finite(f"{n}.initial_rate_deg_s", self.initial_rate_deg_s)
+        if self.lock_angle_deg is not None:
+            _finite(f"{n}.lock_angle_deg", self.lock_angle_deg)
+            if self.lock_angle_deg == self.initial_angle_deg:
+                raise ConfigError(f"{n}.initial_angle_deg", self.initial_angle_deg,
+                                  f"must differ from lock_angle_deg = {self.lock_angle_deg}")
+
+    @property
+    def theta_init(self) -> float:
+        return math.radians(self.initial_angle_deg)
+
+    @property
+    def omega_init(self) -> float:
+        return math.radians(self.initial_rate_deg_s)
+
+    @property
+    def theta0(self) -> float:
+        return math.radians(self.pre_rotation_deg)
+
+    @property
+    def theta_lock(self) -> float | None:
+        return None if self.lock_angle_deg is None else math.radians(self.lock_angle_deg)
+
+    @property
+    def lock_direction(self) -> int:
+        """+1 if the joint reaches its lock angle while theta increases, -1 otherwise, 0: no lock."""
+        if self.lock_angle_deg is None:
+            return 0
+        return 1 if self.lock_angle_deg > self.initial_angle_deg else -1
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Finite elements per link. ``element_order`` is the Lagrange order (1-3) of the
+    Timoshenko element (3 = the paper's four-node element); Euler-Bernoulli links always
+    use cubic Hermite elements and ignore it. ``shear_integration = "reduced"`` (default)
+    integrates the shear energy with ``order`` Gauss points, which removes shear locking;
+    ``"full"`` uses ``order + 1`` points and is deliberately locking-prone (for studies)."""
+
+    elements_per_link: int = 8
+    element_order: int = 3
+    shear_integration: str = "reduced"
+
+    def __post_init__(self) -> None:
+        _int_range("mesh.elements_per_link", self.elements_per_link, 1, 10000)
+        _int_range("mesh.element_order", self.element_order, 1, 3)
+        _choice("mesh.shear_integration", self.shear_integration, SHEAR_INTEGRATIONS)
+
+
+@dataclass(frozen=True)
+class Solver:
+    """Time stepping. ``stop_at_lock``: end the run at the first lock (event kind ``stop``,
+    no latch applied), for phase-1 studies. ``scheme = "newmark"`` is the average-acceleration rule
+    (beta = 1/4, gamma = 1/2, no numerical damping); ``"generalized-alpha"`` (Chung-Hulbert,
+    in the Arnold-Bruls form that enforces the equations of motion at t_{n+1}) damps the
+    high-frequency ringing with spectral radius ``rho_inf`` at infinite frequency."""
+
+    dt_s: float = 1e-3
+    t_end_s: float = 5.0
+    scheme: str = "newmark"
+    rho_inf: float = 0.8
+    newton_rtol: float = 1e-10
+    newton_atol: float = 1e-12
+    newton_max_iter: int = 20
+    max_step_cuts: int = 8
+    lock_tol_rad: float = 1e-10
+    stop_at_lock: bool = False
+
+    def __post_init__(self) -> None:
+        _positive("solver.dt_s", self.dt_s)
+        _positive("solver.t_end_s", self.t_end_s)
+        if self.dt_s > self.t_end_s:
+            raise ConfigError("solver.dt_s", self.dt_s, f"must not exceed solver.t_end_s = {self.t_end_s}")
+        _choice("solver.scheme", self.scheme, SCHEMES)
+        r = _finite("solver.rho_inf", self.rho_inf)
+        if not 0.0 <= r <= 1.0:
+            raise ConfigError("solver.rho_inf", self.rho_inf, "must lie in [0, 1]")
+        _positive("solver.newton_rtol", self.newton_rtol)
+        _positive("solver.newton_atol", self.newton_atol)
+        _int_range("solver.newton_max_iter", self.newton_max_iter, 1, 1000)
+        _int_range("solver.max_step_cuts", self.max_step_cuts, 0, 60)
+        _positive("solver.lock_tol_rad", self.lock_tol_rad)
+        if not isinstance(self.stop_at_lock, bool):
+            raise ConfigError("solver.stop_at_lock", self.stop_at_lock, "must be true or false")
+
+    @property
+    def n_steps_nominal(self) -> int:
+        return int(math.ceil(self.t_end_s / self.dt_s - 1e-9))
+
+
+@dataclass(frozen=True)
+class Output:
+    """``every``: keep every k-th step in the time series (events and the last step always)."""
+
+    every: int = 1
+
+    def __post_init__(self) -> None:
+        _int_range("output.every", self.every, 1)
+
+
+@dataclass(frozen=True)
+class Model:
+    """A whole deployment problem: the chain, its discretization, the solver and the output.
+
+    ``beam_theory``: ``"timoshenko"``, ``"euler-bernoulli"`` or ``"rigid"``.
+    ``gravity_m_s2``: in-plane gravity (the paper's chain lies in the horizontal plane: 0).
+    ``rayleigh_mass_1_s`` / ``rayleigh_stiffness_s``: structural damping of the elastic
+    coordinates, ``C = a M_ee + b K_ee`` per link (0 = the paper's undamped links).
+    ``friction_rate_deg_s``: joint rate below which the ``friction`` torque is smoothed
+    (``-tau tanh(omega / omega_reg)``).
+    """
+
+    links: tuple[Link, ...]
+    joints: tuple[Joint, ...]
+    beam_theory: str = "timoshenko"
+    mesh: Mesh = field(default_factory=Mesh)
+    solver: Solver = field(default_factory=Solver)
+    output: Output = field(default_factory=Output)
+    gravity_m_s2: tuple[float, float] = (0.0, 0.0)
+    rayleigh_mass_1_s: float = 0.0
+    rayleigh_stiffness_s: float = 0.0
+    friction_rate_deg_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "links", tuple(self.links))
+        object.__setattr__(self, "joints", tuple(self.joints))
+        if len(self.links) < 1:
+            raise ConfigError("links", len(self.links), "at least one [[links]] table is required")
+        if len(self.joints) != len(self.links):
+            raise ConfigError("joints", len(self.joints),
+                              f"there must be one [[joints]] table per link ({len(self.links)} links)")
+        _choice("model.beam_theory", self.beam_theory, BEAM_THEORIES)
+        g = self.gravity_m_s2
+        if not isinstance(g, (tuple, list)) or len(g) != 2:
+            raise ConfigError("model.gravity_m_s2", g, "must be a list of two numbers [gx, gy]")
+        object.__setattr__(self, "gravity_m_s2",
+                           tuple(_finite("model.gravity_m_s2", v) for v in g))
+        _nonneg("model.rayleigh_mass_1_s", self.rayleigh_mass_1_s)
+        _nonneg("model.rayleigh_stiffness_s", self.rayleigh_stiffness_s)
+        _positive("model.friction_rate_deg_s", self.friction_rate_deg_s)
+
+    @property
+    def n_links(self) -> int:
+        return len(self.links)
+
+    def replace(self, **changes: Any) -> Model:
+        """A copy with some top-level fields changed (validated again)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        kw.update(changes)
+        return Model(**kw)

@@ -1,0 +1,186 @@
+"""Results: the in-memory :class:`Result`, its files, and :func:`load`.
+
+Files written by :meth:`Result.write` (all written to temporary names first, then moved
+into place, so a directory never holds a half-written set):
+
+* ``timeseries.csv`` - one row per output time (two rows at a lock instant: just before
+  and just after); columns from :func:`column_names`;
+* ``events.csv`` - one row per event (``t_s, joint, kind, ...``);
+* ``summary.json`` - events, max |tip w| per link and phase, steps, Newton iterations,
+  ``wall_s``, energy residual, version;
+* ``config.toml`` - the fully resolved configuration (runs repeat exactly from it);
+* ``results.nc`` - NetCDF (v3, via xarray) with the same series plus the generalized
+  coordinates ``q``, ``qd``, units as attributes and the configuration as an attribute.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .model import Model
+
+UNITS = {
+    "t_s": "s", "phase": "1", "_deg_s": "deg/s", "_deg": "deg", "_m_s": "m/s", "_m": "m",
+    "_nms": "N m s", "_nm": "N m", "_j": "J",
+}
+
+
+def column_names(n: int) -> list[str]:
+    """Time-series columns for ``n`` links (the public interface; SPEC §4)."""
+    names = ["t_s", "phase"]
+    for pat in ("theta_{i}_deg", "omega_{i}_deg_s", "tip_w_{i}_m", "tip_wdot_{i}_m_s",
+                "tip_x_{i}_m", "tip_y_{i}_m", "root_moment_{i}_nm"):
+        names += [pat.format(i=i) for i in range(1, n + 1)]
+    names += ["energy_kinetic_j", "energy_strain_j", "energy_spring_j", "work_torque_j",
+              "energy_lost_j", "energy_gravity_j", "energy_damped_j", "energy_residual_j",
+              "angular_momentum_nms"]
+    return names
+
+
+def unit_of(name: str) -> str:
+    if name in UNITS:
+        return UNITS[name]
+    for suffix in ("_deg_s", "_deg", "_m_s", "_m", "_nms", "_nm", "_j"):
+        if name.endswith(suffix):
+            return UNITS[suffix]
+    return "1"
+
+
+@dataclass
+class Result:
+    """A finished run: ``columns`` (name -> array over output rows), ``events`` (list of
+    dicts), ``summary`` (dict), the ``model``, and the coordinates ``q``/``qd`` per row."""
+
+    model: Model
+    columns: dict[str, np.ndarray]
+    events: list[dict[str, Any]]
+    summary: dict[str, Any]
+    q: np.ndarray
+    qd: np.ndarray
+    title: str | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t_s"]
+
+    @property
+    def lock_events(self) -> list[dict[str, Any]]:
+        return [e for e in self.events if e["kind"] in ("lock", "stop")]
+
+    def to_dataframe(self):
+        """The time series as a pandas DataFrame."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
+
+    def to_dataset(self):
+        """The time series as an xarray Dataset (dimension ``row``; ``t_s`` a coordinate)."""
+        import xarray as xr
+
+        from .config import dumps
+
+        data_vars = {k: ("row", v, {"units": unit_of(k)}) for k, v in self.columns.items() if k != "t_s"}
+        data_vars["q"] = (("row", "dof"), self.q, {"units": "rad or m (see chain layout)"})
+        data_vars["qd"] = (("row", "dof"), self.qd, {"units": "rad/s or m/s"})
+        ds = xr.Dataset(data_vars, coords={"t_s": ("row", self.t, {"units": "s"})})
+        ds.attrs["config_toml"] = dumps(self.model, self.title)
+        ds.attrs["events_json"] = json.dumps(self.events)
+        ds.attrs["flexdeploy_version"] = str(self.summary.get("version", ""))
+        return ds
+
+    # ----------------------------------------------------------------- files
+    def write(self, outdir: str | Path) -> Path:
+        """Write all result files into ``outdir`` atomically (temporary names, then rename)."""
+        from .config import dumps
+
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".flexdeploy-", dir=out))
+        try:
+            _write_csv(tmp / "timeseries.csv", list(self.columns), np.column_stack(list(self.columns.values())))
+            ev_cols = _event_columns(self.events)
+            with open(tmp / "events.csv", "w", newline="") as f:
+                w = csv.writer(f)
+                w.writerow(ev_cols)
+                for e in self.events:
+                    w.writerow([_fmt(e.get(c, "")) for c in ev_cols])
+            (tmp / "summary.json").write_text(json.dumps(_jsonable(self.summary), indent=2) + "\n")
+            (tmp / "config.toml").write_text(dumps(self.model, self.title))
+            self.to_dataset().to_netcdf(tmp / "results.nc", engine="scipy")
+            for p in tmp.iterdir():
+                os.replace(p, out / p.name)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _write_csv(path: Path, names: list[str], data: np.ndarray) -> None:
+    buf = io.StringIO()
+    buf.write(",".join(names) + "\n")
+    np.savetxt(buf, data, delimiter=",", fmt="%.12g")
+    path.write_text(buf.getvalue())
+
+
+def _event_columns(events: list[dict]) -> list[str]:
+    cols = ["t_s", "joint", "kind"]
+    for e in events:
+        for k in e:
+            if k not in cols:
+                cols.append(k)
+    return cols
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def load(directory: str | Path) -> Result:
+    """Load a result directory written by ``flexdeploy run`` (or :meth:`Result.write`)."""
+    from .config import model_from_dict, read_toml
+
+    d = Path(directory)
+    data = read_toml(d / "config.toml")
+    model = model_from_dict(data)
+    with open(d / "timeseries.csv") as f:
+        names = f.readline().strip().split(",")
+    arr = np.loadtxt(d / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
+    columns = {k: arr[:, i] for i, k in enumerate(names)}
+    summary = json.loads((d / "summary.json").read_text())
+    events = summary.get("events", [])
+    q = qd = np.zeros((arr.shape[0], 0))
+    nc = d / "results.nc"
+    if nc.exists():
+        import xarray as xr
+
+        with xr.open_dataset(nc, engine="scipy") as ds:
+            q = ds["q"].values.copy()
+            qd = ds["qd"].values.copy()
+    return Result(model=model, columns=columns, events=events, summary=summary, q=q, qd=qd,
+                  title=data.get("title"))

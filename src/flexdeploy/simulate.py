@@ -1,0 +1,288 @@
+"""The solver loop: it composes a stepper, the lock events and the output recorder.
+
+``simulate(model) -> Result``. Steps lie on the grid ``t_k = k dt`` (the last one is
+shortened to end at ``t_end_s``); a lock splits the step it falls in. A step whose Newton
+iteration fails is halved and retried, up to ``solver.max_step_cuts`` times; then the run
+stops with a :class:`SimulationError` that says where and why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__
+from .chain import Chain
+from .integrate import GeneralizedAlpha, NewtonStatus, StepState
+from .locking import find_crossing, locate, momentum_balance
+from .model import Model
+from .results import Result, column_names
+
+
+class SimulationError(RuntimeError):
+    """The time integration could not continue; the message says where and why."""
+
+
+@dataclass
+class _Tally:
+    steps: int = 0
+    newton_iterations: int = 0
+    step_cuts: int = 0
+    location_trials: int = 0
+    work_torque: float = 0.0
+    damped: float = 0.0
+    lost: float = 0.0
+    phase: int = 1
+    e0: float = math.nan
+    max_tip: dict = field(default_factory=dict)  # (phase, link) -> max |w_tip|
+    max_residual: float = 0.0
+
+
+class _Recorder:
+    """Builds the output rows (SPEC §4) from states."""
+
+    def __init__(self, chain: Chain):
+        self.chain = chain
+        self.names = column_names(chain.n_links)
+        self.rows: list[np.ndarray] = []
+        self.q: list[np.ndarray] = []
+        self.qd: list[np.ndarray] = []
+
+    def row(self, s: StepState, tally: _Tally) -> np.ndarray:
+        ch = self.chain
+        n = ch.n_links
+        ps = ch.points(s.q)
+        v = ps.J @ s.qd
+        rot = ch.rot_rows @ s.qd
+        ke = 0.5 * float(ch.m_p @ np.sum(v * v, axis=1) + ch.rot_J @ rot**2)
+        strain = ch.strain_energy(s.q)
+        spring = ch.spring_energy(s.q)
+        grav = -float(ch.m_p @ (ps.r @ ch.gravity)) if ch.has_gravity else 0.0
+        total = ke + strain + spring + grav - tally.work_torque + tally.damped + tally.lost
+        if math.isnan(tally.e0):
+            tally.e0 = total
+        resid = total - tally.e0
+        tally.max_residual = max(tally.max_residual, abs(resid))
+        hmom = float(ch.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0]) + ch.rot_J @ rot)
+        tip_w = np.array([fe.Nw_tip @ s.q[sl] if fe.n_dof else 0.0 for fe, sl in zip(ch.fe, ch.slices)])
+        tip_wd = np.array([fe.Nw_tip @ s.qd[sl] if fe.n_dof else 0.0 for fe, sl in zip(ch.fe, ch.slices)])
+        return np.concatenate([
+            [s.t, tally.phase], np.degrees(s.q[:n]), np.degrees(s.qd[:n]), tip_w, tip_wd,
+            ps.tips[:, 0], ps.tips[:, 1], ch.root_moment(s.q),
+            [ke, strain, spring, tally.work_torque, tally.lost, grav, tally.damped, resid, hmom]])
+
+    def record(self, s: StepState, tally: _Tally) -> None:
+        self.rows.append(self.row(s, tally))
+        self.q.append(s.q.copy())
+        self.qd.append(s.qd.copy())
+
+
+def _stepper(model: Model) -> GeneralizedAlpha:
+    sv = model.solver
+    rho = None if sv.scheme == "newmark" else sv.rho_inf
+    return GeneralizedAlpha(rho, sv.newton_rtol, sv.newton_atol, sv.newton_max_iter)
+
+
+def _failure_message(s: StepState, h: float, status: NewtonStatus, cuts: int, model: Model) -> str:
+    cause = {
+        "max_iter": "Newton did not converge: the step is too large for the motion",
+        "diverged": "Newton diverged: the step is too large, or the configuration is singular",
+        "nonfinite": "the state became non-finite (inf/NaN): check the inputs for extreme values",
+        "singular": "the Newton matrix is singular: a link or joint without mass or stiffness?",
+    }.get(status.reason, status.reason)
+    return (f"time integration failed at t = {s.t:.6f} s after {cuts} step cuts "
+            f"(last step {h:.3e} s, solver.dt_s = {model.solver.dt_s:g}): {cause}; "
+            f"residual {status.residual_norm:.3e} after {status.iterations} iterations. "
+            "Try a smaller solver.dt_s, scheme = \"generalized-alpha\", or larger solver.max_step_cuts.")
+
+
+def simulate(model: Model, progress: bool = False) -> Result:
+    """Run the deployment of ``model`` from t = 0 to ``model.solver.t_end_s``.
+
+    BLAS runs single-threaded inside: the matrices are small (tens to hundreds of rows),
+    where thread start-up costs far more than it gains."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _simulate(model, progress)
+
+
+def _simulate(model: Model, progress: bool) -> Result:
+    wall0 = time.perf_counter()
+    chain = Chain(model)
+    sv = model.solver
+    n = chain.n_links
+    stepper = _stepper(model)
+    theta_lock = np.array([j.theta_lock if j.theta_lock is not None else np.nan for j in model.joints])
+    direction = np.array([j.lock_direction for j in model.joints])
+    q0, v0 = chain.initial_state()
+    free = np.arange(chain.n_q)
+    state = stepper.start(chain, 0.0, q0, v0, free)
+    tally = _Tally()
+    rec = _Recorder(chain)
+    events: list[dict] = []
+    rec.record(state, tally)
+    _track_tips(chain, state, tally)
+    stop = False
+
+    def lockable() -> np.ndarray:
+        return np.array([j for j in range(n) if direction[j] != 0 and j in free], dtype=int)
+
+    def attempt(s: StepState, h: float) -> tuple[StepState, float]:
+        """One accepted step of length <= h (halving on failure)."""
+        hh = h
+        for cut in range(sv.max_step_cuts + 1):
+            new, st = stepper.step(chain, s, hh, free)
+            tally.newton_iterations += st.iterations
+            if st.converged:
+                return new, hh
+            tally.step_cuts += 1
+            if cut == sv.max_step_cuts:
+                raise SimulationError(_failure_message(s, hh, st, cut, model))
+            hh *= 0.5
+        raise AssertionError("unreachable")
+
+    n_steps = sv.n_steps_nominal
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
+    h_ok = sv.dt_s
+    try:
+        for k in range(1, n_steps + 1):
+            t_target = min(k * sv.dt_s, sv.t_end_s)
+            while state.t < t_target - 1e-12 * max(1.0, t_target) and not stop:
+                h = min(t_target - state.t, 2.0 * h_ok)
+                if t_target - state.t - h < 1e-12 * max(1.0, t_target):
+                    h = t_target - state.t
+                new, h_used = attempt(state, h)
+                h_ok = h_used
+                cand = find_crossing(state, new, lockable(), theta_lock, direction)
+                latch_j = None
+                if cand is not None:
+                    def trial(hh: float, s0: StepState = state):
+                        st_new, status = stepper.step(chain, s0, hh, free)
+                        tally.newton_iterations += status.iterations
+                        return st_new, status
+
+                    try:
+                        located, trials = locate(trial, state, h_used, cand, theta_lock[cand.joint],
+                                                 int(direction[cand.joint]), sv.lock_tol_rad)
+                    except RuntimeError as exc:
+                        raise SimulationError(str(exc)) from None
+                    tally.location_trials += trials
+                    if located is not None:
+                        new = located
+                        latch_j = cand.joint
+                _account(chain, state, new, tally)
+                tally.steps += 1
+                state = new
+                _track_tips(chain, state, tally)
+                if latch_j is not None:
+                    state, ev = _lock(chain, stepper, state, latch_j, free, theta_lock, tally, rec,
+                                      stop_only=sv.stop_at_lock)
+                    events.append(ev)
+                    if sv.stop_at_lock:
+                        stop = True
+                    else:
+                        free = free[free != latch_j]
+                        state = stepper.restart(chain, state, free)
+                        tally.phase += 1
+                        rec.record(state, tally)
+            if bar is not None:
+                bar.update(1)
+            if stop:
+                break
+            if k % model.output.every == 0 or k == n_steps:
+                rec.record(state, tally)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - wall0
+    rows = np.array(rec.rows)
+    summary = {
+        "version": __version__,
+        "beam_theory": model.beam_theory,
+        "n_links": n,
+        "n_dof": chain.n_q,
+        "steps": tally.steps,
+        "newton_iterations": tally.newton_iterations,
+        "newton_iterations_per_step": tally.newton_iterations / max(tally.steps, 1),
+        "step_cuts": tally.step_cuts,
+        "lock_location_trial_steps": tally.location_trials,
+        "wall_s": wall,
+        "t_end_s": float(state.t),
+        "phases": tally.phase,
+        "events": events,
+        "max_abs_tip_deflection_m": _max_tip_table(tally, n),
+        "energy_residual_max_j": tally.max_residual,
+        "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
+    }
+    return Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
+                  q=np.array(rec.q), qd=np.array(rec.qd))
+
+
+def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:
+    """Work of joint torques and damping over a step, by the trapezoidal rule on the
+    coordinate increments (exact for the average-acceleration scheme on linear forces)."""
+    n = chain.n_links
+    dq = s1.q - s0.q
+    tau = 0.5 * (chain.joint_torque(s0.qd) + chain.joint_torque(s1.qd))
+    tally.work_torque += float(tau @ dq[:n])
+    if np.any(chain.C_damp):
+        fd = 0.5 * (chain.C_damp @ s0.qd + chain.C_damp @ s1.qd)
+        tally.damped += float(fd @ dq)
+
+
+def _track_tips(chain: Chain, s: StepState, tally: _Tally) -> None:
+    w = chain.tip_deflection(s.q)
+    for i in range(chain.n_links):
+        key = (tally.phase, i)
+        tally.max_tip[key] = max(tally.max_tip.get(key, 0.0), abs(float(w[i])))
+
+
+def _max_tip_table(tally: _Tally, n: int) -> dict:
+    out: dict = {}
+    for (phase, i), v in sorted(tally.max_tip.items()):
+        out.setdefault(f"phase_{phase}", {})[f"link_{i + 1}"] = v
+    return out
+
+
+def _lock(chain: Chain, stepper, state: StepState, j: int, free: np.ndarray, theta_lock, tally: _Tally,
+          rec: _Recorder, stop_only: bool) -> tuple[StepState, dict]:
+    """Apply the latch of joint ``j`` at ``state`` and return the post-lock state and event."""
+    n = chain.n_links
+    q = state.q.copy()
+    lock_err = float(q[j] - theta_lock[j])
+    rec.record(state, tally)  # the pre-lock instant
+    M = chain.mass_matrix(q)
+    ke_before = 0.5 * float(state.qd @ M @ state.qd)
+    h_before = chain.angular_momentum(q, state.qd)
+    ev = {"t_s": state.t, "joint": j + 1, "kind": "stop" if stop_only else "lock",
+          "theta_deg": math.degrees(q[j]), "lock_error_rad": lock_err}
+    for i in range(n):
+        ev[f"theta_{i + 1}_deg"] = math.degrees(q[i])
+    for i in range(n):
+        ev[f"omega_before_{i + 1}_deg_s"] = math.degrees(state.qd[i])
+    if stop_only:
+        for i in range(n):
+            ev[f"omega_after_{i + 1}_deg_s"] = math.degrees(state.qd[i])
+        ev.update(kinetic_before_j=ke_before, kinetic_after_j=ke_before, energy_lost_j=0.0,
+                  latch_angular_impulse_nms=0.0, angular_momentum_before_nms=h_before,
+                  angular_momentum_after_nms=h_before)
+        return state, ev
+    q[j] = theta_lock[j]  # within lock_tol_rad already; makes the locked angle exact
+    latch = momentum_balance(M, state.qd, free, j)
+    ke_after = 0.5 * float(latch.qd_after @ M @ latch.qd_after)
+    tally.lost += latch.energy_lost
+    for i in range(n):
+        ev[f"omega_after_{i + 1}_deg_s"] = math.degrees(latch.qd_after[i])
+    ev.update(kinetic_before_j=ke_before, kinetic_after_j=ke_after, energy_lost_j=latch.energy_lost,
+              latch_angular_impulse_nms=latch.impulse, angular_momentum_before_nms=h_before,
+              angular_momentum_after_nms=chain.angular_momentum(q, latch.qd_after))
+    new = StepState(state.t, q, latch.qd_after, state.qdd, state.aux)
+    return new, ev
