@@ -1,0 +1,113 @@
+"""System level: rigid model against an independent ODE solution, energy conservation at
+second order, the stiff limit, the dissipative scheme, and failure reporting."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import paper
+from reference import paper_params, rigid_two_link
+
+from flexdeploy import SimulationError, simulate
+
+OMEGA_REG = 1e-3  # rad/s, the friction smoothing used by both computations
+
+
+def _rigid(sense2, torque_model, dt, *extra):
+    return paper('model.beam_theory="rigid"', f"joints.2.sense={sense2}", f'joints.*.torque_model="{torque_model}"',
+                 "joints.1.torque_nm=3.825e-2", "joints.2.torque_nm=0.0225",
+                 f"model.friction_rate_deg_s={math.degrees(OMEGA_REG)}", f"solver.dt_s={dt}",
+                 "solver.stop_at_lock=true", "solver.t_end_s=4", *extra)
+
+
+@pytest.mark.parametrize("sense2", [-1, 1])
+@pytest.mark.parametrize("torque_model", ["constant", "friction"])
+def test_rigid_two_link_matches_independent_lagrange_solution(sense2, torque_model):
+    ref = rigid_two_link(paper_params(sense=(1, sense2), torque_model=torque_model, omega_reg=OMEGA_REG), 4.0)
+    errs = []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        ev = simulate(_rigid(sense2, torque_model, dt)).events[0]
+        errs.append(abs(ev["t_s"] - ref["t_event"]))
+        assert ev["theta_1_deg"] == pytest.approx(math.degrees(ref["theta_event"][0]), abs=1e-3)
+        assert ev["omega_before_2_deg_s"] == pytest.approx(math.degrees(ref["omega_event"][1]), abs=5e-4)
+    assert errs[-1] < 5e-7
+    if torque_model == "friction":  # errors well above the lock tolerance: the order shows
+        slope = np.polyfit(np.log([1e-3, 5e-4, 2.5e-4]), np.log(errs), 1)[0]
+        assert slope == pytest.approx(2.0, abs=0.1)
+
+
+def test_rigid_trajectory_matches_reference_at_all_times():
+    ref = rigid_two_link(paper_params(sense=(1, -1), torque_model="constant"), 2.5, event_theta2_zero=False,
+                         t_eval=np.linspace(0, 2.5, 11))
+    r = simulate(_rigid(-1, "constant", 5e-4, "solver.t_end_s=2.5", "output.every=500"))
+    assert np.allclose(r.t, ref["t"], atol=1e-12)
+    assert np.allclose(r["theta_1_deg"], np.degrees(ref["theta"][0]), atol=1e-5)
+    assert np.allclose(r["theta_2_deg"], np.degrees(ref["theta"][1]), atol=1e-5)
+    assert np.allclose(r["omega_2_deg_s"], np.degrees(ref["omega"][1]), atol=1e-3)
+
+
+def _free_vibration(theory, dt):
+    # links 1000 x softer than aluminium: the bending modes are resolved by every step
+    # tried, which is where the asymptotic order shows (with the paper's stiff links the
+    # error is smaller still but irregular in dt: unresolved modes, omega dt >> 1)
+    return paper(f'model.beam_theory="{theory}"', "joints.*.torque_nm=0", f"solver.dt_s={dt}",
+                 "solver.t_end_s=0.4", "mesh.elements_per_link=2", "mesh.element_order=2",
+                 "links.*.youngs_modulus_pa=7e7")
+
+
+@pytest.mark.parametrize("theory", ["rigid", "timoshenko", "euler-bernoulli"])
+def test_energy_is_conserved_at_second_order_without_torques(theory):
+    dts = np.array([4e-3, 2e-3, 1e-3, 5e-4])
+    errs = []
+    for dt in dts:
+        r = simulate(_free_vibration(theory, dt))
+        assert r.summary["energy_residual_final_j"] == pytest.approx(r["energy_residual_j"][-1])
+        assert np.all(r["work_torque_j"] == 0.0)
+        errs.append(r.summary["energy_residual_max_j"])
+    slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
+    assert slope == pytest.approx(2.0, abs=0.1), errs
+    e_total = r["energy_spring_j"][0]
+    assert errs[-1] < 1e-4 * e_total
+
+
+def test_very_stiff_flexible_model_tends_to_the_rigid_one():
+    rigid = simulate(paper('model.beam_theory="rigid"', "solver.stop_at_lock=true", "solver.t_end_s=3.2"))
+    t_r = rigid.events[0]["t_s"]
+    gaps = []
+    for factor in (1e2, 1e4):
+        flex = simulate(paper(f"links.*.youngs_modulus_pa={0.7e11 * factor}", "mesh.elements_per_link=2",
+                              "solver.stop_at_lock=true", "solver.t_end_s=3.2",
+                              'solver.scheme="generalized-alpha"'))
+        gaps.append(abs(flex.events[0]["t_s"] - t_r))
+    assert gaps[1] < 2e-4
+    assert gaps[1] < gaps[0]
+
+
+def test_generalized_alpha_is_second_order_and_damps_the_ringing():
+    ref = rigid_two_link(paper_params(sense=(1, -1), torque_model="constant"), 4.0)
+    errs = []
+    for dt in (1e-3, 5e-4, 2.5e-4):
+        m = _rigid(-1, "constant", dt, 'solver.scheme="generalized-alpha"', "solver.rho_inf=0.6")
+        errs.append(abs(simulate(m).events[0]["t_s"] - ref["t_event"]))
+    slope = np.polyfit(np.log([1e-3, 5e-4, 2.5e-4]), np.log(errs), 1)[0]
+    assert slope == pytest.approx(2.0, abs=0.15)
+    # the joint-2 rate of the flexible model rings (it is measured from the deformed tip of
+    # link 1); numerical dissipation removes the unresolved part of that ringing
+    base = ("mesh.elements_per_link=2", "solver.t_end_s=0.3")
+    nm = simulate(paper(*base))
+    ga = simulate(paper(*base, 'solver.scheme="generalized-alpha"', "solver.rho_inf=0.5"))
+    late = nm.t > 0.2
+    ring_nm = np.std(np.diff(nm["omega_2_deg_s"][late]))
+    ring_ga = np.std(np.diff(ga["omega_2_deg_s"][late]))
+    assert ring_ga < 0.1 * ring_nm
+
+
+def test_newton_failure_stops_with_a_clear_message():
+    m = paper("mesh.elements_per_link=2", "solver.newton_max_iter=1", "solver.max_step_cuts=1",
+              "solver.newton_rtol=1e-16", "solver.newton_atol=1e-300")
+    with pytest.raises(SimulationError) as info:
+        simulate(m)
+    msg = str(info.value)
+    assert "t = 0.000000 s" in msg and "residual" in msg and "solver.dt_s" in msg
