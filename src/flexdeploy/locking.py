@@ -132,6 +132,10 @@ def momentum_balance(M: np.ndarray, qd: np.ndarray, free: np.ndarray, joint: int
     unit = np.zeros(free.size)
     unit[k] = 1.0
     x = np.linalg.solve(Mff, unit)
+    # one step of iterative refinement: M_ff of a flexible chain is ill-conditioned (the
+    # tip-section rotations carry almost no inertia), and angular momentum must balance
+    # to round-off
+    x += np.linalg.solve(Mff, unit - Mff @ x)
     lam = -qd[joint] / x[k]
     dv = lam * x
     out = qd.copy()

@@ -219,9 +219,10 @@ class Joint:
         _finite(f"{n}.initial_rate_deg_s", self.initial_rate_deg_s)
         if self.lock_angle_deg is not None:
             _finite(f"{n}.lock_angle_deg", self.lock_angle_deg)
-            if self.lock_angle_deg == self.initial_angle_deg:
+            if self.initial_angle_deg >= self.lock_angle_deg:
                 raise ConfigError(f"{n}.initial_angle_deg", self.initial_angle_deg,
-                                  f"must differ from lock_angle_deg = {self.lock_angle_deg}")
+                                  f"must be below lock_angle_deg = {self.lock_angle_deg} (a joint unfolds "
+                                  "towards larger angles in its sense; flip sense to approach from the other side)")
 
     @property
     def theta_init(self) -> float:
@@ -241,10 +242,8 @@ class Joint:
 
     @property
     def lock_direction(self) -> int:
-        """+1 if the joint reaches its lock angle while theta increases, -1 otherwise, 0: no lock."""
-        if self.lock_angle_deg is None:
-            return 0
-        return 1 if self.lock_angle_deg > self.initial_angle_deg else -1
+        """+1: the joint locks when theta rises to its lock angle; 0: it never locks."""
+        return 0 if self.lock_angle_deg is None else 1
 
 
 @dataclass(frozen=True)

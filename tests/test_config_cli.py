@@ -1,0 +1,172 @@
+"""Configuration, overrides, result files and the command line (exit codes, no partial output)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexdeploy import column_names, load, load_model, model_from_dict, model_to_dict, simulate
+from flexdeploy.cli import main
+from flexdeploy.config import preset_dict
+
+QUICK = ["mesh.elements_per_link=1", "mesh.element_order=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
+
+
+def test_embedded_default_is_the_natural_paper_configuration():
+    m, title = load_model()
+    assert "Table 1" in title
+    assert [j.sense for j in m.joints] == [1, -1]
+    assert [j.initial_angle_deg for j in m.joints] == [0.0, -180.0]
+    assert [j.torque_nm for j in m.joints] == [-3.825e-2, -0.0225]  # opposing the motion
+    assert m.joints[0].lock_angle_deg is None and m.joints[1].lock_angle_deg == 0.0
+    assert m.links[0].area == pytest.approx(1.7808e-4, rel=1e-4)
+    assert m.links[0].inertia == pytest.approx(2.9411e-10, rel=1e-4)
+    assert m.links[1].inertia == pytest.approx(2.9117e-10, rel=1e-4)
+    assert m.mesh.elements_per_link == 8 and m.mesh.element_order == 3
+
+
+def test_resolved_config_round_trips():
+    m, _ = load_model(overrides=["links.2.thickness_m=9e-3", "joints.*.torque_nm=0", 'model.beam_theory="rigid"'])
+    again = model_from_dict(model_to_dict(m))
+    assert again == m
+    assert m.links[1].thickness_m == 9e-3 and all(j.torque_nm == 0 for j in m.joints)
+
+
+BAD_OVERRIDES = [
+    ("links.1.length_m=-1", "links[1].length_m"),
+    ("links.2.length_m=0", "links[2].length_m"),
+    ("links.1.density_kg_m3=nan", "links[1].density_kg_m3"),
+    ("links.1.youngs_modulus_pa=inf", "links[1].youngs_modulus_pa"),
+    ('links.1.thickness_m="thick"', "links[1].thickness_m"),
+    ("links.1.tip_mass_kg=-0.1", "links[1].tip_mass_kg"),
+    ("links.1.poisson_ratio=0.7", "links[1].poisson_ratio"),
+    ("links.1.lenght_m=1", 'did you mean "length_m"'),
+    ("joints.1.sense=2", "joints[1].sense"),
+    ("joints.2.rotary_inertia_kg_m2=-1e-3", "joints[2].rotary_inertia_kg_m2"),
+    ('joints.1.torque_model="viscous"', "joints[1].torque_model"),
+    ("joints.2.initial_angle_deg=10", "joints[2].initial_angle_deg"),
+    ("joints.2.initial_angle_deg=0", "joints[2].initial_angle_deg"),
+    ("joints.3.sense=1", "links index must be from 1 to 2".replace("links", "joints")),
+    ("mesh.element_order=4", "mesh.element_order"),
+    ("mesh.elements_per_link=0", "mesh.elements_per_link"),
+    ("mesh.elements_per_link=2.5", "mesh.elements_per_link"),
+    ("solver.dt_s=0", "solver.dt_s"),
+    ("solver.dt_s=-1e-3", "solver.dt_s"),
+    ("solver.t_end_s=nan", "solver.t_end_s"),
+    ('solver.scheme="rk4"', "solver.scheme"),
+    ("solver.rho_inf=1.5", "solver.rho_inf"),
+    ("solver.dt_s=10", "solver.dt_s"),
+    ("output.every=0", "output.every"),
+    ('model.beam_theory="kirchhoff"', "model.beam_theory"),
+    ("model.gravity_m_s2=[1]", "model.gravity_m_s2"),
+    ("model.dampin=1", "unknown"),
+    ("solver", "--set"),
+]
+
+
+@pytest.mark.parametrize("override,needle", BAD_OVERRIDES)
+def test_bad_overrides_exit_2_with_one_line_and_write_nothing(override, needle, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["run", "--out", str(out), "--set", override, "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def _write(tmp_path, text):
+    p = tmp_path / f"c{len(list(tmp_path.glob('c*.toml')))}.toml"
+    p.write_text(text)
+    return p
+
+
+def test_bad_files(tmp_path, capsys):
+    good = (Path(__file__).parents[1] / "src/flexdeploy/benchmarks/paper_natural.toml").read_text()
+    cases = [
+        (tmp_path / "missing.toml", "file not found"),
+        (_write(tmp_path, "this is = = not toml"), "not valid TOML"),
+        (_write(tmp_path, good.replace("[[joints]]\nsense = -1", "[[joint]]\nsense = -1")), "joint"),
+        (_write(tmp_path, good + "\n[[joints]]\nsense = 1\n"), "one [[joints]] table per link"),
+        (_write(tmp_path, good.replace("length_m = 0.945\n", "")), "links[2].length_m"),
+        (_write(tmp_path, good.replace("width_m = 0.04\nthickness_m = 4.4370e-3", "area_m2 = 1e-4")),
+         "inertia_m4"),
+    ]
+    for path, needle in cases:
+        code = main(["run", str(path), "--out", str(tmp_path / "o"), "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2, path
+        assert needle in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_unwritable_output(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["run", "--out", str(f), "--quiet"]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_run_writes_every_file_and_load_reads_them(tmp_path, capsys):
+    out = tmp_path / "res"
+    assert main(["run", "--out", str(out), *sum((["--set", s] for s in QUICK), [])]) == 0
+    text = capsys.readouterr().out
+    assert "joint 2 lock" in text and "max |tip w|" in text
+    for name in ("timeseries.csv", "events.csv", "summary.json", "config.toml", "results.nc"):
+        assert (out / name).is_file()
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header == column_names(2)
+    ev_header = (out / "events.csv").read_text().splitlines()[0].split(",")
+    for col in ("t_s", "joint", "kind", "theta_deg", "omega_before_1_deg_s", "omega_after_2_deg_s",
+                "kinetic_before_j", "kinetic_after_j", "energy_lost_j", "latch_angular_impulse_nms",
+                "angular_momentum_before_nms", "angular_momentum_after_nms"):
+        assert col in ev_header
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("events", "max_abs_tip_deflection_m", "steps", "newton_iterations", "wall_s", "version",
+                "energy_residual_max_j"):
+        assert key in summary
+    res = load(out)
+    assert res.to_dataframe().shape[1] == len(header)
+    ds = res.to_dataset()
+    assert ds["theta_1_deg"].attrs["units"] == "deg" and "config_toml" in ds.attrs
+    assert res.q.shape[0] == res.t.size
+    # the resolved config repeats the run exactly
+    out2 = tmp_path / "again"
+    assert main(["run", str(out / "config.toml"), "--out", str(out2), "--quiet"]) == 0
+    again = load(out2)
+    assert np.array_equal(again["theta_1_deg"], res["theta_1_deg"])
+
+
+def test_api_matches_cli(tmp_path):
+    m, _ = load_model(overrides=QUICK)
+    r = simulate(m)
+    assert main(["run", "--out", str(tmp_path / "x"), "--quiet", *sum((["--set", s] for s in QUICK), [])]) == 0
+    f = load(tmp_path / "x")
+    assert np.allclose(f["theta_2_deg"], r["theta_2_deg"], rtol=1e-11, atol=1e-9)
+    assert f.events[0]["t_s"] == pytest.approx(r.events[0]["t_s"], rel=1e-14)
+
+
+def test_simulation_failure_exit_1_and_nothing_written(tmp_path, capsys):
+    out = tmp_path / "o"
+    code = main(["run", "--out", str(out), "--quiet", "--set", "solver.newton_max_iter=1",
+                 "--set", "solver.max_step_cuts=0", "--set", "solver.newton_rtol=1e-16",
+                 "--set", "solver.newton_atol=1e-300", "--set", "mesh.elements_per_link=1"])
+    err = capsys.readouterr().err
+    assert code == 1 and "simulation failed" in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_console_script_runs_as_a_process(tmp_path):
+    cmd = [sys.executable, "-m", "flexdeploy.cli", "run", "--out", str(tmp_path / "p"), "--set", "solver.dt_s=-1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "flexdeploy: error: solver.dt_s = -1: must be a finite number > 0"
+
+
+def test_presets_exist():
+    assert preset_dict("paper-natural")["mesh"]["element_order"] == 3
