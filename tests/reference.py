@@ -59,7 +59,8 @@ with Q_i = k_s,i (theta0_i - theta_i) + torque_i, torque_i = +tau_i
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp

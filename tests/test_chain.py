@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import aluminium_link
 
+from conftest import aluminium_link
 from flexdeploy import Chain, Joint, Mesh, Model
 
 

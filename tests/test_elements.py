@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from conftest import aluminium_link, cantilever
+from flexdeploy import Chain, Mesh
+from flexdeploy.elements import discretize
 from reference import (
     euler_bernoulli_cantilever_frequencies,
     timoshenko_cantilever_frequencies,
 )
-
-from flexdeploy import Chain, Mesh
-from flexdeploy.elements import discretize
 
 P = 1.0  # tip load [N]
 

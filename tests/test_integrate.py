@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from conftest import paper
-from reference import paper_params, rigid_two_link
 
+from conftest import paper
 from flexdeploy import SimulationError, simulate
+from reference import paper_params, rigid_two_link
 
 OMEGA_REG = 1e-3  # rad/s, the friction smoothing used by both computations
 

@@ -7,10 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import aluminium_link, chain_model, paper
-from reference import paper_params, rigid_two_link_lock_rates
 
+from conftest import aluminium_link, chain_model, paper
 from flexdeploy import Chain, Joint, Model, Solver, simulate
+from reference import paper_params, rigid_two_link_lock_rates
 
 
 def _check_lock_physics(result, rel_h=1e-10):

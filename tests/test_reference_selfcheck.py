@@ -188,22 +188,19 @@ def test_lock_zfold_constant_paper():
     _check_lock("zfold_constant", 2.690, 64.6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "Brief's expectation (2.910 s, 13.3 deg) is not reproduced by the rigid "
-        "model: it gives 2.91759 s, 13.790 deg, confirmed by an independent "
-        "numerical Lagrangian (test_lock_matches_generic_lagrangian) and by "
-        "Radau/DOP853 and omega_reg in [1e-5, 1e-2]. Suspected: the value comes "
-        "from the paper's flexible-link result or a plot reading."
-    ),
-)
-def test_lock_pp_friction_paper():
-    _check_lock("pp_friction", 2.910, 13.3)
+@pytest.mark.parametrize("sense,t_lock,theta1", [((1, 1), 2.910, 13.3), ((1, -1), 2.916, 63.3)])
+def test_lock_opposing_constant_torque_matches_spec_table(sense, t_lock, theta1):
+    """SPEC §5's "opposing" column is Eq. (10) with a *constant* negative torque: the same
+    sense case (where omega_1 changes sign) gives 2.910 s / 13.3 deg only that way; Coulomb
+    friction (tanh model) gives 2.9176 s / 13.79 deg there (pinned below)."""
+    p = ref.paper_params(sense=sense, torque_model="constant", tau=(-3.825e-2, -0.0225))
+    r = ref.rigid_two_link(p, 4.0)
+    assert r["t_event"] == pytest.approx(t_lock, abs=1e-3)
+    assert np.degrees(r["theta_event"][0]) == pytest.approx(theta1, abs=0.06)
 
 
 def test_lock_pp_friction_measured():
-    """Regression on the value this reference produces (see xfail above)."""
+    """Friction (opposes the rate) differs from the constant opposing torque once omega_1 < 0."""
     _check_lock("pp_friction", 2.91759, 13.790)
 
 
@@ -395,7 +392,7 @@ def test_timoshenko_thick_beam_vs_ritz(m_tip, J_tip):
 
 def test_timoshenko_paper_link_close_to_eb():
     p = ref.paper_params()
-    E, G = 0.7e11, 0.7e11 / 2.66
+    G = 0.7e11 / 2.66
     b, t = 0.04, 4.4519e-3
     kGA = 5 / 6 * G * b * t
     f_t = ref.timoshenko_cantilever_frequencies(p["l"][0], p["EI"][0], kGA, p["rhoA"][0], p["rhoI"][0], m_tip=1.2)

@@ -1,0 +1,73 @@
+"""``flexdeploy run [CONFIG] [--out DIR] [--set section.key=value ...] [--preset NAME]``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from ..config import PRESETS, load_model
+from ..model import ConfigError
+
+
+def _check_outdir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "exists and is not a directory")
+    probe = out
+    while not probe.exists():
+        probe = probe.parent
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError("--out", str(out), f"is not writable ({probe} does not allow writing)")
+
+
+def _summary_lines(result, out: Path | None) -> list[str]:
+    s = result.summary
+    lines = [f"flexdeploy {s['version']}: {result.title or 'run'}",
+             f"  {s['beam_theory']}, {s['n_links']} links, {s['n_dof']} DOFs; "
+             f"{s['steps']} steps, {s['newton_iterations']} Newton iterations "
+             f"({s['newton_iterations_per_step']:.2f}/step), {s['wall_s']:.2f} s"]
+    for e in result.events:
+        th = ", ".join(f"theta_{i + 1} = {e[f'theta_{i + 1}_deg']:.3f} deg" for i in range(s["n_links"]))
+        lines.append(f"  t = {e['t_s']:.5f} s: joint {e['joint']} {e['kind']} ({th}); "
+                     f"energy lost {e['energy_lost_j']:.4f} J")
+    for phase, links in s["max_abs_tip_deflection_m"].items():
+        parts = []
+        for k, v in links.items():
+            i = int(k.split("_")[1])
+            parts.append(f"link {i} {v * 1e3:.3f} mm ({100 * v / result.model.links[i - 1].length_m:.3f} % of l)")
+        lines.append(f"  max |tip w| {phase.replace('_', ' ')}: " + ", ".join(parts))
+    lines.append(f"  energy balance residual: max {s['energy_residual_max_j']:.3e} J")
+    if out is not None:
+        lines.append(f"  results in {out}/")
+    return lines
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from ..simulate import SimulationError, simulate
+
+    out = Path(args.out)
+    _check_outdir(out)
+    model, title = load_model(args.config, args.set, args.preset)
+    progress = not args.quiet and sys.stderr.isatty()
+    try:
+        result = simulate(model, progress=progress)
+    except SimulationError as exc:
+        print(f"flexdeploy: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    result.title = title
+    result.write(out)
+    if not args.quiet:
+        print("\n".join(_summary_lines(result, out)))
+    return 0
+
+
+def register(sub) -> None:
+    r = sub.add_parser("run", help="simulate a deployment (default: the paper's Table 1 benchmark)")
+    r.add_argument("config", nargs="?", help="TOML configuration file (default: embedded benchmark)")
+    r.add_argument("--out", default="results", help="output directory (default: ./results)")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a configuration value, e.g. solver.dt_s=2.5e-4 or links.2.thickness_m=0.009")
+    r.add_argument("--preset", choices=sorted(PRESETS), help="a named embedded configuration")
+    r.add_argument("--quiet", action="store_true", help="print nothing on success, no progress bar")
+    r.set_defaults(func=_cmd_run)
