@@ -38,6 +38,7 @@ _TOP = ("title", "model", "links", "joints", "mesh", "solver", "output")
 
 PRESETS = {
     "paper-natural": "paper_natural.toml",
+    "paper-fitted": "paper_fitted.toml",
 }
 
 
