@@ -101,6 +101,17 @@ class Result:
         ds.attrs["flexdeploy_version"] = str(self.summary.get("version", ""))
         return ds
 
+    def plot(self, what: str = "angles", others=(), labels=None):
+        """A matplotlib figure of kind ``what`` (angles, rates, tips, energy, events; see
+        :mod:`flexdeploy.plotting`), overlaid with the results in ``others``. In a notebook
+        the returned figure displays itself; ``what="all"`` returns a dict kind -> figure."""
+        from .plotting import KINDS, figure
+
+        results = [self, *others]
+        if what == "all":
+            return {k: figure(results, k, labels) for k in KINDS}
+        return figure(results, what, labels)
+
     # ----------------------------------------------------------------- files
     def write(self, outdir: str | Path) -> Path:
         """Write all result files into ``outdir`` atomically (temporary names, then rename)."""

@@ -1,0 +1,290 @@
+"""Publication-quality figures of one or several results (matplotlib, Agg, imported lazily).
+
+Kinds (:data:`KINDS`):
+
+* ``angles`` - joint angles ``theta_i`` [deg], one panel per joint;
+* ``rates`` - joint rates ``omega_i`` [deg/s], one panel per joint;
+* ``tips`` - tip deflection ``w_i(l_i)`` [mm] in link ``i``'s own (floating) frame, one
+  panel per link;
+* ``energy`` - kinetic, strain, spring (and gravity, damped, when present) energy, the work
+  of the joint torques and the energy lost at locks [J]; below it the energy-balance residual;
+* ``events`` - per lock event: its time [s], the kinetic energy it dissipates [J] and the
+  angular impulse carried by the latch [N m s].
+
+Every time plot shades the phases (phase ``k`` lies between lock ``k - 1`` and lock ``k``)
+of the first result and marks each result's lock instants with a dashed line in that
+result's colour; several results are overlaid (one colour each) with a legend.
+
+The figures are :class:`matplotlib.figure.Figure` objects on an Agg canvas, made without
+``pyplot``: nothing global is touched, and in a notebook a returned figure displays itself.
+
+    >>> from flexdeploy.plotting import figure, save_figures
+    >>> fig = figure([result], "angles")                       # doctest: +SKIP
+    >>> save_figures([r1, r2], "all", "figs/", labels=["a", "b"])  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+KINDS = ("angles", "rates", "tips", "energy", "events")
+FORMATS = ("png", "svg")
+
+_STYLE = {
+    "font.size": 9.0,
+    "axes.titlesize": 9.5,
+    "axes.labelsize": 9.0,
+    "legend.fontsize": 8.0,
+    "xtick.labelsize": 8.0,
+    "ytick.labelsize": 8.0,
+    "axes.grid": True,
+    "grid.alpha": 0.35,
+    "grid.linewidth": 0.5,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "lines.linewidth": 1.3,
+    "savefig.bbox": "tight",
+    "svg.fonttype": "none",
+}
+_COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+_LINESTYLES = ("-", "--", ":", "-.")
+_PHASE_FILL = ("#ffffff", "#eef3fa")
+_WIDTH_IN = 6.5
+
+
+def _new_figure(n_panels: int, height_per_panel: float = 1.9, sharex: bool = True):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(_WIDTH_IN, 0.7 + height_per_panel * n_panels), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(n_panels, 1, sharex=sharex, squeeze=False)[:, 0]
+    return fig, list(axes)
+
+
+def _labels(results: Sequence[Any], labels: Sequence[str] | None) -> list[str]:
+    if labels is not None:
+        if len(labels) != len(results):
+            raise ValueError(f"{len(labels)} labels for {len(results)} results")
+        return list(labels)
+    out = []
+    for k, r in enumerate(results):
+        out.append(r.title if (r.title and len(results) == 1) else f"run {k + 1}" if not r.title else r.title)
+    if len(set(out)) < len(out):
+        out = [f"{lab} ({k + 1})" for k, lab in enumerate(out)]
+    return out
+
+
+def _phase_spans(result) -> list[tuple[int, float, float]]:
+    t = np.asarray(result.t, float)
+    ph = np.asarray(result["phase"], float).astype(int)
+    spans = []
+    start = 0
+    for k in range(1, t.size + 1):
+        if k == t.size or ph[k] != ph[start]:
+            t_end = t[k] if k < t.size else t[-1]
+            spans.append((int(ph[start]), float(t[start]), float(t_end)))
+            start = k
+    return spans
+
+
+def _decorate_time_axes(axes, results, labels, legend: bool = True) -> None:
+    """Shade the first result's phases, mark every result's locks, label the x axis."""
+    spans = _phase_spans(results[0])
+    for ax in axes:
+        for phase, a, b in spans:
+            ax.axvspan(a, b, color=_PHASE_FILL[(phase - 1) % 2], zorder=0, lw=0)
+        for k, r in enumerate(results):
+            for e in r.lock_events:
+                ax.axvline(float(e["t_s"]), color=_COLORS[k % len(_COLORS)], ls=(0, (4, 2)), lw=0.9, zorder=1)
+    top = axes[0]
+    trans = top.get_xaxis_transform()
+    if len(spans) > 1:
+        for phase, a, b in spans:
+            top.text(0.5 * (a + b), 1.01, f"phase {phase}", transform=trans, ha="center", va="bottom",
+                     fontsize=7.5, color="0.35")
+    for k, r in enumerate(results):
+        for e in r.lock_events:
+            top.annotate(f"J{int(e['joint'])} {e['kind']}", (float(e["t_s"]), 0.97), xycoords=trans,
+                         xytext=(2, 0), textcoords="offset points", ha="left", va="top", fontsize=7,
+                         color=_COLORS[k % len(_COLORS)], rotation=90)
+    t0 = min(float(r.t[0]) for r in results)
+    t1 = max(float(r.t[-1]) for r in results)
+    axes[-1].set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
+    axes[-1].set_xlabel("time $t$ [s]")
+    if legend and len(results) > 1:
+        axes[0].legend(loc="best", frameon=False)
+
+
+def _series_figure(results, labels, pattern: str, ylabel: str, scale: float = 1.0, title: str = ""):
+    n = max(r.model.n_links for r in results)
+    fig, axes = _new_figure(n)
+    for i in range(1, n + 1):
+        ax = axes[i - 1]
+        for k, r in enumerate(results):
+            col = pattern.format(i=i)
+            if col in r.columns:
+                ax.plot(r.t, np.asarray(r[col]) * scale, color=_COLORS[k % len(_COLORS)], label=labels[k])
+            else:  # keep the legend order when a result has fewer links
+                ax.plot([], [], color=_COLORS[k % len(_COLORS)], label=labels[k])
+        ax.set_ylabel(ylabel.format(i=i))
+    _decorate_time_axes(axes, results, labels)
+    fig.suptitle(title if len(results) > 1 or not results[0].title else f"{title}\n{results[0].title}",
+                 fontsize=9.5)
+    return fig
+
+
+_ENERGY = (
+    ("energy_kinetic_j", "kinetic $T$"),
+    ("energy_strain_j", "strain $U$"),
+    ("energy_spring_j", "springs $V_s$"),
+    ("energy_gravity_j", "gravity $V_g$"),
+    ("work_torque_j", "work of joint torques $W$"),
+    ("energy_lost_j", "lost at locks"),
+    ("energy_damped_j", "damped"),
+)
+
+
+def _energy_figure(results, labels):
+    fig, (ax, axr) = _new_figure(2)
+    shown = []
+    for c, (col, name) in enumerate(_ENERGY):
+        if not any(col in r.columns and np.any(np.asarray(r[col]) != 0) for r in results):
+            continue
+        shown.append((col, name, _COLORS[c % len(_COLORS)]))
+    for k, r in enumerate(results):
+        ls = _LINESTYLES[k % len(_LINESTYLES)]
+        for col, _name, color in shown:
+            ax.plot(r.t, r[col], color=color, ls=ls)
+        axr.plot(r.t, r["energy_residual_j"], color="0.2", ls=ls)
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=color, label=name) for _c, name, color in shown]
+    leg = ax.legend(handles=handles, loc="upper left", frameon=False, ncols=2)
+    if len(results) > 1:
+        ax.add_artist(leg)
+        rh = [Line2D([], [], color="0.2", ls=_LINESTYLES[k % len(_LINESTYLES)], label=labels[k])
+              for k in range(len(results))]
+        ax.legend(handles=rh, loc="upper right", frameon=False)
+    ax.set_ylabel("energy [J]")
+    axr.set_ylabel("balance residual [J]")
+    axr.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+    _decorate_time_axes([ax, axr], results, labels, legend=False)
+    title = "Energies"
+    fig.suptitle(title if len(results) > 1 or not results[0].title else f"{title}\n{results[0].title}",
+                 fontsize=9.5)
+    return fig
+
+
+def _events_figure(results, labels):
+    n_ev = max((len(r.lock_events) for r in results), default=0)
+    if n_ev == 0:
+        fig, (ax,) = _new_figure(1, 1.6)
+        ax.text(0.5, 0.5, "no lock events", ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        return fig
+    fig, axes = _new_figure(3, 1.6)
+    width = 0.8 / len(results)
+    quantities = (("t_s", "lock time [s]", 1.0), ("energy_lost_j", "energy lost [mJ]", 1e3),
+                  ("latch_angular_impulse_nms", "latch impulse [mN m s]", 1e3))
+    from matplotlib.patches import Patch
+
+    for k, r in enumerate(results):
+        ev = r.lock_events
+        color = _COLORS[k % len(_COLORS)]
+        x = np.arange(len(ev)) - 0.4 + width * (k + 0.5)
+        for ax, (key, _lab, scale) in zip(axes, quantities):
+            vals = np.array([scale * float(e[key]) if e.get(key) is not None else np.nan for e in ev])
+            if key == "t_s":  # a time is a position, not an amount: a marker, not a bar
+                ax.plot(x, vals, "o", color=color, ms=5)
+                for xi, v in zip(x, vals):
+                    ax.annotate(f"{v:.4f} s", (xi, v), xytext=(0, 5), textcoords="offset points",
+                                ha="center", fontsize=7)
+            else:
+                bars = ax.bar(x, vals, width=0.92 * width, color=color)
+                ax.bar_label(bars, labels=[f"{v:.3g}" for v in vals], fontsize=7, padding=1)
+    ref = max(results, key=lambda r: len(r.lock_events))
+    ticks = [f"lock {m + 1}: joint {int(e['joint'])}" for m, e in enumerate(ref.lock_events)]
+    for ax, (_key, lab, _s) in zip(axes, quantities):
+        ax.set_ylabel(lab)
+        if _key != "t_s":
+            ax.axhline(0.0, color="0.3", lw=0.6)
+        ax.grid(axis="x", visible=False)
+    for ax in axes:
+        ax.margins(y=0.2)
+    axes[-1].set_xticks(np.arange(n_ev), ticks)
+    axes[-1].set_xlabel("lock event (in order of occurrence)")
+    axes[-1].set_xlim(-0.5, n_ev - 0.5)
+    if len(results) > 1:
+        axes[0].legend(handles=[Patch(color=_COLORS[k % len(_COLORS)], label=labels[k]) for k in range(len(results))],
+                       frameon=False, loc="best")
+    fig.suptitle("Lock events" if len(results) > 1 or not results[0].title
+                 else f"Lock events\n{results[0].title}", fontsize=9.5)
+    return fig
+
+
+def figure(results, what: str = "angles", labels: Sequence[str] | None = None):
+    """One figure of kind ``what`` (see :data:`KINDS`) for a result or a list of results."""
+    import matplotlib
+
+    if not isinstance(results, (list, tuple)):
+        results = [results]
+    if not results:
+        raise ValueError("no results to plot")
+    if what not in KINDS:
+        raise ValueError(f"what = {what!r}: must be one of {', '.join(KINDS)}")
+    labs = _labels(results, labels)
+    with matplotlib.rc_context(_STYLE):
+        if what == "angles":
+            return _series_figure(results, labs, "theta_{i}_deg", r"$\theta_{i}$ [deg]", title="Joint angles")
+        if what == "rates":
+            return _series_figure(results, labs, "omega_{i}_deg_s", r"$\dot\theta_{i}$ [deg/s]", title="Joint rates")
+        if what == "tips":
+            return _series_figure(results, labs, "tip_w_{i}_m", r"$w_{i}(l_{i})$ [mm]", scale=1e3,
+                                  title="Tip deflection of each link in its own frame")
+        if what == "energy":
+            return _energy_figure(results, labs)
+        return _events_figure(results, labs)
+
+
+def kinds(what: str) -> tuple[str, ...]:
+    """``("angles",)`` for ``"angles"``, all of :data:`KINDS` for ``"all"``."""
+    if what == "all":
+        return KINDS
+    if what not in KINDS:
+        raise ValueError(f"what = {what!r}: must be one of {', '.join(KINDS + ('all',))}")
+    return (what,)
+
+
+def save_figures(results, what: str = "all", out: str | Path = "figures", fmt: str = "png",
+                 labels: Sequence[str] | None = None, dpi: int = 200) -> list[Path]:
+    """Render and write ``out/<kind>.<fmt>`` for each kind; each file is written under a
+    temporary name first and renamed, and all figures are rendered before any is renamed."""
+    import os
+    import tempfile
+
+    if fmt not in FORMATS:
+        raise ValueError(f"fmt = {fmt!r}: must be one of {', '.join(FORMATS)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".flexdeploy-plot-", dir=out))
+    written = []
+    try:
+        staged = []
+        for kind in kinds(what):
+            fig = figure(results, kind, labels)
+            with __import__("matplotlib").rc_context(_STYLE):
+                fig.savefig(tmp / f"{kind}.{fmt}", dpi=dpi, format=fmt)
+            staged.append(kind)
+        for kind in staged:
+            os.replace(tmp / f"{kind}.{fmt}", out / f"{kind}.{fmt}")
+            written.append(out / f"{kind}.{fmt}")
+    finally:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+    return written
