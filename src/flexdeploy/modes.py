@@ -1,0 +1,156 @@
+"""Natural frequencies and mode shapes of the chain linearized about a configuration.
+
+The linearization is about a configuration ``q`` **at rest**: the equations of motion
+``M(q) qdd + C(q, qd) qd + K q = W`` are reduced to ``M(q) dqdd + K_lin dq = 0`` with
+
+* ``M(q)`` the exact mass matrix at ``q`` (:meth:`flexdeploy.chain.Chain.mass_matrix`),
+  restricted to the active coordinates;
+* ``K_lin`` the beams' elastic stiffness ``K`` (:attr:`flexdeploy.chain.Chain.K`) plus, on
+  the row and column of each **free** joint, its torsion-spring stiffness ``k_s``.
+
+Ignored, and so absent from the frequencies: every velocity term (centrifugal, Coriolis,
+gyroscopic; the structure is taken at rest, so a deploying chain's instantaneous rates do
+not enter), the geometric stiffness of the current loads (spring preload, joint torques,
+gravity, and the centrifugal stiffening of a spinning chain), damping, and the friction
+torques. A **locked** joint (a latched hinge, or every hinge with ``locked="all"``, which
+also clamps joint 1 to the ground) loses its coordinate: its angle is frozen at its value
+in ``q``. A free joint without a spring gives a zero-frequency rigid-body mode.
+
+Active coordinates: the free joint angles, then every elastic coordinate (none for rigid
+links). Mode shapes are mass-normalized (``phi^T M phi = 1``) and returned in the full
+coordinate layout of :class:`~flexdeploy.chain.Chain` (zeros on locked joints).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import ConfigError, Model
+
+
+@dataclass(frozen=True)
+class Modes:
+    """``frequencies_hz`` (ascending), ``shapes`` (n_q x n_modes, mass-normalized, full
+    layout), the linearization point ``q``, the ``locked`` joints (1-based), the ``active``
+    coordinate indices, and ``spring_share``: for each mode the fraction of its stiffness
+    energy ``phi^T K_lin phi`` held by the joint springs (0 when every joint is locked)."""
+
+    frequencies_hz: np.ndarray
+    shapes: np.ndarray
+    q: np.ndarray
+    locked: tuple[int, ...]
+    active: np.ndarray
+    spring_share: np.ndarray
+
+
+def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = ()):
+    """``(chain, M, K_lin, active, locked)``: the reduced matrices about ``q`` (default: the
+    model's initial configuration), with the joints in ``locked`` (1-based, or ``"all"``) locked."""
+    from .chain import Chain
+
+    chain = Chain(model)
+    n = chain.n_links
+    if q is None:
+        q, _ = chain.initial_state()
+    q = np.asarray(q, dtype=float)
+    if q.shape != (chain.n_q,):
+        raise ConfigError("q", f"{q.size} coordinates", f"the model has {chain.n_q} coordinates")
+    if isinstance(locked, str):
+        if locked != "all":
+            raise ConfigError("locked", locked, 'must be "all" or a list of joint numbers')
+        locked_set = set(range(1, n + 1))
+    else:
+        locked_set = set()
+        for j in locked:
+            if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= int(j) <= n:
+                raise ConfigError("locked", j, f"joint numbers run from 1 to {n}")
+            locked_set.add(int(j))
+    free = [i for i in range(n) if i + 1 not in locked_set]
+    active = np.array(free + list(range(n, chain.n_q)), dtype=int)
+    if active.size == 0:
+        raise ConfigError("modes", "no coordinates", "every joint is locked and every link is rigid: "
+                          "nothing can vibrate")
+    K = chain.K.copy()
+    for i in free:
+        K[i, i] += chain.k_s[i]
+    M = chain.mass_matrix(q)
+    ix = np.ix_(active, active)
+    return chain, M[ix], K[ix], active, tuple(sorted(locked_set))
+
+
+def modes(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = (),
+          n_modes: int | None = None) -> Modes:
+    """The ``n_modes`` lowest natural modes (all of them when None); see the module docstring."""
+    from scipy.linalg import eigh
+
+    chain, M, K, active, locked_t = linearized(model, q, locked)
+    if q is None:
+        q = chain.initial_state()[0]
+    k = active.size if n_modes is None else min(int(n_modes), active.size)
+    w2, phi = eigh(K, M, subset_by_index=[0, k - 1])
+    w2 = np.where(w2 < 0.0, 0.0, w2)  # round-off on zero-frequency (free, springless) modes
+    shapes = np.zeros((chain.n_q, k))
+    shapes[active] = phi
+    n_free = int(np.sum(active < chain.n_links))
+    ks = np.zeros(active.size)
+    ks[:n_free] = chain.k_s[active[:n_free]]
+    spring = np.einsum("ik,i,ik->k", phi, ks, phi)
+    total = np.einsum("ik,ij,jk->k", phi, K, phi)
+    share = np.divide(spring, total, out=np.zeros_like(spring), where=total > 0)
+    return Modes(np.sqrt(w2) / (2.0 * np.pi), shapes, np.asarray(q, float).copy(), locked_t, active, share)
+
+
+def table(m: Modes) -> str:
+    """A plain-text table of the modes."""
+    lines = [f"{'mode':>4}  {'frequency [Hz]':>15}  {'period [s]':>11}  {'joint springs [%]':>17}"]
+    for k, f in enumerate(m.frequencies_hz, start=1):
+        period = f"{1.0 / f:11.5g}" if f > 0 else f"{'inf':>11}"
+        lines.append(f"{k:>4}  {f:15.6g}  {period}  {100 * m.spring_share[k - 1]:17.2f}")
+    return "\n".join(lines)
+
+
+def figure(model: Model, m: Modes, max_modes: int = 8, title: str | None = None):
+    """Mode shapes in the plane: the configuration (grey) and each mode added to it, scaled
+    so that its largest displacement is 6 % of the chain's length."""
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .chain import Chain
+    from .plotting import _STYLE
+
+    chain = Chain(model)
+    k = min(max_modes, m.frequencies_hz.size)
+    ncols = 1 if k == 1 else 2
+    nrows = int(np.ceil(k / ncols))
+    total = sum(lk.length_m for lk in model.links)
+    base = chain.shape(m.q, 60)
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(6.5, 0.6 + 2.4 * nrows), layout="constrained")
+        FigureCanvasAgg(fig)
+        axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+        for j, ax in enumerate(axes):
+            if j >= k:
+                ax.set_axis_off()
+                continue
+            phi = m.shapes[:, j]
+            eps = 1e-6 * total / max(np.max(np.abs(phi)), 1e-300)
+            probe = chain.shape(m.q + eps * phi, 60)
+            d = max(np.max(np.linalg.norm(p - b, axis=1)) for p, b in zip(probe, base)) / eps
+            a = 0.06 * total / d if d > 0 else 0.0
+            moved = chain.shape(m.q + a * phi, 60)
+            for i, (b, s) in enumerate(zip(base, moved)):
+                ax.plot(b[:, 0], b[:, 1], color="0.7", lw=1.2)
+                ax.plot(s[:, 0], s[:, 1], color=("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e")[i % 4], lw=1.8)
+            ax.plot([0], [0], "^", color="0.4", ms=7)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"mode {j + 1}: {m.frequencies_hz[j]:.4g} Hz", fontsize=9)
+            ax.set_xlabel("x [m]")
+            ax.set_ylabel("y [m]")
+        locked = ", ".join(map(str, m.locked)) or "none"
+        fig.suptitle((title + "\n" if title else "") + f"Mode shapes (locked joints: {locked}; grey: the "
+                     "configuration; amplitude arbitrary)", fontsize=9)
+    return fig
