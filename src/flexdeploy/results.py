@@ -139,6 +139,8 @@ class Result:
 
 
 def _fmt(v: Any) -> str:
+    if isinstance(v, np.generic):  # numpy >= 2 reprs scalars as "np.float64(...)"
+        v = v.item()
     if isinstance(v, float):
         return repr(v)
     return str(v)

@@ -1,0 +1,67 @@
+"""Loading results: Result from a directory, pandas DataFrame, xarray Dataset, events, model."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+import flexdeploy as fd
+from flexdeploy.results import unit_of
+
+QUICK = ["mesh.elements_per_link=1", "mesh.element_order=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    model, title = fd.load_model(overrides=QUICK)
+    r = fd.simulate(model)
+    r.title = title
+    d = tmp_path_factory.mktemp("res") / "r"
+    r.write(d)
+    return r, d
+
+
+def test_load_gives_the_model_events_and_series(saved):
+    r, d = saved
+    again = fd.load(d)
+    assert again.model == r.model and again.title == r.title
+    assert [e["joint"] for e in again.events] == [e["joint"] for e in r.events]
+    assert again.events[0]["t_s"] == pytest.approx(r.events[0]["t_s"], rel=1e-14)
+    assert list(again.columns) == fd.column_names(2)
+    assert np.allclose(again.q, r.q, rtol=1e-12, atol=1e-15) and again.qd.shape == r.qd.shape
+
+
+def test_to_dataframe(saved):
+    df = fd.load(saved[1]).to_dataframe()
+    assert list(df.columns) == fd.column_names(2)
+    assert len(df) == saved[0].t.size
+    assert df["phase"].iloc[0] == 1 and df["phase"].iloc[-1] == 2
+    assert (df["t_s"].diff().dropna() >= 0).all()  # two rows at the lock instant, never backwards
+
+
+def test_to_dataset(saved):
+    ds = fd.load(saved[1]).to_dataset()
+    assert ds["t_s"].attrs["units"] == "s"
+    for name in fd.column_names(2)[1:]:
+        assert ds[name].attrs["units"] == unit_of(name)
+    assert ds["omega_1_deg_s"].attrs["units"] == "deg/s" and ds["root_moment_2_nm"].attrs["units"] == "N m"
+    assert ds["angular_momentum_nms"].attrs["units"] == "N m s" and ds["energy_lost_j"].attrs["units"] == "J"
+    assert ds["q"].dims == ("row", "dof") and ds.sizes["dof"] == saved[0].q.shape[1]
+    assert fd.model_from_dict(__import__("tomllib").loads(ds.attrs["config_toml"])) == saved[0].model
+
+
+def test_events_csv_holds_plain_numbers(saved):
+    with open(saved[1] / "events.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(saved[0].events)
+    for key, value in rows[0].items():
+        if key != "kind":
+            float(value)  # no "np.float64(...)" wrappers
+    assert float(rows[0]["t_s"]) == pytest.approx(saved[0].events[0]["t_s"], rel=1e-15)
+
+
+def test_result_plot_returns_a_figure(saved):
+    fig = fd.load(saved[1]).plot("angles")
+    assert len(fig.axes) == 2 and "[deg]" in fig.axes[0].get_ylabel()
