@@ -220,10 +220,27 @@ def _simulate(model: Model, progress: bool) -> Result:
         "events": events,
         "max_abs_tip_deflection_m": _max_tip_table(tally, n),
         "energy_residual_max_j": tally.max_residual,
+        "warnings": _warnings(tally, rows, rec.names),
         "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
     }
     return Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
                   q=np.array(rec.q), qd=np.array(rec.qd))
+
+
+def _warnings(tally: _Tally, rows: np.ndarray, names: list[str]) -> list[str]:
+    """Diagnostics a user must see: an energy balance that drifts means an unresolved or
+    unstable integration (the undamped Newmark rule can go energy-unstable on the stiff
+    modes of a flexible chain when the step is too large)."""
+    scale = max(float(np.max(np.abs(rows[:, names.index(k)]))) for k in
+                ("energy_kinetic_j", "energy_strain_j", "energy_spring_j"))
+    out = []
+    if scale > 0 and tally.max_residual > 0.01 * scale:
+        out.append(f"energy balance residual {tally.max_residual:.3e} J exceeds 1 % of the largest energy "
+                   f"({scale:.3e} J): the step is too large for this motion; reduce solver.dt_s or use "
+                   "scheme = \"generalized-alpha\"")
+    if tally.step_cuts:
+        out.append(f"{tally.step_cuts} step(s) were cut to converge Newton's method")
+    return out
 
 
 def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:

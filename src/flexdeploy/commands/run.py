@@ -38,6 +38,7 @@ def _summary_lines(result, out: Path | None) -> list[str]:
             parts.append(f"link {i} {v * 1e3:.3f} mm ({100 * v / result.model.links[i - 1].length_m:.3f} % of l)")
         lines.append(f"  max |tip w| {phase.replace('_', ' ')}: " + ", ".join(parts))
     lines.append(f"  energy balance residual: max {s['energy_residual_max_j']:.3e} J")
+    lines += [f"  WARNING: {w}" for w in s.get("warnings", [])]
     if out is not None:
         lines.append(f"  results in {out}/")
     return lines

@@ -1,0 +1,28 @@
+"""``flexdeploy paper [--out DIR] [--quick]``: reproduce the paper's §3 (Figs. 3-13, numbers)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .run import _check_outdir
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from ..paper import run_paper
+
+    out = Path(args.out)
+    _check_outdir(out)
+    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    say(f"flexdeploy paper: {'quick' if args.quick else 'full'} reproduction into {out}/")
+    run_paper(out, quick=args.quick, progress=say)
+    say((out / "summary.md").read_text())
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("paper", help="reproduce Na & Kim (2006) section 3: Figs. 3-13, summary.md, report.html")
+    p.add_argument("--out", default="paper", help="output directory (default: ./paper)")
+    p.add_argument("--quick", action="store_true", help="coarse mesh and step (for tests)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd)

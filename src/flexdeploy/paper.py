@@ -1,0 +1,292 @@
+"""Reproduction of Na & Kim (2006) §3: every case, Figs. 3-13, the reported numbers.
+
+``run_paper(out, quick)`` simulates the cases below (each an override list on the
+embedded benchmark, so ``flexdeploy run --set ...`` repeats any of them exactly), draws
+the figures as the paper describes them (rigid dashed, flexible solid, the experiment's
+lock point 3.07 s / 58.2 deg marked where the paper plots experimental data; phase-2
+figures start at the lock), and writes ``summary.md`` and a self-contained ``report.html``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import load_model
+from .results import Result
+from .simulate import simulate
+
+T_END = 5.0  # s: the paper's phase-2 figures cover about 2 s after the lock at ~2.9 s
+EXPERIMENT = {"t_lock_s": 3.07, "theta1_deg": 58.2}
+PAPER = {"rigid_t": 2.895, "flex_t": 2.921, "rigid_th1": 62.69, "flex_th1": 62.71,
+         "tip1_pct": 0.696, "tip2_pct": 0.737}
+SR = (1, 2, 5, 10)
+
+
+def slenderness(s: float, preset: str = "paper-natural") -> list[str]:
+    """Overrides that scale t/l by ``s`` with l and A fixed (t x s, width / s, I x s^2)."""
+    base, _ = load_model(preset=preset)
+    out = []
+    for i, lk in enumerate(base.links, start=1):
+        out += [f"links.{i}.thickness_m={lk.thickness_m * s!r}", f"links.{i}.width_m={lk.width_m / s!r}"]
+    return out
+
+
+def case_overrides(name: str, quick: bool) -> tuple[str, list[str]]:
+    """``(preset, overrides)`` of a named case; ``quick`` coarsens mesh and step."""
+    # quick: coarse mesh; the step stays at 1e-3 s because at 2e-3 s the undamped Newmark
+    # rule goes energy-unstable after the lock on the stiffer (S.R. x2) links
+    num = (["mesh.elements_per_link=2", "mesh.element_order=2", "solver.dt_s=1e-3"] if quick else [])
+    num += [f"solver.t_end_s={T_END}"]
+    preset = "paper-fitted" if name.startswith("fitted") else "paper-natural"
+    if name.endswith("rigid"):
+        return preset, ['model.beam_theory="rigid"', *num]
+    theory, _, sr = name.removeprefix("fitted-").partition("-sr")
+    ov = [f'model.beam_theory="{theory}"', *num]
+    s = float(sr or 1)
+    if s != 1:
+        ov += slenderness(s, preset)
+    return preset, ov
+
+
+CASES = ["rigid", "timoshenko", "timoshenko-sr2", "timoshenko-sr5", "timoshenko-sr10",
+         "euler-bernoulli-sr2", "fitted-rigid", "fitted-timoshenko"]
+
+
+def run_case(name: str, quick: bool) -> Result:
+    preset, ov = case_overrides(name, quick)
+    model, title = load_model(preset=preset, overrides=ov)
+    r = simulate(model)
+    r.title = title
+    return r
+
+
+@dataclass
+class Numbers:
+    t_lock: float
+    theta1: float
+    tip1_pct: float
+    tip2_pct: float
+
+
+def numbers(r: Result) -> Numbers:
+    ev = r.events[0]
+    tips = r.summary["max_abs_tip_deflection_m"]["phase_1"]
+    ls = [lk.length_m for lk in r.model.links]
+    return Numbers(ev["t_s"], ev["theta_1_deg"], 100 * tips["link_1"] / ls[0], 100 * tips["link_2"] / ls[1])
+
+
+# ------------------------------------------------------------------ figures
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _phase(r: Result, k: int) -> np.ndarray:
+    return r["phase"] == k
+
+
+def _fig3(res, plt):
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for name, style in (("timoshenko", "-"), ("rigid", "--")):
+        r = res[name]
+        m = _phase(r, 1)
+        for i in (1, 2):
+            ax[0, i - 1].plot(r.t[m], r[f"theta_{i}_deg"][m], style, label=name.replace("timoshenko", "flexible"))
+            ax[1, i - 1].plot(r.t[m], r[f"omega_{i}_deg_s"][m], style, label=name.replace("timoshenko", "flexible"))
+    ax[0, 0].plot([EXPERIMENT["t_lock_s"]], [EXPERIMENT["theta1_deg"]], "k*", ms=10, label="experiment (lock)")
+    ax[0, 1].plot([EXPERIMENT["t_lock_s"]], [0.0], "k*", ms=10, label="experiment (lock)")
+    for i in (1, 2):
+        ax[0, i - 1].set_ylabel(f"theta_{i} [deg]")
+        ax[1, i - 1].set_ylabel(f"omega_{i} [deg/s]")
+        ax[1, i - 1].set_xlabel("t [s]")
+    ax[0, 0].legend()
+    fig.suptitle("Fig. 3: joint angles and rates, phase 1")
+    return fig
+
+
+def _tip_fig(res, plt, names, phase, links, title, styles=None, from_lock=False):
+    fig, ax = plt.subplots(2, len(links), figsize=(5 * len(links), 7), sharex=True, squeeze=False)
+    for k, name in enumerate(names):
+        r = res[name]
+        m = _phase(r, phase)
+        t = r.t[m] - (r.events[0]["t_s"] if from_lock else 0.0)
+        for c, i in enumerate(links):
+            st = styles[k] if styles else "-"
+            ax[0, c].plot(t, 1e3 * r[f"tip_w_{i}_m"][m], st, label=_label(name))
+            ax[1, c].plot(t, 1e3 * r[f"tip_wdot_{i}_m_s"][m], st, label=_label(name))
+            ax[0, c].set_ylabel(f"tip deflection w_{i}(l_{i}) [mm]")
+            ax[1, c].set_ylabel("tip velocity [mm/s]")
+            ax[1, c].set_xlabel("t - t_lock [s]" if from_lock else "t [s]")
+    ax[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def _label(name: str) -> str:
+    if name == "rigid":
+        return "rigid"
+    th, _, sr = name.partition("-sr")
+    return f"{th}, S.R. x{sr or 1}"
+
+
+def _angles_fig(res, plt, names, phase, joints, title, with_rates=False, experiment=False):
+    rows = 2 if with_rates else 1
+    fig, ax = plt.subplots(rows, len(joints), figsize=(5 * len(joints), 3.5 * rows + 0.5), squeeze=False)
+    for name in names:
+        r = res[name]
+        m = _phase(r, phase)
+        t = r.t[m] - (r.events[0]["t_s"] if phase == 2 else 0.0)
+        st = "--" if name == "rigid" else "-"
+        for c, i in enumerate(joints):
+            ax[0, c].plot(t, r[f"theta_{i}_deg"][m], st, label=_label(name))
+            ax[0, c].set_ylabel(f"theta_{i} [deg]")
+            if with_rates:
+                ax[1, c].plot(t, r[f"omega_{i}_deg_s"][m], st, label=_label(name))
+                ax[1, c].set_ylabel(f"omega_{i} [deg/s]")
+    for a in ax[-1]:
+        a.set_xlabel("t - t_lock [s]" if phase == 2 else "t [s]")
+    if experiment:
+        ax[0, 0].plot([0.0], [EXPERIMENT["theta1_deg"]], "k*", ms=10, label="experiment (at its lock)")
+    ax[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def figures(res: dict[str, Result]) -> dict[str, object]:
+    plt = _plt()
+    srs = [f"timoshenko-sr{s}" if s != 1 else "timoshenko" for s in SR]
+    figs = {
+        "fig03_phase1_joints": _fig3(res, plt),
+        "fig04_phase1_tips": _tip_fig(res, plt, ["timoshenko"], 1, (1, 2),
+                                      "Fig. 4: tip deflection and velocity, phase 1"),
+        "fig05_phase2_joint1": _angles_fig(res, plt, ["timoshenko", "rigid"], 2, (1,),
+                                           "Fig. 5: joint 1, phase 2", with_rates=True, experiment=True),
+        "fig06_phase2_tip1": _tip_fig(res, plt, ["timoshenko"], 2, (1,), "Fig. 6: link 1 tip, phase 2", from_lock=True),
+        "fig07_phase2_tip2": _tip_fig(res, plt, ["timoshenko"], 2, (2,), "Fig. 7: link 2 tip, phase 2", from_lock=True),
+        "fig08_sr_phase1_angles": _angles_fig(res, plt, ["rigid", *srs], 1, (1, 2),
+                                              "Fig. 8: joint angles vs slenderness ratio, phase 1"),
+        "fig09_sr_phase1_tips": _tip_fig(res, plt, srs, 1, (1, 2), "Fig. 9: tip deflection vs slenderness, phase 1"),
+        "fig10_sr_phase2_angle": _angles_fig(res, plt, ["rigid", *srs], 2, (1,),
+                                             "Fig. 10: joint 1 vs slenderness ratio, phase 2"),
+        "fig11_sr_phase2_tips": _tip_fig(res, plt, srs, 2, (1, 2), "Fig. 11: tip deflection vs slenderness, phase 2",
+                                         from_lock=True),
+        "fig12_shear_phase1": _tip_fig(res, plt, ["timoshenko-sr2", "euler-bernoulli-sr2"], 1, (1, 2),
+                                       "Fig. 12: Timoshenko vs Euler-Bernoulli at S.R. x2, phase 1",
+                                       styles=["-", "--"]),
+        "fig13_shear_phase2": _tip_fig(res, plt, ["timoshenko-sr2", "euler-bernoulli-sr2"], 2, (1, 2),
+                                       "Fig. 13: Timoshenko vs Euler-Bernoulli at S.R. x2, phase 2",
+                                       styles=["-", "--"], from_lock=True),
+    }
+    for f in figs.values():
+        for a in f.axes:
+            a.grid(alpha=0.3)
+        f.tight_layout()
+    return figs
+
+
+# ----------------------------------------------------------------- summary
+def summary_rows(res: dict[str, Result]) -> list[tuple[str, str, str, str, str]]:
+    """(quantity, paper, ours, difference, reason) rows."""
+    rows = []
+    for tag in ("", "fitted-"):
+        start = "fitted start" if tag else "natural start"
+        rig, flex = numbers(res[f"{tag}rigid"]), numbers(res[f"{tag}timoshenko"])
+        why_t = ("fitted to it" if tag else "initial angles not given by the paper (SPEC §5)")
+        rows += [
+            (f"rigid lock time [s] ({start})", f"{PAPER['rigid_t']}", f"{rig.t_lock:.4f}",
+             f"{rig.t_lock - PAPER['rigid_t']:+.4f}", why_t),
+            (f"rigid theta_1 at lock [deg] ({start})", f"{PAPER['rigid_th1']}", f"{rig.theta1:.2f}",
+             f"{rig.theta1 - PAPER['rigid_th1']:+.2f}", why_t),
+            (f"flexible lock time [s] ({start})", f"{PAPER['flex_t']}", f"{flex.t_lock:.4f}",
+             f"{flex.t_lock - PAPER['flex_t']:+.4f}",
+             "prediction; the flexible delay over rigid is "
+             f"{1e3 * (flex.t_lock - rig.t_lock):.1f} ms here, {1e3 * (PAPER['flex_t'] - PAPER['rigid_t']):.0f} "
+             "ms in the paper"),
+            (f"flexible theta_1 at lock [deg] ({start})", f"{PAPER['flex_th1']}", f"{flex.theta1:.2f}",
+             f"{flex.theta1 - PAPER['flex_th1']:+.2f}", "prediction"),
+            (f"max tip deflection link 1, phase 1 [% l1] ({start})", f"{PAPER['tip1_pct']}", f"{flex.tip1_pct:.3f}",
+             f"{flex.tip1_pct - PAPER['tip1_pct']:+.3f}", "prediction"),
+            (f"max tip deflection link 2, phase 1 [% l2] ({start})", f"{PAPER['tip2_pct']}", f"{flex.tip2_pct:.3f}",
+             f"{flex.tip2_pct - PAPER['tip2_pct']:+.3f}", "prediction"),
+        ]
+    rows.append(("experiment: lock time [s] / theta_1 [deg]", "3.07 / 58.2",
+                 f"{numbers(res['timoshenko']).t_lock:.3f} / {numbers(res['timoshenko']).theta1:.1f}", "",
+                 "the paper attributes the gap to unmodelled friction, backlash, damping"))
+    return rows
+
+
+def summary_markdown(res: dict[str, Result], quick: bool) -> str:
+    mode = "quick (2 quadratic elements/link, dt 1e-3 s)" if quick else "full (8 cubic elements/link, dt 1e-3 s)"
+    lines = ["# Na & Kim (2006): reported numbers against flexdeploy", "",
+             f"Mode: {mode}."
+             " Every case is `flexdeploy run` of the embedded preset with the overrides listed at the end.", "",
+             "| quantity | paper | flexdeploy | difference | note |", "|---|---|---|---|---|"]
+    lines += [f"| {' | '.join(r)} |" for r in summary_rows(res)]
+    lines += ["", "Cases:", ""]
+    for name in res:
+        preset, ov = case_overrides(name, quick)
+        lines.append(f"- `{name}`: `flexdeploy run --preset {preset} " + " ".join(f"--set '{o}'" for o in ov) + "`")
+    return "\n".join(lines) + "\n"
+
+
+def _md_table_to_html(md: str) -> str:
+    out, in_table = [], False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if set("".join(cells)) <= set("-"):
+                continue
+            tag = "th" if not in_table else "td"
+            if not in_table:
+                out.append("<table>")
+                in_table = True
+            out.append("<tr>" + "".join(f"<{tag}>{html.escape(c)}</{tag}>" for c in cells) + "</tr>")
+        else:
+            if in_table:
+                out.append("</table>")
+                in_table = False
+            if line.startswith("# "):
+                out.append(f"<h1>{html.escape(line[2:])}</h1>")
+            elif line:
+                out.append(f"<p>{html.escape(line)}</p>")
+    if in_table:
+        out.append("</table>")
+    return "\n".join(out)
+
+
+def run_paper(out: str | Path, quick: bool = False, progress=print) -> dict[str, Result]:
+    """Run every case, write the figures, ``summary.md`` and ``report.html`` into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = {}
+    for name in CASES:
+        progress(f"  case {name} ...")
+        res[name] = run_case(name, quick)
+    figs = figures(res)
+    imgs = {}
+    for name, fig in figs.items():
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        (out / f"{name}.png").write_bytes(buf.getvalue())
+        imgs[name] = base64.b64encode(buf.getvalue()).decode()
+        _plt().close(fig)
+    md = summary_markdown(res, quick)
+    (out / "summary.md").write_text(md)
+    body = _md_table_to_html(md) + "".join(
+        f'<h2>{html.escape(n)}</h2><img src="data:image/png;base64,{b}" style="max-width:100%">'
+        for n, b in imgs.items())
+    (out / "report.html").write_text(
+        "<!doctype html><html><head><meta charset='utf-8'><title>flexdeploy: Na & Kim (2006)</title>"
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #999;padding:3px 8px}</style></head><body>" + body + "</body></html>\n")
+    return res
