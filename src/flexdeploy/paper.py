@@ -44,6 +44,8 @@ def case_overrides(name: str, quick: bool) -> tuple[str, list[str]]:
     num = (["mesh.elements_per_link=2", "mesh.element_order=2", "solver.dt_s=1e-3"] if quick else [])
     num += [f"solver.t_end_s={T_END}"]
     preset = "paper-fitted" if name.startswith("fitted") else "paper-natural"
+    if name == "timoshenko-ga":  # the same model, integrated with numerical dissipation
+        return preset, ['model.beam_theory="timoshenko"', *num, *GA]
     if name.endswith("rigid"):
         return preset, ['model.beam_theory="rigid"', *num]
     theory, _, sr = name.removeprefix("fitted-").partition("-sr")
@@ -55,7 +57,8 @@ def case_overrides(name: str, quick: bool) -> tuple[str, list[str]]:
 
 
 CASES = ["rigid", "timoshenko", "timoshenko-sr2", "timoshenko-sr5", "timoshenko-sr10",
-         "euler-bernoulli-sr2", "fitted-rigid", "fitted-timoshenko"]
+         "euler-bernoulli-sr2", "fitted-rigid", "fitted-timoshenko", "timoshenko-ga"]
+GA = ['solver.scheme="generalized-alpha"', "solver.rho_inf=0.8"]
 
 
 def run_case(name: str, quick: bool) -> Result:
@@ -97,12 +100,13 @@ def _phase(r: Result, k: int) -> np.ndarray:
 
 def _fig3(res, plt):
     fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    for name, style in (("timoshenko", "-"), ("rigid", "--")):
+    for name, style in (("timoshenko", "-"), ("rigid", "--"), ("timoshenko-ga", "-")):
         r = res[name]
         m = _phase(r, 1)
+        kw = {"lw": 0.8, "color": "k", "alpha": 0.7} if name == "timoshenko-ga" else {}
         for i in (1, 2):
-            ax[0, i - 1].plot(r.t[m], r[f"theta_{i}_deg"][m], style, label=name.replace("timoshenko", "flexible"))
-            ax[1, i - 1].plot(r.t[m], r[f"omega_{i}_deg_s"][m], style, label=name.replace("timoshenko", "flexible"))
+            ax[0, i - 1].plot(r.t[m], r[f"theta_{i}_deg"][m], style, label=_label(name), **kw)
+            ax[1, i - 1].plot(r.t[m], r[f"omega_{i}_deg_s"][m], style, label=_label(name), **kw)
     ax[0, 0].plot([EXPERIMENT["t_lock_s"]], [EXPERIMENT["theta1_deg"]], "k*", ms=10, label="experiment (lock)")
     ax[0, 1].plot([EXPERIMENT["t_lock_s"]], [0.0], "k*", ms=10, label="experiment (lock)")
     for i in (1, 2):
@@ -122,8 +126,9 @@ def _tip_fig(res, plt, names, phase, links, title, styles=None, from_lock=False)
         t = r.t[m] - (r.events[0]["t_s"] if from_lock else 0.0)
         for c, i in enumerate(links):
             st = styles[k] if styles else "-"
-            ax[0, c].plot(t, 1e3 * r[f"tip_w_{i}_m"][m], st, label=_label(name))
-            ax[1, c].plot(t, 1e3 * r[f"tip_wdot_{i}_m_s"][m], st, label=_label(name))
+            kw = {"lw": 0.8, "alpha": 0.8} if name == "timoshenko-ga" else {}
+            ax[0, c].plot(t, 1e3 * r[f"tip_w_{i}_m"][m], st, label=_label(name), **kw)
+            ax[1, c].plot(t, 1e3 * r[f"tip_wdot_{i}_m_s"][m], st, label=_label(name), **kw)
             ax[0, c].set_ylabel(f"tip deflection w_{i}(l_{i}) [mm]")
             ax[1, c].set_ylabel("tip velocity [mm/s]")
             ax[1, c].set_xlabel("t - t_lock [s]" if from_lock else "t [s]")
@@ -135,6 +140,10 @@ def _tip_fig(res, plt, names, phase, links, title, styles=None, from_lock=False)
 def _label(name: str) -> str:
     if name == "rigid":
         return "rigid"
+    if name == "timoshenko":
+        return "flexible (Newmark)"
+    if name == "timoshenko-ga":
+        return "flexible (generalized-alpha, rho_inf 0.8)"
     th, _, sr = name.partition("-sr")
     return f"{th}, S.R. x{sr or 1}"
 
@@ -167,12 +176,14 @@ def figures(res: dict[str, Result]) -> dict[str, object]:
     srs = [f"timoshenko-sr{s}" if s != 1 else "timoshenko" for s in SR]
     figs = {
         "fig03_phase1_joints": _fig3(res, plt),
-        "fig04_phase1_tips": _tip_fig(res, plt, ["timoshenko"], 1, (1, 2),
-                                      "Fig. 4: tip deflection and velocity, phase 1"),
+        "fig04_phase1_tips": _tip_fig(res, plt, ["timoshenko", "timoshenko-ga"], 1, (1, 2),
+                                      "Fig. 4: tip deflection and velocity, phase 1", styles=["-", "k-"]),
         "fig05_phase2_joint1": _angles_fig(res, plt, ["timoshenko", "rigid"], 2, (1,),
                                            "Fig. 5: joint 1, phase 2", with_rates=True, experiment=True),
-        "fig06_phase2_tip1": _tip_fig(res, plt, ["timoshenko"], 2, (1,), "Fig. 6: link 1 tip, phase 2", from_lock=True),
-        "fig07_phase2_tip2": _tip_fig(res, plt, ["timoshenko"], 2, (2,), "Fig. 7: link 2 tip, phase 2", from_lock=True),
+        "fig06_phase2_tip1": _tip_fig(res, plt, ["timoshenko", "timoshenko-ga"], 2, (1,),
+                                      "Fig. 6: link 1 tip, phase 2", styles=["-", "k-"], from_lock=True),
+        "fig07_phase2_tip2": _tip_fig(res, plt, ["timoshenko", "timoshenko-ga"], 2, (2,),
+                                      "Fig. 7: link 2 tip, phase 2", styles=["-", "k-"], from_lock=True),
         "fig08_sr_phase1_angles": _angles_fig(res, plt, ["rigid", *srs], 1, (1, 2),
                                               "Fig. 8: joint angles vs slenderness ratio, phase 1"),
         "fig09_sr_phase1_tips": _tip_fig(res, plt, srs, 1, (1, 2), "Fig. 9: tip deflection vs slenderness, phase 1"),
@@ -290,3 +301,97 @@ def run_paper(out: str | Path, quick: bool = False, progress=print) -> dict[str,
         "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
         "td,th{border:1px solid #999;padding:3px 8px}</style></head><body>" + body + "</body></html>\n")
     return res
+
+
+# ------------------------------------------------------- convergence study
+@dataclass
+class StudyRow:
+    label: str
+    t_lock: float
+    theta1: float
+    tip1_pct: float
+    tip2_pct: float
+    amp1_mm: float
+    amp2_mm: float
+    freq1_hz: float
+    freq2_hz: float
+    steps: int
+    wall_s: float
+
+
+def study_row(label: str, r: Result) -> StudyRow:
+    from .analysis import vibration
+
+    n = numbers(r)
+    t0 = r.events[0]["t_s"]
+    win = (r.t > t0) & (r.t <= t0 + 2.0)
+    v = [vibration(r.t[win], r[f"tip_w_{i}_m"][win]) for i in (1, 2)]
+    return StudyRow(label, n.t_lock, n.theta1, n.tip1_pct, n.tip2_pct, 1e3 * v[0].amplitude, 1e3 * v[1].amplitude,
+                    v[0].frequency_hz, v[1].frequency_hz, r.summary["steps"], r.summary["wall_s"])
+
+
+_FIELDS = ("t_lock", "theta1", "tip1_pct", "tip2_pct", "amp1_mm", "amp2_mm", "freq1_hz", "freq2_hz")
+_HEAD = ("lock t [s]", "theta_1 at lock [deg]", "max tip 1 ph.1 [% l]", "max tip 2 ph.1 [% l]",
+         "tip 1 ampl. ph.2 [mm]", "tip 2 ampl. ph.2 [mm]", "tip 1 freq. ph.2 [Hz]", "tip 2 freq. ph.2 [Hz]")
+
+
+def _study_table(rows: list[StudyRow], with_orders: bool) -> str:
+    lines = ["| case | " + " | ".join(_HEAD) + " | steps | wall [s] |", "|---" * (len(_HEAD) + 3) + "|"]
+    for r in rows:
+        vals = [getattr(r, f) for f in _FIELDS]
+        lines.append(f"| {r.label} | " + " | ".join(f"{v:.6g}" for v in vals) + f" | {r.steps} | {r.wall_s:.1f} |")
+    if with_orders and len(rows) >= 3:
+        orders = []
+        for f in _FIELDS:
+            v = np.array([getattr(r, f) for r in rows])
+            d = np.abs(np.diff(v))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = np.log2(d[:-1] / d[1:])
+            orders.append(", ".join(f"{x:.2f}" if np.isfinite(x) else "-" for x in p))
+        lines.append("| observed order (successive) | " + " | ".join(orders) + " | | |")
+        last = [abs(getattr(rows[-1], f) - getattr(rows[-2], f)) for f in _FIELDS]
+        lines.append("| last change | " + " | ".join(f"{x:.2g}" for x in last) + " | | |")
+    return "\n".join(lines)
+
+
+def convergence_study(quick: bool = False, progress=print) -> str:
+    """Mesh (2-16 cubic elements per link, dt 1e-3) and step (2e-3 to 1.25e-4 s, 8 elements)
+    refinement of the paper case (Timoshenko, natural start)."""
+    meshes = (1, 2, 4) if quick else (2, 4, 8, 16)
+    dts = (2e-3, 1e-3, 5e-4) if quick else (2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4)
+    ne_step = 2 if quick else 8
+    mesh_rows, step_rows = [], []
+    for ne in meshes:
+        progress(f"  convergence: {ne} elements per link, dt 1e-3 s ...")
+        m, _ = load_model(overrides=[f"mesh.elements_per_link={ne}", "solver.dt_s=1e-3", f"solver.t_end_s={T_END}"])
+        mesh_rows.append(study_row(f"{ne} el/link", simulate(m)))
+    for dt in dts:
+        progress(f"  convergence: dt {dt:g} s, {ne_step} elements per link ...")
+        m, _ = load_model(overrides=[f"mesh.elements_per_link={ne_step}", f"solver.dt_s={dt}",
+                                     f"solver.t_end_s={T_END}"])
+        step_rows.append(study_row(f"dt {dt:g} s", simulate(m)))
+    return ("## Convergence of the paper case (Timoshenko, cubic elements, natural start)\n\n"
+            "### Mesh (dt = 1e-3 s)\n\n" + _study_table(mesh_rows, True) +
+            f"\n\n### Time step ({ne_step} elements per link)\n\n" + _study_table(step_rows, True) + "\n")
+
+
+def shear_study(quick: bool = False, progress=print) -> str:
+    """Timoshenko (locking-free) vs Euler-Bernoulli at slenderness x1, x2, x10, both phases;
+    then linear Timoshenko elements with full integration (locking-prone)."""
+    srs = (1, 2) if quick else (1, 2, 10)
+    num = ["mesh.elements_per_link=2", "solver.dt_s=1e-3"] if quick else ["solver.dt_s=1e-3"]
+    variants = [("Timoshenko, cubic, reduced rule", ['model.beam_theory="timoshenko"']),
+                ("Euler-Bernoulli, Hermite", ['model.beam_theory="euler-bernoulli"']),
+                ("Timoshenko, linear, full rule (locks)",
+                 ['model.beam_theory="timoshenko"', "mesh.element_order=1", 'mesh.shear_integration="full"']),
+                ("Timoshenko, linear, reduced rule",
+                 ['model.beam_theory="timoshenko"', "mesh.element_order=1"])]
+    out = ["## The shear question: Timoshenko vs Euler-Bernoulli, and a locking element\n"]
+    for s in srs:
+        rows = []
+        for label, ov in variants:
+            progress(f"  shear: S.R. x{s}, {label} ...")
+            m, _ = load_model(overrides=[*num, *ov, *(slenderness(s) if s != 1 else []), f"solver.t_end_s={T_END}"])
+            rows.append(study_row(label, simulate(m)))
+        out.append(f"### Slenderness x{s} (t/l = {0.0044 * s:.4f})\n\n" + _study_table(rows, False) + "\n")
+    return "\n".join(out)
