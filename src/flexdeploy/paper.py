@@ -395,3 +395,82 @@ def shear_study(quick: bool = False, progress=print) -> str:
             rows.append(study_row(label, simulate(m)))
         out.append(f"### Slenderness x{s} (t/l = {0.0044 * s:.4f})\n\n" + _study_table(rows, False) + "\n")
     return "\n".join(out)
+
+
+# ------------------------------------------------------------------- docs
+ASSUMPTIONS = """\
+## Assumptions, and where the paper is silent
+
+- **Initial angles** are not given. Natural start: folded flat, theta(0) = (0, -180) deg; fitted
+  start: the two angles fitted to the paper's rigid lock (`flexdeploy calibrate`).
+- **Fold sense** is not given (the paper writes s_i = +1). Its numbers are only reached with
+  joint 2 unfolding opposite to joint 1 (a Z-fold): with the same sense theta_1 reaches only ~13 deg
+  at the lock (table above).
+- **Sign of tau.** Eq. (10) makes tau a constant generalized force; the text calls it friction. The
+  presets use constant torques *opposing* the motion (negative in Eq. 10). Every rigid-model rate is
+  positive in phase 1, so this equals Coulomb friction there; it does not switch sign on the
+  high-frequency noise of the flexible joint rates (`torque_model = "friction"` does, and is better
+  used with `scheme = "generalized-alpha"`).
+- **G and k**: nu = 0.33 (G = E / 2.66) and k = 5/6. Width 0.04 m for both links (A = b t, I = b t^3/12
+  reproduce Table 1).
+- **Kinematics** as Eqs. (1)-(2): theta_2 is measured from the *deformed* tip of link 1, linear
+  section kinematics (u = -y psi), no axial stretch, linear strain energy (no centrifugal stiffening),
+  section rotary inertia included (volume integral of Eq. 3), joint inertia J_i rotating with link i.
+- **Locking**: plastic latch by momentum balance, M dqd = e_j lambda with qd_j+ = 0 (SPEC §2).
+- **Integration**: Newmark average acceleration (as the paper) unless a case says generalized-alpha.
+"""
+
+
+def _png_small(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=60)
+    return buf.getvalue()
+
+
+def write_docs(docs_dir: str | Path, quick: bool = False, progress=print) -> Path:
+    """Regenerate ``docs/paper.md`` and its figures (``docs/paper/*.png``): every case,
+    the calibration table, the convergence and shear studies. ``flexdeploy paper --docs docs``."""
+    from .calibrate import candidates, table
+
+    docs = Path(docs_dir)
+    figdir = docs / "paper"
+    figdir.mkdir(parents=True, exist_ok=True)
+    res = {}
+    for name in CASES:
+        progress(f"  case {name} ...")
+        res[name] = run_case(name, quick)
+    plt = _plt()
+    figs = figures(res)
+    for name, fig in figs.items():
+        (figdir / f"{name}.png").write_bytes(_png_small(fig))
+        plt.close(fig)
+    progress("  calibration ...")
+    cal = table(candidates(2e-3 if quick else 1e-3, (-1,) if quick else (-1, 1),
+                           ("opposing",) if quick else ("opposing", "driving", "none")))
+    conv = convergence_study(quick, progress)
+    shear = shear_study(quick, progress)
+    parts = [
+        "# Reproducing Na & Kim (2006) with flexdeploy",
+        "",
+        "Regenerate this page and its figures with `flexdeploy paper --docs docs` "
+        "(about 20-30 minutes on the 2-core development machine). "
+        f"Mode: {'quick' if quick else 'full: 8 cubic Timoshenko elements per link, dt = 1e-3 s, Newmark'}.",
+        "",
+        summary_markdown(res, quick).split("\n", 2)[2],
+        "## Calibration of the unknown initial angles (`flexdeploy calibrate`)",
+        "",
+        "Rigid model, fitted to the paper's rigid lock (2.895 s, theta_1 = 62.69 deg); 'reproduced' means "
+        "within 1 ms and 0.01 deg.",
+        "",
+        cal,
+        "",
+        conv,
+        shear,
+        ASSUMPTIONS,
+        "## Figures",
+        "",
+    ]
+    parts += [f"![{n}](paper/{n}.png)" for n in figs]
+    path = docs / "paper.md"
+    path.write_text("\n".join(parts) + "\n")
+    return path

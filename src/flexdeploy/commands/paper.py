@@ -11,9 +11,15 @@ from .run import _check_outdir
 def _cmd(args: argparse.Namespace) -> int:
     from ..paper import run_paper
 
+    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
+    if args.docs:
+        from ..paper import write_docs
+
+        _check_outdir(Path(args.docs))
+        say(f"wrote {write_docs(args.docs, quick=args.quick, progress=say)}")
+        return 0
     out = Path(args.out)
     _check_outdir(out)
-    say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     say(f"flexdeploy paper: {'quick' if args.quick else 'full'} reproduction into {out}/")
     run_paper(out, quick=args.quick, progress=say)
     say((out / "summary.md").read_text())
@@ -35,5 +41,7 @@ def register(sub) -> None:
     p.add_argument("--quick", action="store_true", help="coarse mesh and step (for tests)")
     p.add_argument("--studies", action="store_true",
                    help="also the convergence study (mesh, step) and the shear study (convergence.md, shear.md)")
+    p.add_argument("--docs", metavar="DIR",
+                   help="regenerate DIR/paper.md and DIR/paper/*.png: every case, calibration, both studies")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd)
