@@ -15,10 +15,17 @@ from .commands import COMMANDS
 from .model import ConfigError
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad command-line usage exits 2 with one line (no usage block), like bad input."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = argparse.ArgumentParser(prog="flexdeploy", description=__doc__.splitlines()[0])
+    p = _OneLineParser(prog="flexdeploy", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"flexdeploy {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for name in COMMANDS:

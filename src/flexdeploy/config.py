@@ -71,6 +71,9 @@ def model_from_dict(data: dict) -> Model:
     if "title" in data and not isinstance(data["title"], str):
         raise ConfigError("title", data["title"], "must be a string")
     model_tab = _check_table("model", data.get("model", {}), _MODEL_KEYS)
+    for sec, cls in _SECTIONS.items():  # a section's type before the link and joint tables
+        if cls is not None:
+            _check_table(sec, data.get(sec, {}), _keys(cls))
     links_raw = data.get("links")
     joints_raw = data.get("joints")
     if links_raw is None:

@@ -141,6 +141,33 @@ class Link:
                 raise ConfigError(f"{n}.poisson_ratio", self.poisson_ratio, "must lie in (-1, 0.5)")
         if self.shear_modulus_pa is not None:
             _positive(f"{n}.shear_modulus_pa", self.shear_modulus_pa)
+        self._check_derived()
+
+    def _check_derived(self) -> None:
+        """Every value finite, yet a product (l^3, b t^3, E I, ...) may overflow or vanish."""
+        n = self.name
+
+        def bad(*values: float) -> bool:
+            return not all(math.isfinite(v) and v > 0 for v in values)
+
+        def guard(fn):
+            try:
+                return fn()
+            except (OverflowError, ZeroDivisionError):
+                return (math.inf,)
+
+        l = float(self.length_m)
+        hint = "overflows or vanishes in floating point: check the units (SI: m, kg/m^3, Pa)"
+        if bad(*guard(lambda: (l**3, 1.0 / l**3))):
+            raise ConfigError(f"{n}.length_m", self.length_m, f"is out of range: l^3 {hint}")
+        sec = "inertia_m4" if self.inertia_m4 is not None else "thickness_m"
+        if bad(*guard(lambda: (self.area, self.inertia, 1.0 / self.inertia))):
+            raise ConfigError(f"{n}.{sec}", getattr(self, sec), f"is out of range: the section (A, I) {hint}")
+        if bad(*guard(lambda: (self.rhoA, self.rhoI, self.rhoA * l**3, self.tip_mass_kg + self.rhoA * l))):
+            raise ConfigError(f"{n}.density_kg_m3", self.density_kg_m3, f"is out of range: the mass {hint}")
+        if bad(*guard(lambda: (self.EI, self.kGA, self.EI / l**3, self.kGA / l, self.EI * self.kGA))):
+            raise ConfigError(f"{n}.youngs_modulus_pa", self.youngs_modulus_pa,
+                              f"is out of range: the stiffness E I or k G A {hint}")
 
     @property
     def area(self) -> float:

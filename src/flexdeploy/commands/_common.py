@@ -29,8 +29,10 @@ def load_result_dir(path: str | Path, need_q: bool = False):
     try:
         result = load(d)
     except ConfigError as exc:
-        raise ConfigError(f"{d}/config.toml: {exc.field}", exc.value, exc.allowed) from None
-    except (OSError, ValueError, KeyError, IndexError) as exc:
+        if exc.field == "CONFIG":  # already names the file
+            raise
+        raise ConfigError(f"{d / 'config.toml'}: {exc.field}", exc.value, exc.allowed) from None
+    except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError("RESULT_DIR", str(d), f"cannot be read ({msg})") from None
     if result.t.size == 0:
@@ -45,7 +47,9 @@ def check_writable_dir(option: str, out: Path) -> None:
     probe = out
     while not probe.exists():
         probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+    if not probe.is_dir():
+        raise ConfigError(option, str(out), f"cannot be created ({probe} is a file, not a directory)")
+    if not os.access(probe, os.W_OK | os.X_OK):
         raise ConfigError(option, str(out), f"is not writable ({probe} does not allow writing)")
 
 
