@@ -1,0 +1,177 @@
+"""Generate docs/config-reference.md from the configuration dataclasses (flexdeploy.model).
+
+    python docs/gen_config_reference.py            # rewrite docs/config-reference.md
+    python docs/gen_config_reference.py --check    # exit 1 if the committed file is stale
+
+Keys, types and defaults come from the dataclass fields themselves; the one-line meanings
+below must cover every field exactly (a field without a meaning, or a meaning without a
+field, is an error), so the reference cannot drift from the code. tests/test_docs.py
+checks that the committed file equals the generated one.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import MISSING, fields
+from pathlib import Path
+
+from flexdeploy.config import _MODEL_KEYS
+from flexdeploy.model import (
+    BEAM_THEORIES,
+    SCHEMES,
+    SHEAR_INTEGRATIONS,
+    TORQUE_MODELS,
+    Joint,
+    Link,
+    Mesh,
+    Model,
+    Output,
+    Solver,
+)
+
+
+def _one_of(values) -> str:
+    return "one of " + ", ".join(f'`"{v}"`' for v in values)
+
+
+MEANING = {
+    "model": {
+        "beam_theory": f"link model: {_one_of(BEAM_THEORIES)}",
+        "gravity_m_s2": "in-plane gravity `[gx, gy]` [m/s^2] (the paper's chain is horizontal: `[0, 0]`)",
+        "rayleigh_mass_1_s": "Rayleigh damping of the elastic coordinates, mass part `a` in "
+                             "`C = a M + b K` [1/s], >= 0",
+        "rayleigh_stiffness_s": "Rayleigh damping, stiffness part `b` [s], >= 0",
+        "friction_rate_deg_s": "joint rate below which the `friction` torque is smoothed, "
+                               "`-tau tanh(omega / omega_reg)` [deg/s], > 0",
+    },
+    "links": {
+        "length_m": "length `l` [m], > 0 (required)",
+        "density_kg_m3": "density `rho` [kg/m^3], > 0 (required)",
+        "youngs_modulus_pa": "Young's modulus `E` [Pa], > 0 (required)",
+        "width_m": "section width `b` [m]; with `thickness_m`: `A = b t`, `I = b t^3 / 12`",
+        "thickness_m": "section thickness `t` [m] (bending direction); with `width_m`",
+        "area_m2": "section area `A` [m^2], instead of width and thickness (with `inertia_m4`)",
+        "inertia_m4": "second moment of area `I` [m^4] (with `area_m2`)",
+        "poisson_ratio": "Poisson's ratio, in (-1, 0.5); `G = E / (2 (1 + nu))`; default 0.33 "
+                         "(not with `shear_modulus_pa`)",
+        "shear_modulus_pa": "shear modulus `G` [Pa], > 0, instead of `poisson_ratio`",
+        "shear_coefficient": "Timoshenko shear coefficient `k`, > 0 (5/6: rectangle)",
+        "tip_mass_kg": "lumped mass at `x = l` [kg], >= 0",
+        "tip_rotary_inertia_kg_m2": "rotary inertia of the tip mass [kg m^2], >= 0",
+    },
+    "joints": {
+        "sense": "fold sense `s_i`: `1` (counter-clockwise) or `-1`; every angle, rate, torque "
+                 "and the lock angle of the joint are positive in this sense",
+        "rotary_inertia_kg_m2": "hinge rotary inertia `J` [kg m^2], rotating with the link it drives, >= 0",
+        "spring_stiffness_nm_per_rad": "torsion spring `k_s` [N m/rad], >= 0; potential "
+                                       "`0.5 k_s (theta0 - theta)^2`",
+        "pre_rotation_deg": "spring pre-rotation angle `theta0` [deg]",
+        "torque_nm": "joint torque `tau` [N m]: signed with `constant`; magnitude (>= 0) with `friction`",
+        "torque_model": f"{_one_of(TORQUE_MODELS)}: `+tau` (paper Eq. 10) or "
+                        "`-tau tanh(omega / omega_reg)` (opposes the rate)",
+        "initial_angle_deg": "`theta_i(0)` [deg]; below `lock_angle_deg` when that is given",
+        "initial_rate_deg_s": "`theta_i'(0)` [deg/s]",
+        "lock_angle_deg": "latch angle [deg]: the joint locks when its angle rises to it; "
+                          "absent: it never locks",
+    },
+    "mesh": {
+        "elements_per_link": "finite elements per link, 1 to 10000",
+        "element_order": "Lagrange order of the Timoshenko element, 1 to 3 (3: the paper's four-node "
+                         "element); Euler-Bernoulli links always use cubic Hermite elements",
+        "shear_integration": f"{_one_of(SHEAR_INTEGRATIONS)}: `order` Gauss points for the shear "
+                             "energy (no shear locking) or `order + 1` (locking-prone, for studies)",
+    },
+    "solver": {
+        "dt_s": "time step [s], > 0, at most `t_end_s`",
+        "t_end_s": "end time [s], > 0",
+        "scheme": f"{_one_of(SCHEMES)}: average acceleration (no numerical damping) or "
+                  "Chung-Hulbert generalized-alpha",
+        "rho_inf": "generalized-alpha spectral radius at infinite frequency, in [0, 1]",
+        "newton_rtol": "Newton relative tolerance on the residual, > 0",
+        "newton_atol": "Newton absolute tolerance on the residual, > 0",
+        "newton_max_iter": "Newton iterations per step before the step is cut, 1 to 1000",
+        "max_step_cuts": "halvings of a failing step before the run stops, 0 to 60",
+        "lock_tol_rad": "tolerance on the joint angle at a located lock [rad], > 0",
+        "stop_at_lock": "`true`: end the run at the first lock (event kind `stop`, no latch applied)",
+    },
+    "output": {
+        "every": "keep every k-th step in the time series (events and the last step always), >= 1",
+    },
+}
+
+SECTIONS = (
+    ("model", "[model]", Model, "The whole problem (top-level `Model` fields)."),
+    ("links", "[[links]]", Link, None),
+    ("joints", "[[joints]]", Joint, None),
+    ("mesh", "[mesh]", Mesh, None),
+    ("solver", "[solver]", Solver, None),
+    ("output", "[output]", Output, None),
+)
+
+
+def _fields(section: str, cls) -> list:
+    fs = [f for f in fields(cls) if f.name != "name"]
+    if section == "model":
+        fs = [f for f in fs if f.name in _MODEL_KEYS]
+    return fs
+
+
+def _default(f) -> str:
+    if f.default is not MISSING:
+        v = f.default
+    elif f.default_factory is not MISSING:  # type: ignore[misc]
+        v = f.default_factory()  # type: ignore[misc]
+    else:
+        return "required"
+    if v is None:
+        return "(none)"
+    if isinstance(v, bool):
+        return f"`{str(v).lower()}`"
+    if isinstance(v, str):
+        return f'`"{v}"`'
+    if isinstance(v, tuple):
+        return "`[" + ", ".join(repr(x) for x in v) + "]`"
+    return f"`{v!r}`"
+
+
+def _type(f) -> str:
+    t = str(f.type).replace("tuple[float, float]", "[float, float]").replace(" | None", " (optional)")
+    return t.replace("str", "string").replace("float", "number").replace("int", "integer").replace(
+        "bool", "boolean")
+
+
+def generate() -> str:
+    out = ["# Configuration reference", "",
+           "<!-- GENERATED by docs/gen_config_reference.py from the dataclasses in "
+           "src/flexdeploy/model.py: do not edit by hand. -->", "",
+           "A configuration is a TOML file (see `src/flexdeploy/benchmarks/paper_natural.toml`, the default, "
+           "and `examples/`). Every key below may also be overridden on the command line with "
+           "`--set section.key=value` (TOML values; bare words are strings), `--set links.N.key=value` "
+           "(N from 1) or `--set joints.*.key=value` (every joint). Unknown keys are errors with a "
+           '"did you mean" suggestion; bad values exit with code 2 and one line naming the field, '
+           "the value and what is allowed.", "",
+           "Top level: `title` (string, optional) and the sections below; `[[links]]` and `[[joints]]` "
+           "are arrays of tables, one joint per link (joint `i` drives link `i`).", ""]
+    for section, header, cls, note in SECTIONS:
+        meanings = MEANING[section]
+        names = [f.name for f in _fields(section, cls)]
+        missing = [n for n in names if n not in meanings]
+        extra = [n for n in meanings if n not in names]
+        if missing or extra:
+            raise SystemExit(f"gen_config_reference: {header}: no meaning for {missing}; no field for {extra}")
+        doc = note or " ".join((cls.__doc__ or "").split())
+        out += [f"## `{header}`", "", doc, "", "| key | type | default | meaning |", "|---|---|---|---|"]
+        for f in _fields(section, cls):
+            out.append(f"| `{f.name}` | {_type(f)} | {_default(f)} | {meanings[f.name]} |")
+        out.append("")
+    return "\n".join(out)
+
+
+TARGET = Path(__file__).with_name("config-reference.md")
+
+if __name__ == "__main__":
+    text = generate()
+    if "--check" in sys.argv[1:]:
+        sys.exit(0 if TARGET.exists() and TARGET.read_text() == text else 1)
+    TARGET.write_text(text)
+    print(f"wrote {TARGET}")
