@@ -335,6 +335,21 @@ _HEAD = ("lock t [s]", "theta_1 at lock [deg]", "max tip 1 ph.1 [% l]", "max tip
          "tip 1 ampl. ph.2 [mm]", "tip 2 ampl. ph.2 [mm]", "tip 1 freq. ph.2 [Hz]", "tip 2 freq. ph.2 [Hz]")
 
 
+def _study_run(label: str, model) -> StudyRow:
+    """A study row; a run that fails or whose energy balance drifts is reported, not hidden."""
+    from .simulate import SimulationError
+
+    try:
+        r = simulate(model)
+    except SimulationError as exc:
+        nan = float("nan")
+        return StudyRow(f"{label} (FAILED: {str(exc)[:80]}...)", nan, nan, nan, nan, nan, nan, nan, nan, 0, nan)
+    row = study_row(label, r)
+    if any(w.startswith("energy") for w in r.summary.get("warnings", [])):
+        row.label += " (energy drift: " + f"{r.summary['energy_residual_max_j']:.2g} J)"
+    return row
+
+
 def _study_table(rows: list[StudyRow], with_orders: bool) -> str:
     lines = ["| case | " + " | ".join(_HEAD) + " | steps | wall [s] |", "|---" * (len(_HEAD) + 3) + "|"]
     for r in rows:
@@ -364,13 +379,13 @@ def convergence_study(quick: bool = False, progress=print) -> str:
     for ne in meshes:
         progress(f"  convergence: {ne} elements per link, dt 1e-3 s ...")
         m, _ = load_model(overrides=[f"mesh.elements_per_link={ne}", "solver.dt_s=1e-3", f"solver.t_end_s={T_END}"])
-        mesh_rows.append(study_row(f"{ne} el/link", simulate(m)))
+        mesh_rows.append(_study_run(f"{ne} el/link", m))
     for dt in dts:
         progress(f"  convergence: dt {dt:g} s, {ne_step} elements per link ...")
         m, _ = load_model(overrides=[f"mesh.elements_per_link={ne_step}", f"solver.dt_s={dt}",
                                      f"solver.t_end_s={T_END}"])
-        step_rows.append(study_row(f"dt {dt:g} s", simulate(m)))
-    return ("## Convergence of the paper case (Timoshenko, cubic elements, natural start)\n\n"
+        step_rows.append(_study_run(f"dt {dt:g} s", m))
+    return ("## Convergence of the paper case (Timoshenko, cubic Lagrange elements, Newmark, natural start)\n\n"
             "### Mesh (dt = 1e-3 s)\n\n" + _study_table(mesh_rows, True) +
             f"\n\n### Time step ({ne_step} elements per link)\n\n" + _study_table(step_rows, True) + "\n")
 
@@ -392,7 +407,7 @@ def shear_study(quick: bool = False, progress=print) -> str:
         for label, ov in variants:
             progress(f"  shear: S.R. x{s}, {label} ...")
             m, _ = load_model(overrides=[*num, *ov, *(slenderness(s) if s != 1 else []), f"solver.t_end_s={T_END}"])
-            rows.append(study_row(label, simulate(m)))
+            rows.append(_study_run(label, m))
         out.append(f"### Slenderness x{s} (t/l = {0.0044 * s:.4f})\n\n" + _study_table(rows, False) + "\n")
     return "\n".join(out)
 
