@@ -402,17 +402,71 @@ def shear_study(quick: bool = False, progress=print) -> str:
                 ("Timoshenko, linear, reduced rule",
                  ['model.beam_theory="timoshenko"', "mesh.element_order=1"])]
     out = ["## The shear question: Timoshenko vs Euler-Bernoulli, and a locking element\n"]
+    SHEAR_ROWS.clear()
     for s in srs:
         rows = []
         for label, ov in variants:
             progress(f"  shear: S.R. x{s}, {label} ...")
             m, _ = load_model(overrides=[*num, *ov, *(slenderness(s) if s != 1 else []), f"solver.t_end_s={T_END}"])
             rows.append(_study_run(label, m))
+        SHEAR_ROWS[s] = rows
         out.append(f"### Slenderness x{s} (t/l = {0.0044 * s:.4f})\n\n" + _study_table(rows, False) + "\n")
     return "\n".join(out)
 
 
+SHEAR_ROWS: dict[float, list[StudyRow]] = {}  # filled by shear_study, read by the findings
+
+
+def latch_study(quick: bool = False, progress=print) -> str:
+    """Energy the latch dissipates vs mesh: the plastic momentum balance of SPEC §2 acts on
+    the coordinates the latch touches; in a beam model their inertia vanishes with h."""
+    meshes = (1, 2, 4) if quick else (1, 2, 4, 8, 16)
+    lines = ["## Energy dissipated by the latch, against the mesh\n",
+             "| model | elements/link | lock t [s] | kinetic energy before [J] | lost at the latch [J] | lost [%] |",
+             "|---|---|---|---|---|---|"]
+    m, _ = load_model(overrides=['model.beam_theory="rigid"', "solver.t_end_s=2.95"])
+    ev = simulate(m).events[0]
+    lines.append(f"| rigid | - | {ev['t_s']:.5f} | {ev['kinetic_before_j']:.5f} | {ev['energy_lost_j']:.3e} | "
+                 f"{100 * ev['energy_lost_j'] / ev['kinetic_before_j']:.3g} |")
+    for theory in ("timoshenko", "euler-bernoulli"):
+        for ne in meshes:
+            progress(f"  latch: {theory}, {ne} elements per link ...")
+            m, _ = load_model(overrides=[f'model.beam_theory="{theory}"', f"mesh.elements_per_link={ne}",
+                                         "solver.t_end_s=2.95"])
+            ev = simulate(m).events[0]
+            lines.append(f"| {theory} | {ne} | {ev['t_s']:.5f} | {ev['kinetic_before_j']:.5f} | "
+                         f"{ev['energy_lost_j']:.3e} | {100 * ev['energy_lost_j'] / ev['kinetic_before_j']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def shear_findings() -> str:
+    """Two sentences on the shear question, with the numbers of the last shear study."""
+    if not SHEAR_ROWS:
+        return ""
+    s2 = SHEAR_ROWS.get(2) or next(iter(SHEAR_ROWS.values()))
+    timo, eb, locked = s2[0], s2[1], s2[2]
+    d = 100 * (eb.amp1_mm - timo.amp1_mm) / timo.amp1_mm
+    r = 100 * locked.amp1_mm / timo.amp1_mm
+    return ("**Shear finding.** With locking-free elements, Euler-Bernoulli and Timoshenko links give "
+            f"phase-2 tip amplitudes within {abs(d):.1f} % of each other at S.R. x2 (link 1: "
+            f"{eb.amp1_mm:.1f} vs {timo.amp1_mm:.1f} mm, frequencies {eb.freq1_hz:.2f} vs {timo.freq1_hz:.2f} Hz): "
+            "shear flexibility is negligible at these slendernesses and makes the beam more flexible, not "
+            "stiffer. A deliberately locking element (linear, full shear integration) gives tip amplitudes of "
+            f"{r:.1f} % of the converged value at {locked.freq1_hz:.0f} Hz - a Timoshenko model 'much stiffer "
+            "than Euler-Bernoulli after the lock', as the paper reports, is what shear locking produces.\n")
+
+
 # ------------------------------------------------------------------- docs
+LATCH_NOTE = """\
+**Latch finding.** In the rigid model the plastic latch dissipates most of the kinetic energy; in
+the flexible models it dissipates almost none, and less the finer the mesh: the latch impulse acts
+on theta_2, which is measured from the *tip section* of link 1, and the inertia that section carries
+in a beam discretization vanishes with the element size. The relative motion of link 2 is then
+stopped elastically, and its kinetic energy goes into post-lock vibration (the large phase-2 tip
+amplitudes above) instead of being lost. This is the known mesh dependence of impulse-momentum
+balance in flexible multibody systems (Escalona et al. 1998, the paper's ref. [10]).
+"""
+
 ASSUMPTIONS = """\
 ## Assumptions, and where the paper is silent
 
@@ -464,6 +518,7 @@ def write_docs(docs_dir: str | Path, quick: bool = False, progress=print) -> Pat
                            ("opposing",) if quick else ("opposing", "driving", "none")))
     conv = convergence_study(quick, progress)
     shear = shear_study(quick, progress)
+    latch = latch_study(quick, progress)
     parts = [
         "# Reproducing Na & Kim (2006) with flexdeploy",
         "",
@@ -481,6 +536,9 @@ def write_docs(docs_dir: str | Path, quick: bool = False, progress=print) -> Pat
         "",
         conv,
         shear,
+        shear_findings(),
+        latch,
+        LATCH_NOTE,
         ASSUMPTIONS,
         "## Figures",
         "",
