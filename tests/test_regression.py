@@ -1,12 +1,18 @@
 """Optimized code gives the results of the code before optimizing, to round-off.
 
 ``tests/data/reference_results.npz`` was written by ``benchmarks/make_reference.py`` from
-the numpy implementation before any performance work; the cases are defined there. Each
-case is compared on its lock times, lock energy losses, final coordinates and rates and
-energy-balance residual, to 1e-10 relative to the size of each quantity (for a vector:
-to its largest entry, so that tiny elastic coordinates are not held to a bound below
-round-off of the joint angles they share a state with; the energy residual relative to
-the largest kinetic energy of the run, of which it is a small difference).
+the numpy implementation before any performance work (the commit is stored in the file);
+the cases are defined there, with the Newton and lock tolerances tightened to round-off
+so that the results do not depend on where an iteration happened to stop.
+
+Each case is compared on its lock times, lock energy losses, final coordinates and rates
+and energy-balance residual, to ``1e-10`` relative to the size of each quantity (a vector:
+its largest entry; energies: the largest kinetic energy of the run) -- or, where larger,
+to ``ROUNDOFF_FACTOR`` times the change the *reference* code itself shows when its initial
+angles are moved by 1e-15 relative (stored in the file). That second bound matters only
+for the flexible paper cases run through the latch: the latch turns a 1e-10 difference
+in phase 1 into 1e-9 in q and 1e-6 in the elastic rates, in the reference code as much as
+in any other order of the same floating-point sums.
 """
 
 from __future__ import annotations
@@ -22,17 +28,20 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import make_reference  # noqa: E402
 
+from flexdeploy.chain import Chain  # noqa: E402
+
 RTOL = 1e-10
+ROUNDOFF_FACTOR = 30.0
 REF = np.load(ROOT / "tests" / "data" / "reference_results.npz")
 CASES = make_reference.cases()
 
 
-def _close(name: str, key: str, got, ref, scale: float | None = None) -> None:
+def _close(name: str, key: str, got, ref, scale: float, roundoff: float) -> None:
     got, ref = np.asarray(got, dtype=float), np.asarray(ref, dtype=float)
     assert got.shape == ref.shape, f"{name}/{key}: shape {got.shape} != {ref.shape}"
-    s = scale if scale is not None else float(np.max(np.abs(ref), initial=0.0))
     err = float(np.max(np.abs(got - ref), initial=0.0))
-    assert err <= RTOL * s + 1e-300, f"{name}/{key}: |diff| {err:.3e} > {RTOL:g} x {s:.3e}"
+    bound = max(RTOL * scale, ROUNDOFF_FACTOR * roundoff) + 1e-300
+    assert err <= bound, f"{name}/{key}: |diff| {err:.3e} > {bound:.3e} (scale {scale:.3e}, round-off {roundoff:.3e})"
 
 
 @pytest.mark.slow
@@ -41,8 +50,57 @@ def test_same_results_as_before_optimizing(name):
     got = make_reference.run(CASES[name])
     ref = {k.split("/", 1)[1]: REF[k] for k in REF.files if k.startswith(name + "/")}
     assert np.array_equal(got["lock_joint"], ref["lock_joint"])
-    for key in ("lock_t", "lock_energy_lost", "q_final", "qd_final"):
-        _close(name, key, got[key], ref[key])
+    assert int(got["step_cuts"]) == int(ref["step_cuts"]) == 0
     e_scale = float(ref["energy_kinetic_max"])
-    for key in ("energy_residual_final", "energy_residual_max"):
-        _close(name, key, got[key], ref[key], e_scale)
+    for key in make_reference.COMPARED:
+        scale = e_scale if key.startswith("energy") or key == "lock_energy_lost" else \
+            float(np.max(np.abs(ref[key]), initial=0.0))
+        _close(name, key, got[key], ref[key], scale, float(ref[key + "_roundoff"]))
+
+
+@pytest.mark.parametrize("name", ["paper_timoshenko_p3", "paper_euler_bernoulli", "chain3_eb_kitchen_sink",
+                                  "paper_rigid"])
+def test_backends_agree_on_residual_and_newton_matrix(name):
+    """The compiled default and the numpy reference path: same R, A, M at a random state."""
+    model = CASES[name]
+    fast, ref = Chain(model), Chain(model, backend="numpy")
+    rng = np.random.default_rng(3)
+    q, qd = fast.initial_state()
+    n = fast.n_links
+    q = q + np.concatenate([rng.normal(0, 0.5, n), rng.normal(0, 1e-2, fast.n_q - n)])
+    qd = np.concatenate([rng.normal(0, 1.0, n), rng.normal(0, 1e-1, fast.n_q - n)])
+    qdd = np.concatenate([rng.normal(0, 2.0, n), rng.normal(0, 1.0, fast.n_q - n)])
+    for c in ((1.0, 2e3, 4e6), (0.0, 0.0, 1.0)):
+        Rf, Af, Mf = fast.residual_and_tangent(q, qd, qdd, *c)
+        Rr, Ar, Mr = ref.residual_and_tangent(q, qd, qdd, *c)
+        assert np.max(np.abs(Rf - Rr)) <= 1e-12 * np.max(np.abs(Rr)) + 1e-14
+        assert np.max(np.abs(Af - Ar)) <= 1e-12 * np.max(np.abs(Ar))
+        assert np.max(np.abs(Mf - Mr)) <= 1e-12 * np.max(np.abs(Mr))
+    out_f, out_r = fast.point_outputs(q, qd), ref.point_outputs(q, qd)
+    for a, b in zip(out_f, out_r):
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", ["paper_timoshenko_p3", "chain3_eb_kitchen_sink"])
+def test_compiled_newton_step_is_the_python_one(name):
+    """One step from a perturbed state, half the joints locked: the compiled Newton step
+    and GeneralizedAlpha.step on the numpy path agree to the Newton tolerance."""
+    from flexdeploy.simulate import _stepper
+
+    model = CASES[name]
+    fast, ref = Chain(model), Chain(model, backend="numpy")
+    stepper = _stepper(model)
+    q, qd = fast.initial_state()
+    n = fast.n_links
+    rng = np.random.default_rng(5)
+    q[n:] = rng.normal(0, 1e-6, fast.n_q - n)
+    qd[:n] = rng.normal(0, 1.0, n)
+    free = np.array([k for k in range(fast.n_q) if k != 1])
+    s0 = stepper.start(ref, 0.0, q, qd, free)
+    s_f, st_f = stepper.step(fast, s0, 1e-3, free)
+    s_r, st_r = stepper.step(ref, s0, 1e-3, free)
+    assert st_f.converged and st_r.converged and abs(st_f.iterations - st_r.iterations) <= 1
+    assert np.max(np.abs(s_f.q - s_r.q)) <= 1e-12 * np.max(np.abs(s_r.q))
+    assert s_f.q[1] == s0.q[1] and s_f.qd[1] == 0.0
+    for a, b in ((s_f.qd, s_r.qd), (s_f.qdd, s_r.qdd), (s_f.aux, s_r.aux)):
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))

@@ -54,10 +54,22 @@ class PointState:
     tips: np.ndarray | None = None  # (n, 2) global tip positions of each link
 
 
-class Chain:
-    """The discretized chain of a :class:`~flexdeploy.model.Model` (no time stepping here)."""
+BACKENDS = ("numba", "numpy")
 
-    def __init__(self, model: Model):
+
+class Chain:
+    """The discretized chain of a :class:`~flexdeploy.model.Model` (no time stepping here).
+
+    ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and whole
+    Newton steps (:meth:`newmark_newton`) with the compiled, sparsity-exploiting kernels of
+    :mod:`flexdeploy.kernels`; ``"numpy"`` is the reference path written in this module,
+    which the kernels reproduce to round-off (``tests/test_regression.py``). Everything
+    else (outputs, mass matrix at locks) is the numpy code for both."""
+
+    def __init__(self, model: Model, backend: str = "numba"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend = {backend!r}: must be one of {BACKENDS}")
+        self.backend = backend
         self.model = model
         n = model.n_links
         self.n_links = n
@@ -133,6 +145,24 @@ class Chain:
         self.omega_reg = np.radians(model.friction_rate_deg_s)
         self.gravity = np.array(model.gravity_m_s2, dtype=float)
         self.has_gravity = bool(np.any(self.gravity))
+        # output rows: w_i(l_i) = W_tip q, root curvature = kappa q (rigid links: 0, NaN)
+        self._W_tip = np.zeros((n, nq))
+        self._kappa_EI = np.zeros((n, nq))
+        self._rigid = np.array([fe.n_dof == 0 for fe in self.fe])
+        for i, (fe, sl) in enumerate(zip(self.fe, self.slices)):
+            if fe.n_dof:
+                self._W_tip[i, sl] = fe.Nw_tip
+                self._kappa_EI[i, sl] = fe.EI * fe.kappa_root
+        self._layout = None
+        self._arrow: dict[bytes, tuple] = {}
+        if backend == "numba":
+            from . import kernels
+
+            self._kernels = kernels
+            self._layout = kernels.build_layout(self)
+        else:
+            # the numpy path is the reference: the stepper must not take the compiled Newton step
+            self.newmark_newton = None
 
     # ------------------------------------------------------------------ layout
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -303,7 +333,36 @@ class Chain:
         """``(R, A, M)``: the residual, the Newton matrix
         ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` and the mass matrix.
 
-        One matrix product assembles ``A``: ``sum_p m_p J_p^T (c_q D_p + c_qd E_p + c_qdd J_p)``."""
+        One matrix product assembles ``A``: ``sum_p m_p J_p^T (c_q D_p + c_qd E_p + c_qdd J_p)``
+        (numpy backend; the numba backend computes the same sums point by point over the
+        nonzero entries of ``J_p``)."""
+        if self._layout is not None:
+            R, A, M = np.empty(self.n_q), np.empty((self.n_q, self.n_q)), np.empty((self.n_q, self.n_q))
+            self._kernels.assemble(self._layout, np.ascontiguousarray(q, dtype=float),
+                                   np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
+                                   float(c_q), float(c_qd), float(c_qdd), True, R, A, M)
+            return R, A, M
+        return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
+
+    def newmark_newton(self, q, qd, qdd, aux, h: float, beta: float, gamma: float, alpha_m: float,
+                       alpha_f: float, free: np.ndarray, x_tol: float, max_iter: int, max_backtracks: int = 8):
+        """One generalized-alpha/Newmark step solved by Newton on ``free``, compiled
+        (:func:`flexdeploy.kernels.newmark_newton`): ``(q, qd, qdd, aux, iterations,
+        residual_norm, increment_norm, reason)``. The same algorithm as
+        :meth:`GeneralizedAlpha.step` with :func:`~flexdeploy.integrate.newton.newton` on
+        :meth:`residual_and_tangent`; the Newton matrix is solved by arrowhead elimination."""
+        key = np.asarray(free, dtype=np.int64).tobytes()
+        arrow = self._arrow.get(key)
+        if arrow is None:
+            arrow = self._kernels.arrow_order(self, self._layout, np.asarray(free, dtype=np.int64))
+            self._arrow[key] = arrow
+        perm, lo, hi, hb, n_int = arrow
+        out = self._kernels.newmark_newton(self._layout, q, qd, qdd, aux, float(h), float(beta), float(gamma),
+                                           float(alpha_m), float(alpha_f), perm, lo, hi, hb, n_int,
+                                           float(x_tol), int(max_iter), int(max_backtracks))
+        return out[:7] + (self._kernels.REASONS[out[7]],)
+
+    def _residual_and_tangent_numpy(self, q, qd, qdd, c_q: float, c_qd: float, c_qdd: float):
         ps = self.points(q, qd, qdd, derivatives=True)
         at = ps.a - self.gravity
         nq = self.n_q
@@ -344,14 +403,29 @@ class Chain:
         return float(h + self.rot_J @ (self.rot_rows @ qd) * 1.0)
 
     def tip_deflection(self, q) -> np.ndarray:
-        """``w_i(l_i)`` of each link in its own frame [m] (0 for rigid links)."""
-        return np.array([fe.Nw_tip @ q[sl] if fe.n_dof else 0.0 for fe, sl in zip(self.fe, self.slices)])
+        """``w_i(l_i)`` of each link in its own frame [m] (0 for rigid links); with ``qd``
+        in place of ``q``, its rate."""
+        return self._W_tip @ q
 
     def root_moment(self, q) -> np.ndarray:
         """Bending moment at each link's root, ``EI psi'(0)`` (EB: ``EI w''(0)``) [N m];
         positive when it bends the link towards +y of its frame. NaN for rigid links."""
-        return np.array([fe.EI * (fe.kappa_root @ q[sl]) if fe.n_dof else np.nan
-                         for fe, sl in zip(self.fe, self.slices)])
+        return np.where(self._rigid, np.nan, self._kappa_EI @ q)
+
+    def point_outputs(self, q, qd) -> tuple[float, float, float, np.ndarray]:
+        """``(kinetic energy [J], gravity potential [J], angular momentum about joint 1
+        [N m s], tip positions (n, 2) [m])``: what the output row needs from the points."""
+        if self._layout is not None:
+            ke, pot, hm, tips = self._kernels.point_outputs(self._layout, np.ascontiguousarray(q, dtype=float),
+                                                            np.ascontiguousarray(qd, dtype=float))
+            return float(ke), (float(pot) if self.has_gravity else 0.0), float(hm), tips
+        ps = self.points(q)
+        v = ps.J @ qd
+        rot = self.rot_rows @ qd
+        ke = 0.5 * float(self.m_p @ np.sum(v * v, axis=1) + self.rot_J @ rot**2)
+        pot = -float(self.m_p @ (ps.r @ self.gravity)) if self.has_gravity else 0.0
+        hm = float(self.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0]) + self.rot_J @ rot)
+        return ke, pot, hm, ps.tips
 
     def tip_positions(self, q) -> np.ndarray:
         """Global tip position of each link [m], shape (n, 2)."""

@@ -54,24 +54,19 @@ class _Recorder:
     def row(self, s: StepState, tally: _Tally) -> np.ndarray:
         ch = self.chain
         n = ch.n_links
-        ps = ch.points(s.q)
-        v = ps.J @ s.qd
-        rot = ch.rot_rows @ s.qd
-        ke = 0.5 * float(ch.m_p @ np.sum(v * v, axis=1) + ch.rot_J @ rot**2)
+        ke, grav, hmom, tips = ch.point_outputs(s.q, s.qd)
         strain = ch.strain_energy(s.q)
         spring = ch.spring_energy(s.q)
-        grav = -float(ch.m_p @ (ps.r @ ch.gravity)) if ch.has_gravity else 0.0
         total = ke + strain + spring + grav - tally.work_torque + tally.damped + tally.lost
         if math.isnan(tally.e0):
             tally.e0 = total
         resid = total - tally.e0
         tally.max_residual = max(tally.max_residual, abs(resid))
-        hmom = float(ch.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0]) + ch.rot_J @ rot)
-        tip_w = np.array([fe.Nw_tip @ s.q[sl] if fe.n_dof else 0.0 for fe, sl in zip(ch.fe, ch.slices)])
-        tip_wd = np.array([fe.Nw_tip @ s.qd[sl] if fe.n_dof else 0.0 for fe, sl in zip(ch.fe, ch.slices)])
+        tip_w = ch.tip_deflection(s.q)
+        tip_wd = ch.tip_deflection(s.qd)
         return np.concatenate([
             [s.t, tally.phase], np.degrees(s.q[:n]), np.degrees(s.qd[:n]), tip_w, tip_wd,
-            ps.tips[:, 0], ps.tips[:, 1], ch.root_moment(s.q),
+            tips[:, 0], tips[:, 1], ch.root_moment(s.q),
             [ke, strain, spring, tally.work_torque, tally.lost, grav, tally.damped, resid, hmom]])
 
     def record(self, s: StepState, tally: _Tally) -> None:
@@ -161,7 +156,7 @@ def _simulate(model: Model, progress: bool) -> Result:
                     h = t_target - state.t
                 new, h_used = attempt(state, h)
                 h_ok = h_used
-                cand = find_crossing(state, new, lockable(), theta_lock, direction)
+                cand = _crossing(state, new, lockable(), theta_lock, direction)
                 latch_j = None
                 if cand is not None:
                     def trial(hh: float, s0: StepState = state):
@@ -241,6 +236,23 @@ def _warnings(tally: _Tally, rows: np.ndarray, names: list[str]) -> list[str]:
     if tally.step_cuts:
         out.append(f"{tally.step_cuts} step(s) were cut to converge Newton's method")
     return out
+
+
+def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, direction):
+    """:func:`find_crossing`, skipped when no joint can cross: on ``[0, 1]`` the cubic
+    Hermite interpolant it examines is at most ``max(g0, g1) + 4/27 (|d0| + |d1|)`` (the
+    end-value weights are in [0, 1] and sum to 1, the slope weights are at most 4/27 in
+    magnitude), so if that bound is negative for every joint it returns None anyway."""
+    if joints.size == 0:
+        return None
+    h = s1.t - s0.t
+    d = direction[joints]
+    g0 = d * (s0.q[joints] - theta_lock[joints])
+    g1 = d * (s1.q[joints] - theta_lock[joints])
+    slope = h * (np.abs(s0.qd[joints]) + np.abs(s1.qd[joints]))
+    if np.all(np.maximum(g0, g1) + 0.15 * slope < 0.0):
+        return None
+    return find_crossing(s0, s1, joints, theta_lock, direction)
 
 
 def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:

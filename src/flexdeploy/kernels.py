@@ -1,0 +1,679 @@
+"""Compiled (numba) kernels: the residual, the Newton matrix and a whole Newton step.
+
+The same equations as the numpy reference path of :class:`flexdeploy.chain.Chain`
+(``backend="numpy"``), written point by point so that the sparsity of the kinematics is
+used instead of dense products:
+
+* the Jacobian row of a mass point of link ``i`` is nonzero only in the *frame columns*
+  of link ``i`` (the joint angles ``theta_1..theta_i`` and the tip ``w, psi`` of links
+  ``1..i-1``, which move its floating frame) and in the DOFs of its own element
+  (``own columns``). For the paper case a point has at most 12 of the 98 entries, so
+  ``sum_p m_p J_p^T X_p`` costs ``12 x 12`` per point instead of ``98 x 98``;
+* the Newton matrix is an *arrowhead*: the interior DOFs of each link (all but the tip
+  DOFs that later links hang on) couple only with the DOFs of the same link, within the
+  element band, and with the few *border* coordinates (free joint angles and the tip DOFs
+  of links 1..n-1). :func:`arrow_solve` eliminates each link's banded interior block and
+  then solves the small dense Schur complement on the border, ``O(n_dof b^2)`` instead of
+  ``O(n_dof^3)``. It does not pivot inside the banded blocks (they are dominated by the
+  symmetric positive definite ``c_qdd M + K``); a pivot that is small against its row
+  makes it give up, and the caller falls back to a dense LU with partial pivoting.
+
+Everything the kernels need is a tuple of constant arrays, the *layout*, built once per
+chain by :func:`build_layout`; see there for the meaning of each entry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# layout tuple (built by build_layout), in this order:
+#  0 B (n, nq)           frame-angle rows beta = B q
+#  1 L (n,)              link lengths
+#  2 pt_lo, 3 pt_hi (n,) mass-point range of each link
+#  4 x_p, 5 y_p, 6 m_p (P,)
+#  7 pc (P, nc) int      own columns of each point (global index, -1 = unused)
+#  8 pcx, 9 pcy (P, nc)  C_p rows: c_p = [x_p, y_p] + [pcx, pcy] . q[pc]
+# 10 tc (n, nt) int      tip columns of each link (-1 = unused), 11 tcy (n, nt): w_i(l_i) = tcy . q[tc]
+# 12 fc (n, nf) int      frame columns of each link (-1 = unused)
+# 13 sl_lo, 14 sl_hi (n,) elastic DOF range of each link
+# 15 rc (nr, nrc) int, 16 rv (nr, nrc), 17 rJ (nr,)   rotary inertias: angle = rv . q[rc], inertia rJ
+# 18 K_ptr, 19 K_idx, 20 K_val, 21 C_val             CSR of K and of the Rayleigh damping C
+# 22 joint (6, n): k_s, theta0, tau, is_friction, omega_reg, (unused)
+# 23 gravity (2,)
+
+
+@njit(cache=True)
+def _dot_cols(cols, vals, x):
+    s = 0.0
+    for k in range(cols.size):
+        c = cols[k]
+        if c < 0:
+            break
+        s += vals[k] * x[c]
+    return s
+
+
+@njit(cache=True)
+def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
+    """Fill ``R`` (nq), ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` (nq, nq) and, with
+    ``want_M``, the mass matrix ``M`` (nq, nq). Same terms as ``Chain.residual_and_tangent``."""
+    (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay
+    n, nq = B.shape
+    P = m_p.size
+    nf = fc.shape[1]
+    nc = pc.shape[1]
+    R[:] = 0.0
+    A[:, :] = 0.0
+    if want_M:
+        M[:, :] = 0.0
+    beta = B @ q
+    bd = B @ qd
+    bdd = B @ qdd
+    # root of the current link: position, Jacobian, acceleration and its derivatives
+    JR = np.zeros((2, nq))
+    ER = np.zeros((2, nq))
+    DR = np.zeros((2, nq))
+    AR = np.zeros(2)
+    at = np.empty((P, 2))  # a_p - g, kept for the geometric term
+    cp = np.empty((P, 2))  # local coordinates c_p
+    kmax = nf + nc
+    cols = np.empty(kmax, dtype=np.int64)
+    Jx = np.empty(kmax)
+    Jy = np.empty(kmax)
+    Xx = np.empty(kmax)
+    Xy = np.empty(kmax)
+    for i in range(n):
+        cb = np.cos(beta[i])
+        sb = np.sin(beta[i])
+        w = bd[i]
+        al = bdd[i]
+        # frame columns of this link
+        nfi = 0
+        for k in range(nf):
+            if fc[i, k] < 0:
+                break
+            cols[nfi] = fc[i, k]
+            nfi += 1
+        for p in range(pt_lo[i], pt_hi[i]):
+            m = m_p[p]
+            c0 = x_p[p]
+            c1 = y_p[p]
+            d0 = 0.0
+            d1 = 0.0
+            dd0 = 0.0
+            dd1 = 0.0
+            nown = 0
+            for k in range(nc):
+                col = pc[p, k]
+                if col < 0:
+                    break
+                nown += 1
+                c0 += pcx[p, k] * q[col]
+                c1 += pcy[p, k] * q[col]
+                d0 += pcx[p, k] * qd[col]
+                d1 += pcy[p, k] * qd[col]
+                dd0 += pcx[p, k] * qdd[col]
+                dd1 += pcy[p, k] * qdd[col]
+            cp[p, 0] = c0
+            cp[p, 1] = c1
+            # g = S c bdd - c bd^2 + 2 bd S cd + cdd   (local acceleration terms)
+            g0 = -c1 * al - c0 * w * w - 2.0 * w * d1 + dd0
+            g1 = c0 * al - c1 * w * w + 2.0 * w * d0 + dd1
+            a0 = AR[0] + cb * g0 - sb * g1
+            a1 = AR[1] + sb * g0 + cb * g1
+            at[p, 0] = a0 - grav[0]
+            at[p, 1] = a1 - grav[1]
+            if m == 0.0:
+                continue
+            # T S c, w1 = T (-2 bd c + 2 S cd), T S g
+            tsc0 = -sb * c0 - cb * c1
+            tsc1 = cb * c0 - sb * c1
+            u0 = -2.0 * w * c0 - 2.0 * d1
+            u1 = -2.0 * w * c1 + 2.0 * d0
+            w10 = cb * u0 - sb * u1
+            w11 = sb * u0 + cb * u1
+            tsg0 = -sb * g0 - cb * g1
+            tsg1 = cb * g0 - sb * g1
+            for k in range(nfi):
+                f = cols[k]
+                b = B[i, f]
+                jx = JR[0, f] + tsc0 * b
+                jy = JR[1, f] + tsc1 * b
+                Jx[k] = jx
+                Jy[k] = jy
+                Xx[k] = c_q * (DR[0, f] + tsg0 * b) + c_qd * (ER[0, f] + w10 * b) + c_qdd * jx
+                Xy[k] = c_q * (DR[1, f] + tsg1 * b) + c_qd * (ER[1, f] + w11 * b) + c_qdd * jy
+            for k in range(nown):
+                cx = pcx[p, k]
+                cy = pcy[p, k]
+                kk = nfi + k
+                cols[kk] = pc[p, k]
+                jx = cb * cx - sb * cy
+                jy = sb * cx + cb * cy
+                Jx[kk] = jx
+                Jy[kk] = jy
+                # E: 2 bd T S C ;  D: T (bdd S - bd^2 I) C
+                ex = -2.0 * w * (sb * cx + cb * cy)
+                ey = 2.0 * w * (cb * cx - sb * cy)
+                v0 = -al * cy - w * w * cx
+                v1 = al * cx - w * w * cy
+                dx = cb * v0 - sb * v1
+                dy = sb * v0 + cb * v1
+                Xx[kk] = c_q * dx + c_qd * ex + c_qdd * jx
+                Xy[kk] = c_q * dy + c_qd * ey + c_qdd * jy
+            kp = nfi + nown
+            ax = m * at[p, 0]
+            ay = m * at[p, 1]
+            for a in range(kp):
+                ra = cols[a]
+                R[ra] += Jx[a] * ax + Jy[a] * ay
+                mjx = m * Jx[a]
+                mjy = m * Jy[a]
+                for bb in range(kp):
+                    A[ra, cols[bb]] += mjx * Xx[bb] + mjy * Xy[bb]
+                if want_M:
+                    for bb in range(kp):
+                        M[ra, cols[bb]] += mjx * Jx[bb] + mjy * Jy[bb]
+        # the tip of link i becomes the root of link i + 1
+        if i < n - 1:
+            c0 = L[i]
+            c1 = 0.0
+            d1 = 0.0
+            dd1 = 0.0
+            for k in range(tc.shape[1]):
+                col = tc[i, k]
+                if col < 0:
+                    break
+                c1 += tcy[i, k] * q[col]
+                d1 += tcy[i, k] * qd[col]
+                dd1 += tcy[i, k] * qdd[col]
+            g0 = -c1 * al - c0 * w * w - 2.0 * w * d1
+            g1 = c0 * al - c1 * w * w + dd1
+            tsc0 = -sb * c0 - cb * c1
+            tsc1 = cb * c0 - sb * c1
+            u0 = -2.0 * w * c0 - 2.0 * d1
+            u1 = -2.0 * w * c1
+            w10 = cb * u0 - sb * u1
+            w11 = sb * u0 + cb * u1
+            tsg0 = -sb * g0 - cb * g1
+            tsg1 = cb * g0 - sb * g1
+            AR[0] += cb * g0 - sb * g1
+            AR[1] += sb * g0 + cb * g1
+            for k in range(nfi):
+                f = cols[k]
+                b = B[i, f]
+                JR[0, f] += tsc0 * b
+                JR[1, f] += tsc1 * b
+                ER[0, f] += w10 * b
+                ER[1, f] += w11 * b
+                DR[0, f] += tsg0 * b
+                DR[1, f] += tsg1 * b
+            for k in range(tc.shape[1]):
+                col = tc[i, k]
+                if col < 0:
+                    break
+                cy = tcy[i, k]
+                JR[0, col] = -sb * cy
+                JR[1, col] = cb * cy
+                ER[0, col] = -2.0 * w * cb * cy
+                ER[1, col] = -2.0 * w * sb * cy
+                v0 = -al * cy
+                v1 = -w * w * cy
+                DR[0, col] = cb * v0 - sb * v1
+                DR[1, col] = sb * v0 + cb * v1
+
+    # geometric stiffness d(sum_p m_p J_p^T at_p)/dq at fixed at_p (symmetric), times c_q
+    if c_q != 0.0:
+        F0 = 0.0
+        F1 = 0.0
+        v1v = np.zeros(nq)
+        for i in range(n - 1, -1, -1):
+            cb = np.cos(beta[i])
+            sb = np.sin(beta[i])
+            s2 = 0.0
+            for k in range(sl_lo[i], sl_hi[i]):
+                v1v[k] = 0.0
+            if i < n - 1:
+                U0 = cb * F0 + sb * F1
+                U1 = -sb * F0 + cb * F1
+                ct1 = 0.0
+                for k in range(tc.shape[1]):
+                    col = tc[i, k]
+                    if col < 0:
+                        break
+                    ct1 += tcy[i, k] * q[col]
+                    v1v[col] += -U0 * tcy[i, k]
+                s2 += L[i] * U0 + ct1 * U1
+            for p in range(pt_lo[i], pt_hi[i]):
+                m = m_p[p]
+                u0 = cb * at[p, 0] + sb * at[p, 1]
+                u1 = -sb * at[p, 0] + cb * at[p, 1]
+                if m != 0.0:
+                    for k in range(nc):
+                        col = pc[p, k]
+                        if col < 0:
+                            break
+                        v1v[col] += m * (u1 * pcx[p, k] - u0 * pcy[p, k])
+                    s2 += m * (cp[p, 0] * u0 + cp[p, 1] * u1)
+                F0 += m * at[p, 0]
+                F1 += m * at[p, 1]
+            for a in range(nf):
+                f = fc[i, a]
+                if f < 0:
+                    break
+                bf = c_q * B[i, f]
+                if bf == 0.0:
+                    continue
+                for k in range(sl_lo[i], sl_hi[i]):
+                    A[f, k] += bf * v1v[k]
+                    A[k, f] += bf * v1v[k]
+                for b2 in range(nf):
+                    g2 = fc[i, b2]
+                    if g2 < 0:
+                        break
+                    A[f, g2] -= s2 * bf * B[i, g2]
+
+    # rotary inertias of joints and tips (angles linear in q)
+    for r in range(rJ.size):
+        ang = 0.0
+        for k in range(rc.shape[1]):
+            if rc[r, k] < 0:
+                break
+            ang += rv[r, k] * qdd[rc[r, k]]
+        for a in range(rc.shape[1]):
+            ca = rc[r, a]
+            if ca < 0:
+                break
+            ja = rJ[r] * rv[r, a]
+            R[ca] += ja * ang
+            for b in range(rc.shape[1]):
+                cb2 = rc[r, b]
+                if cb2 < 0:
+                    break
+                A[ca, cb2] += c_qdd * ja * rv[r, b]
+                if want_M:
+                    M[ca, cb2] += ja * rv[r, b]
+
+    # elastic and damping forces, springs and joint torques
+    for r in range(nq):
+        for k in range(K_ptr[r], K_ptr[r + 1]):
+            c = K_idx[k]
+            R[r] += K_val[k] * q[c] + C_val[k] * qd[c]
+            A[r, c] += c_q * K_val[k] + c_qd * C_val[k]
+    for j in range(n):
+        k_s = joint[0, j]
+        tau = joint[2, j]
+        if joint[3, j] != 0.0:
+            om = joint[4, j]
+            th = np.tanh(qd[j] / om)
+            tq = -tau * th
+            dtq = -tau / om * (1.0 - th * th)
+        else:
+            tq = tau
+            dtq = 0.0
+        R[j] -= k_s * (joint[1, j] - q[j]) + tq
+        A[j, j] += c_q * k_s - c_qd * dtq
+
+
+@njit(cache=True)
+def arrow_solve(A, rhs, blk_lo, blk_hi, blk_hb, n_int, work):
+    """Solve ``A x = rhs`` for an arrowhead matrix (already in arrowhead order): banded
+    diagonal blocks ``[blk_lo[b], blk_hi[b])`` of half-bandwidth ``blk_hb[b]`` covering
+    ``[0, n_int)``, then a dense border. ``work`` (same shape as A) is overwritten with
+    the factors. Returns ``(x, ok)``; ``ok`` is False when a pivot of the banded part is
+    zero, non-finite or small against its row (no pivoting is done there)."""
+    nf = A.shape[0]
+    W = work
+    W[:, :] = A
+    x = rhs.copy()
+    for b in range(blk_lo.size):
+        lo = blk_lo[b]
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        for k in range(lo, hi):
+            piv = W[k, k]
+            kend = min(k + hb + 1, hi)
+            rmax = 0.0
+            for c in range(k, kend):
+                rmax = max(rmax, abs(W[k, c]))
+            for c in range(n_int, nf):
+                rmax = max(rmax, abs(W[k, c]))
+            if not (abs(piv) > 1e-12 * rmax) or not np.isfinite(piv):
+                return x, False
+            inv = 1.0 / piv
+            # rows below in the band, then the border rows
+            for r in range(k + 1, kend):
+                lr = W[r, k] * inv
+                if lr != 0.0:
+                    W[r, k] = lr
+                    for c in range(k + 1, kend):
+                        W[r, c] -= lr * W[k, c]
+                    for c in range(n_int, nf):
+                        W[r, c] -= lr * W[k, c]
+                    x[r] -= lr * x[k]
+                else:
+                    W[r, k] = 0.0
+            for r in range(n_int, nf):
+                lr = W[r, k] * inv
+                if lr != 0.0:
+                    W[r, k] = lr
+                    for c in range(k + 1, kend):
+                        W[r, c] -= lr * W[k, c]
+                    for c in range(n_int, nf):
+                        W[r, c] -= lr * W[k, c]
+                    x[r] -= lr * x[k]
+                else:
+                    W[r, k] = 0.0
+    # dense Schur complement on the border, partial pivoting
+    nb = nf - n_int
+    if nb > 0:
+        S = np.ascontiguousarray(W[n_int:, n_int:])
+        y = np.linalg.solve(S, x[n_int:])
+        x[n_int:] = y
+    # back substitution through the banded blocks (last block first)
+    for b in range(blk_lo.size - 1, -1, -1):
+        lo = blk_lo[b]
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        for k in range(hi - 1, lo - 1, -1):
+            s = x[k]
+            kend = min(k + hb + 1, hi)
+            for c in range(k + 1, kend):
+                s -= W[k, c] * x[c]
+            for c in range(n_int, nf):
+                s -= W[k, c] * x[c]
+            x[k] = s / W[k, k]
+    return x, True
+
+
+@njit(cache=True)
+def _free_system(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, M, perm, Rf, Af):
+    assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, False, R, A, M)
+    nf = perm.size
+    for a in range(nf):
+        Rf[a] = R[perm[a]]
+        for b in range(nf):
+            Af[a, b] = A[perm[a], perm[b]]
+
+
+@njit(cache=True)
+def _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, work):
+    """``-Af^-1 Rf`` by the arrowhead elimination, else a dense LU; status 0 = ok,
+    1 = singular."""
+    try:
+        dx, ok = arrow_solve(Af, -Rf, blk_lo, blk_hi, blk_hb, n_int, work)
+        if not ok:
+            dx = np.linalg.solve(Af, -Rf)
+        st = 0
+    except Exception:  # noqa: BLE001 - numba raises a generic error for a singular matrix
+        dx = np.zeros(Rf.size)
+        st = 1
+    return dx, st
+
+
+@njit(cache=True)
+def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, perm,
+                   blk_lo, blk_hi, blk_hb, n_int, x_tol, max_iter, max_backtracks):
+    """One generalized-alpha step by Newton on the free coordinates ``perm`` (listed in
+    arrowhead order): the same algorithm, numbers and stopping rules as
+    ``GeneralizedAlpha.step`` with :func:`flexdeploy.integrate.newton.newton`.
+
+    Returns ``(q, qd, qdd, aux, iterations, residual_norm, increment_norm, reason)`` with
+    reason 0 converged, 1 max_iter, 2 diverged, 3 nonfinite, 4 singular."""
+    nq = sq.size
+    nf = perm.size
+    b, g, am, af = beta, gamma, alpha_m, alpha_f
+    c_a = 1.0 / (b * h * h)
+    c_v = g / (b * h)
+    c_qdd = (1.0 - am) / ((1.0 - af) * b * h * h)
+    q_base = sq + h * sqd + h * h * (0.5 - b) * saux
+    v_base = sqd + h * (1.0 - g) * saux
+    R = np.empty(nq)
+    A = np.empty((nq, nq))
+    M = np.empty((1, 1))
+    Rf = np.empty(nf)
+    Af = np.empty((nf, nf))
+    work = np.empty((nf, nf))
+    q = sq.copy()
+    qd = np.zeros(nq)
+    qdd = np.zeros(nq)
+    aux = np.zeros(nq)
+
+    x = np.empty(nf)
+    for a in range(nf):
+        k = perm[a]
+        aux_pred = (sqdd[k] - am * saux[k]) / (1.0 - am)
+        x[a] = q_base[k] + h * h * b * aux_pred
+
+    def unpack(xf):
+        for a in range(nf):
+            k = perm[a]
+            q[k] = xf[a]
+            aux[k] = c_a * (xf[a] - q_base[k])
+            qd[k] = v_base[k] + h * g * aux[k]
+            qdd[k] = ((1.0 - am) * aux[k] + am * saux[k] - af * sqdd[k]) / (1.0 - af)
+
+    dx_norm = np.inf
+    if nf == 0:
+        return q, qd, qdd, aux, 0, 0.0, 0.0, 0
+    unpack(x)
+    _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, M, perm, Rf, Af)
+    r2 = np.sqrt(np.sum(Rf * Rf))
+    first = -1.0
+    Rn = np.empty(nf)
+    An = np.empty((nf, nf))
+    for it in range(1, max_iter + 1):
+        r_norm = np.max(np.abs(Rf))
+        if not np.isfinite(r_norm):
+            return q, qd, qdd, aux, it, r_norm, dx_norm, 3
+        dx, st = _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, work)
+        if st != 0:
+            return q, qd, qdd, aux, it, r_norm, dx_norm, 4
+        dx_norm = np.max(np.abs(dx))
+        if not np.isfinite(dx_norm):
+            return q, qd, qdd, aux, it, r_norm, dx_norm, 3
+        if dx_norm <= x_tol:
+            unpack(x + dx)
+            return q, qd, qdd, aux, it, r_norm, dx_norm, 0
+        step = 1.0
+        x_new = x
+        r2_new = r2
+        for _ in range(max_backtracks + 1):
+            x_new = x + step * dx
+            unpack(x_new)
+            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, M, perm, Rn, An)
+            r2_new = np.sqrt(np.sum(Rn * Rn))
+            if np.isfinite(r2_new) and r2_new <= r2:
+                break
+            step *= 0.5
+        x = x_new
+        Rf[:] = Rn
+        Af[:, :] = An
+        r2 = r2_new
+        if first < 0.0:
+            first = dx_norm
+        elif it >= 4 and dx_norm > 1e3 * first:
+            return q, qd, qdd, aux, it, r_norm, dx_norm, 2
+    unpack(x)
+    return q, qd, qdd, aux, max_iter, np.max(np.abs(Rf)), dx_norm, 1
+
+
+@njit(cache=True)
+def point_outputs(lay, q, qd):
+    """``(kinetic energy, gravity potential, angular momentum about the origin, tips)`` from
+    the point positions ``r_p`` and velocities ``J_p qd`` (the output row of every step)."""
+    (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay
+    n = B.shape[0]
+    nc = pc.shape[1]
+    beta = B @ q
+    bd = B @ qd
+    R0 = 0.0
+    R1 = 0.0
+    V0 = 0.0
+    V1 = 0.0
+    ke = 0.0
+    pot = 0.0
+    hm = 0.0
+    tips = np.empty((n, 2))
+    for i in range(n):
+        cb = np.cos(beta[i])
+        sb = np.sin(beta[i])
+        w = bd[i]
+        for p in range(pt_lo[i], pt_hi[i]):
+            m = m_p[p]
+            if m == 0.0:
+                continue
+            c0 = x_p[p]
+            c1 = y_p[p]
+            d0 = 0.0
+            d1 = 0.0
+            for k in range(nc):
+                col = pc[p, k]
+                if col < 0:
+                    break
+                c0 += pcx[p, k] * q[col]
+                c1 += pcy[p, k] * q[col]
+                d0 += pcx[p, k] * qd[col]
+                d1 += pcy[p, k] * qd[col]
+            r0 = R0 + cb * c0 - sb * c1
+            r1 = R1 + sb * c0 + cb * c1
+            # v = V_root + T (S c bd + cd)
+            l0 = -c1 * w + d0
+            l1 = c0 * w + d1
+            v0 = V0 + cb * l0 - sb * l1
+            v1 = V1 + sb * l0 + cb * l1
+            ke += 0.5 * m * (v0 * v0 + v1 * v1)
+            pot -= m * (r0 * grav[0] + r1 * grav[1])
+            hm += m * (r0 * v1 - r1 * v0)
+        c0 = L[i]
+        c1 = 0.0
+        d1 = 0.0
+        for k in range(tc.shape[1]):
+            col = tc[i, k]
+            if col < 0:
+                break
+            c1 += tcy[i, k] * q[col]
+            d1 += tcy[i, k] * qd[col]
+        l0 = -c1 * w
+        l1 = c0 * w + d1
+        R0, R1 = R0 + cb * c0 - sb * c1, R1 + sb * c0 + cb * c1
+        V0, V1 = V0 + cb * l0 - sb * l1, V1 + sb * l0 + cb * l1
+        tips[i, 0] = R0
+        tips[i, 1] = R1
+    for r in range(rJ.size):
+        om = 0.0
+        for k in range(rc.shape[1]):
+            if rc[r, k] < 0:
+                break
+            om += rv[r, k] * qd[rc[r, k]]
+        ke += 0.5 * rJ[r] * om * om
+        hm += rJ[r] * om
+    return ke, pot, hm, tips
+
+
+REASONS = ("converged", "max_iter", "diverged", "nonfinite", "singular")
+
+
+# ----------------------------------------------------------------- layout (python)
+def _pad(rows: list[list], fill, dtype) -> np.ndarray:
+    width = max([len(r) for r in rows] + [1])
+    out = np.full((len(rows), width), fill, dtype=dtype)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
+
+
+def build_layout(chain) -> tuple:
+    """The constant arrays of ``chain`` that the kernels read (see the list at the top)."""
+    n, nq = chain.n_links, chain.n_q
+    B = np.ascontiguousarray(chain.B, dtype=float)
+    L = np.array([fe.length for fe in chain.fe], dtype=float)
+    pt_lo = np.array([rg.start for rg in chain._ranges], dtype=np.int64)
+    pt_hi = np.array([rg.stop for rg in chain._ranges], dtype=np.int64)
+    pcols, pcx, pcy = [], [], []
+    for i, fe in enumerate(chain.fe):
+        off = chain.slices[i].start
+        Cl = chain._Cloc[i]
+        for p in range(fe.m_p.size):
+            nz = np.flatnonzero((Cl[p, 0] != 0) | (Cl[p, 1] != 0)) if fe.n_dof else np.zeros(0, int)
+            pcols.append(list(nz + off))
+            pcx.append(list(Cl[p, 0, nz]))
+            pcy.append(list(Cl[p, 1, nz]))
+    tcols, tcy = [], []
+    for i, fe in enumerate(chain.fe):
+        nz = np.flatnonzero(fe.Nw_tip) if fe.n_dof else np.zeros(0, int)
+        tcols.append(list(nz + chain.slices[i].start))
+        tcy.append(list(fe.Nw_tip[nz]))
+    # frame columns: where B_i or the root Jacobian of link i can be nonzero
+    fcols = []
+    root = np.zeros(nq, dtype=bool)
+    for i in range(n):
+        fcols.append(list(np.flatnonzero(root | (B[i] != 0))))
+        root = root | (B[i] != 0)
+        root[tcols[i]] = True
+        root[i] = True
+    rc, rv = [], []
+    for row in chain.rot_rows:
+        nz = np.flatnonzero(row)
+        rc.append(list(nz))
+        rv.append(list(row[nz]))
+    pat = (chain.K != 0) | (chain.C_damp != 0)
+    K_ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
+    K_idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
+    rows = np.repeat(np.arange(nq), pat.sum(axis=1))
+    K_val = np.ascontiguousarray(chain.K[rows, K_idx], dtype=float)
+    C_val = np.ascontiguousarray(chain.C_damp[rows, K_idx], dtype=float)
+    joint = np.zeros((6, n))
+    joint[0] = chain.k_s
+    joint[1] = chain.theta0
+    joint[2] = chain.tau
+    joint[3] = chain.is_friction
+    joint[4] = chain.omega_reg
+    return (B, L, pt_lo, pt_hi,
+            np.concatenate([fe.x_p for fe in chain.fe]), np.concatenate([fe.y_p for fe in chain.fe]),
+            np.ascontiguousarray(chain.m_p),
+            _pad(pcols, -1, np.int64), _pad(pcx, 0.0, float), _pad(pcy, 0.0, float),
+            _pad(tcols, -1, np.int64), _pad(tcy, 0.0, float), _pad(fcols, -1, np.int64),
+            np.array([sl.start for sl in chain.slices], dtype=np.int64),
+            np.array([sl.stop for sl in chain.slices], dtype=np.int64),
+            _pad(rc, -1, np.int64), _pad(rv, 0.0, float), np.ascontiguousarray(chain.rot_J, dtype=float),
+            K_ptr, K_idx, K_val, C_val, joint, np.ascontiguousarray(chain.gravity, dtype=float))
+
+
+def arrow_order(chain, lay, free: np.ndarray) -> tuple:
+    """``(perm, blk_lo, blk_hi, blk_hb, n_int)``: the free coordinates in arrowhead order
+    (each link's interior DOFs, then the border: free joint angles and the tip DOFs that
+    later links hang on) and the banded blocks of the interior."""
+    n = chain.n_links
+    fc = lay[12]
+    is_free = np.zeros(chain.n_q, dtype=bool)
+    is_free[free] = True
+    border = np.zeros(chain.n_q, dtype=bool)
+    for i in range(n):
+        c = fc[i][fc[i] >= 0]
+        border[c] = True
+    border[:n] = True
+    # structural pattern of the Newton matrix within a link: elements and stiffness
+    pc = lay[7]
+    pat = (chain.K != 0) | (chain.C_damp != 0)
+    for p in range(pc.shape[0]):
+        c = pc[p][pc[p] >= 0]
+        pat[np.ix_(c, c)] = True
+    perm, lo, hi, hb = [], [], [], []
+    for sl in chain.slices:
+        inner = [k for k in range(sl.start, sl.stop) if is_free[k] and not border[k]]
+        if not inner:
+            continue
+        lo.append(len(perm))
+        perm += inner
+        hi.append(len(perm))
+        sub = pat[np.ix_(inner, inner)]
+        r, c = np.nonzero(sub)
+        hb.append(int(np.max(np.abs(r - c))) if r.size else 0)
+    n_int = len(perm)
+    perm += [k for k in range(chain.n_q) if is_free[k] and border[k]]
+    return (np.array(perm, dtype=np.int64), np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64),
+            np.array(hb, dtype=np.int64), n_int)
