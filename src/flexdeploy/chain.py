@@ -138,10 +138,12 @@ class Chain:
                 self.K[sl, sl] = fe.K
                 if a_m or b_k:
                     self.C_damp[sl, sl] = a_m * fe.mass_matrix() + b_k * fe.K
+        self.has_damping = bool(np.any(self.C_damp))
         self.k_s = np.array([j.spring_stiffness_nm_per_rad for j in model.joints])
         self.theta0 = np.array([j.theta0 for j in model.joints])
         self.tau = np.array([j.torque_nm for j in model.joints])
         self.is_friction = np.array([j.torque_model == "friction" for j in model.joints])
+        self._any_friction = bool(np.any(self.is_friction))
         self.omega_reg = np.radians(model.friction_rate_deg_s)
         self.gravity = np.array(model.gravity_m_s2, dtype=float)
         self.has_gravity = bool(np.any(self.gravity))
@@ -299,6 +301,8 @@ class Chain:
     # ------------------------------------------------------- internal/external
     def joint_torque(self, qd: np.ndarray) -> np.ndarray:
         """Torque of each joint's ``torque`` model [N m], positive in the joint's sense."""
+        if not self._any_friction:
+            return self.tau.copy()
         w = qd[: self.n_links]
         return np.where(self.is_friction, -self.tau * np.tanh(w / self.omega_reg), self.tau)
 
@@ -345,13 +349,16 @@ class Chain:
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 
     def newmark_newton(self, q, qd, qdd, aux, h: float, beta: float, gamma: float, alpha_m: float,
-                       alpha_f: float, free: np.ndarray, x_tol: float, max_iter: int, max_backtracks: int = 8):
+                       alpha_f: float, free: np.ndarray, x_rtol: float, x_atol: float, max_iter: int,
+                       max_backtracks: int = 8):
         """One generalized-alpha/Newmark step solved by Newton on ``free``, compiled
         (:func:`flexdeploy.kernels.newmark_newton`): ``(q, qd, qdd, aux, iterations,
         residual_norm, increment_norm, reason)``. The same algorithm as
         :meth:`GeneralizedAlpha.step` with :func:`~flexdeploy.integrate.newton.newton` on
-        :meth:`residual_and_tangent`; the Newton matrix is solved by arrowhead elimination."""
-        key = np.asarray(free, dtype=np.int64).tobytes()
+        :meth:`residual_and_tangent`, converged when the increment is at most
+        ``x_rtol (max|q| + h max|qd|) + x_atol``; the Newton matrix is solved by arrowhead
+        elimination."""
+        key = free.tobytes() if free.dtype == np.int64 else np.asarray(free, dtype=np.int64).tobytes()
         arrow = self._arrow.get(key)
         if arrow is None:
             arrow = self._kernels.arrow_order(self, self._layout, np.asarray(free, dtype=np.int64))
@@ -359,7 +366,7 @@ class Chain:
         perm, lo, hi, hb, n_int = arrow
         out = self._kernels.newmark_newton(self._layout, q, qd, qdd, aux, float(h), float(beta), float(gamma),
                                            float(alpha_m), float(alpha_f), perm, lo, hi, hb, n_int,
-                                           float(x_tol), int(max_iter), int(max_backtracks))
+                                           float(x_rtol), float(x_atol), int(max_iter), int(max_backtracks))
         return out[:7] + (self._kernels.REASONS[out[7]],)
 
     def _residual_and_tangent_numpy(self, q, qd, qdd, c_q: float, c_qd: float, c_qdd: float):
@@ -412,20 +419,21 @@ class Chain:
         positive when it bends the link towards +y of its frame. NaN for rigid links."""
         return np.where(self._rigid, np.nan, self._kappa_EI @ q)
 
-    def point_outputs(self, q, qd) -> tuple[float, float, float, np.ndarray]:
+    def point_outputs(self, q, qd) -> tuple[float, float, float, np.ndarray, float]:
         """``(kinetic energy [J], gravity potential [J], angular momentum about joint 1
-        [N m s], tip positions (n, 2) [m])``: what the output row needs from the points."""
+        [N m s], tip positions (n, 2) [m], strain energy [J])``: what the output row of
+        every step needs, in one call."""
         if self._layout is not None:
-            ke, pot, hm, tips = self._kernels.point_outputs(self._layout, np.ascontiguousarray(q, dtype=float),
-                                                            np.ascontiguousarray(qd, dtype=float))
-            return float(ke), (float(pot) if self.has_gravity else 0.0), float(hm), tips
+            ke, pot, hm, tips, strain = self._kernels.point_outputs(
+                self._layout, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float))
+            return float(ke), (float(pot) if self.has_gravity else 0.0), float(hm), tips, float(strain)
         ps = self.points(q)
         v = ps.J @ qd
         rot = self.rot_rows @ qd
         ke = 0.5 * float(self.m_p @ np.sum(v * v, axis=1) + self.rot_J @ rot**2)
         pot = -float(self.m_p @ (ps.r @ self.gravity)) if self.has_gravity else 0.0
         hm = float(self.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0]) + self.rot_J @ rot)
-        return ke, pot, hm, ps.tips
+        return ke, pot, hm, ps.tips, self.strain_energy(q)
 
     def tip_positions(self, q) -> np.ndarray:
         """Global tip position of each link [m], shape (n, 2)."""

@@ -41,61 +41,89 @@ from numba import njit
 # 18 K_ptr, 19 K_idx, 20 K_val, 21 C_val             CSR of K and of the Rayleigh damping C
 # 22 joint (6, n): k_s, theta0, tau, is_friction, omega_reg, (unused)
 # 23 gravity (2,)
-
-
-@njit(cache=True)
-def _dot_cols(cols, vals, x):
-    s = 0.0
-    for k in range(cols.size):
-        c = cols[k]
-        if c < 0:
-            break
-        s += vals[k] * x[c]
-    return s
+# 24 mtot (n,), 25 MCx, 26 MCy (n, nq)                sum m, sum m C of each link
+# 27 E_ptr, 28 E_idx, 29 E_M, 30 E_G, 31 E_link       CSR of sum m C^T C, sum m C^T S C
 
 
 @njit(cache=True)
 def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
     """Fill ``R`` (nq), ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` (nq, nq) and, with
-    ``want_M``, the mass matrix ``M`` (nq, nq). Same terms as ``Chain.residual_and_tangent``."""
+    ``want_M``, the mass matrix ``M`` (= ``A`` at ``c = (0, 0, 1)``). The terms of
+    ``Chain.residual_and_tangent``; see :func:`_assemble`."""
+    if want_M:
+        _assemble(lay, q, qd, qdd, 0.0, 0.0, 1.0, R, M)
+    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A)
+
+
+@njit(cache=True)
+def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
+    """``R`` and ``A``, summed link by link in the link's own frame.
+
+    For a point of link ``i`` with local coordinates ``c_p`` (own-DOF rows ``C_p``),
+    ``J_p = [JR + T S c_p b^T | T C_p]`` (frame columns | own columns; ``JR``: Jacobian of
+    the link root, ``b``: row ``B_i``) and ``X_p = c_q D_p + c_qd E_p + c_qdd J_p =
+    [XR + T z_p b^T | T Y C_p]`` with ``Y = (c_qdd - c_q w^2) I + (c_q al + 2 c_qd w) S``
+    the same for all points (``w, al``: frame rate and acceleration). So
+    ``sum_p m_p J_p^T X_p`` needs, besides the constant ``sum m C^T C``, ``sum m C^T S C``
+    and ``sum m C``, only the vectors ``sum m C_p^T z_p`` and ``sum m C_p^T Y^T S c_p``
+    and a few scalars: a handful of operations per point instead of a 12 x 12 block."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
-     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link) = lay
     n, nq = B.shape
     P = m_p.size
     nf = fc.shape[1]
     nc = pc.shape[1]
     R[:] = 0.0
     A[:, :] = 0.0
-    if want_M:
-        M[:, :] = 0.0
     beta = B @ q
     bd = B @ qd
     bdd = B @ qdd
-    # root of the current link: position, Jacobian, acceleration and its derivatives
     JR = np.zeros((2, nq))
     ER = np.zeros((2, nq))
     DR = np.zeros((2, nq))
     AR = np.zeros(2)
     at = np.empty((P, 2))  # a_p - g, kept for the geometric term
     cp = np.empty((P, 2))  # local coordinates c_p
-    kmax = nf + nc
-    cols = np.empty(kmax, dtype=np.int64)
-    Jx = np.empty(kmax)
-    Jy = np.empty(kmax)
-    Xx = np.empty(kmax)
-    Xy = np.empty(kmax)
+    v_own = np.zeros(nq)  # sum m C^T z
+    w_own = np.zeros(nq)  # sum m C^T Y^T S c
+    r_own = np.zeros(nq)  # sum m C^T T^T at
+    cols = np.empty(nf, dtype=np.int64)
+    JRl = np.empty((2, nf))
+    XRl = np.empty((2, nf))
+    ya = np.empty(n)  # Y = ya I + yb S of each link
+    yb = np.empty(n)
     for i in range(n):
         cb = np.cos(beta[i])
         sb = np.sin(beta[i])
         w = bd[i]
         al = bdd[i]
-        # frame columns of this link
+        a_y = c_qdd - c_q * w * w
+        b_y = c_q * al + 2.0 * c_qd * w
+        ya[i] = a_y
+        yb[i] = b_y
         nfi = 0
         for k in range(nf):
             if fc[i, k] < 0:
                 break
-            cols[nfi] = fc[i, k]
+            f = fc[i, k]
+            cols[nfi] = f
+            # root Jacobian and X of the root in the link frame: T^T JR, T^T XR
+            x0 = c_q * DR[0, f] + c_qd * ER[0, f] + c_qdd * JR[0, f]
+            x1 = c_q * DR[1, f] + c_qd * ER[1, f] + c_qdd * JR[1, f]
+            JRl[0, nfi] = cb * JR[0, f] + sb * JR[1, f]
+            JRl[1, nfi] = -sb * JR[0, f] + cb * JR[1, f]
+            XRl[0, nfi] = cb * x0 + sb * x1
+            XRl[1, nfi] = -sb * x0 + cb * x1
             nfi += 1
+        Mz0 = 0.0
+        Mz1 = 0.0
+        Mc0 = 0.0
+        Mc1 = 0.0
+        s_zz = 0.0
+        s_R = 0.0
+        Fat0 = 0.0
+        Fat1 = 0.0
         for p in range(pt_lo[i], pt_hi[i]):
             m = m_p[p]
             c0 = x_p[p]
@@ -104,12 +132,10 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
             d1 = 0.0
             dd0 = 0.0
             dd1 = 0.0
-            nown = 0
             for k in range(nc):
                 col = pc[p, k]
                 if col < 0:
                     break
-                nown += 1
                 c0 += pcx[p, k] * q[col]
                 c1 += pcy[p, k] * q[col]
                 d0 += pcx[p, k] * qd[col]
@@ -118,64 +144,67 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
                 dd1 += pcy[p, k] * qdd[col]
             cp[p, 0] = c0
             cp[p, 1] = c1
-            # g = S c bdd - c bd^2 + 2 bd S cd + cdd   (local acceleration terms)
+            # local acceleration g = S c bdd - c bd^2 + 2 bd S cd + cdd;  a = AR + T g
             g0 = -c1 * al - c0 * w * w - 2.0 * w * d1 + dd0
             g1 = c0 * al - c1 * w * w + 2.0 * w * d0 + dd1
             a0 = AR[0] + cb * g0 - sb * g1
             a1 = AR[1] + sb * g0 + cb * g1
-            at[p, 0] = a0 - grav[0]
-            at[p, 1] = a1 - grav[1]
+            at0 = a0 - grav[0]
+            at1 = a1 - grav[1]
+            at[p, 0] = at0
+            at[p, 1] = at1
             if m == 0.0:
                 continue
-            # T S c, w1 = T (-2 bd c + 2 S cd), T S g
-            tsc0 = -sb * c0 - cb * c1
-            tsc1 = cb * c0 - sb * c1
-            u0 = -2.0 * w * c0 - 2.0 * d1
-            u1 = -2.0 * w * c1 + 2.0 * d0
-            w10 = cb * u0 - sb * u1
-            w11 = sb * u0 + cb * u1
-            tsg0 = -sb * g0 - cb * g1
-            tsg1 = cb * g0 - sb * g1
-            for k in range(nfi):
-                f = cols[k]
-                b = B[i, f]
-                jx = JR[0, f] + tsc0 * b
-                jy = JR[1, f] + tsc1 * b
-                Jx[k] = jx
-                Jy[k] = jy
-                Xx[k] = c_q * (DR[0, f] + tsg0 * b) + c_qd * (ER[0, f] + w10 * b) + c_qdd * jx
-                Xy[k] = c_q * (DR[1, f] + tsg1 * b) + c_qd * (ER[1, f] + w11 * b) + c_qdd * jy
-            for k in range(nown):
+            u0 = cb * at0 + sb * at1  # T^T at
+            u1 = -sb * at0 + cb * at1
+            sc0 = -c1  # S c
+            sc1 = c0
+            # z = c_q S g + c_qd (-2 bd c + 2 S cd) + c_qdd S c
+            z0 = c_q * (-g1) + c_qd * (-2.0 * w * c0 - 2.0 * d1) + c_qdd * sc0
+            z1 = c_q * g0 + c_qd * (-2.0 * w * c1 + 2.0 * d0) + c_qdd * sc1
+            # y = Y^T S c = a S c + b c
+            yy0 = a_y * sc0 + b_y * c0
+            yy1 = a_y * sc1 + b_y * c1
+            Mz0 += m * z0
+            Mz1 += m * z1
+            Mc0 += m * sc0
+            Mc1 += m * sc1
+            s_zz += m * (sc0 * z0 + sc1 * z1)
+            s_R += m * (sc0 * u0 + sc1 * u1)
+            Fat0 += m * at0
+            Fat1 += m * at1
+            for k in range(nc):
+                col = pc[p, k]
+                if col < 0:
+                    break
                 cx = pcx[p, k]
                 cy = pcy[p, k]
-                kk = nfi + k
-                cols[kk] = pc[p, k]
-                jx = cb * cx - sb * cy
-                jy = sb * cx + cb * cy
-                Jx[kk] = jx
-                Jy[kk] = jy
-                # E: 2 bd T S C ;  D: T (bdd S - bd^2 I) C
-                ex = -2.0 * w * (sb * cx + cb * cy)
-                ey = 2.0 * w * (cb * cx - sb * cy)
-                v0 = -al * cy - w * w * cx
-                v1 = al * cx - w * w * cy
-                dx = cb * v0 - sb * v1
-                dy = sb * v0 + cb * v1
-                Xx[kk] = c_q * dx + c_qd * ex + c_qdd * jx
-                Xy[kk] = c_q * dy + c_qd * ey + c_qdd * jy
-            kp = nfi + nown
-            ax = m * at[p, 0]
-            ay = m * at[p, 1]
-            for a in range(kp):
-                ra = cols[a]
-                R[ra] += Jx[a] * ax + Jy[a] * ay
-                mjx = m * Jx[a]
-                mjy = m * Jy[a]
-                for bb in range(kp):
-                    A[ra, cols[bb]] += mjx * Xx[bb] + mjy * Xy[bb]
-                if want_M:
-                    for bb in range(kp):
-                        M[ra, cols[bb]] += mjx * Jx[bb] + mjy * Jy[bb]
+                v_own[col] += m * (cx * z0 + cy * z1)
+                w_own[col] += m * (cx * yy0 + cy * yy1)
+                r_own[col] += m * (cx * u0 + cy * u1)
+        # residual: frame columns JR^T sum(m at) + b sum m (S c).(T^T at); own sum m C^T T^T at
+        for a in range(nfi):
+            f = cols[a]
+            R[f] += JR[0, f] * Fat0 + JR[1, f] * Fat1 + B[i, f] * s_R
+        mt = mtot[i]
+        for a in range(nfi):
+            fa = cols[a]
+            ba = B[i, fa]
+            ja0 = JRl[0, a]
+            ja1 = JRl[1, a]
+            jz = ja0 * Mz0 + ja1 * Mz1
+            # JRl^T Y (row of the frame-own block)
+            jy0 = ja0 * a_y + ja1 * b_y
+            jy1 = -ja0 * b_y + ja1 * a_y
+            for bb in range(nfi):
+                fb = cols[bb]
+                A[fa, fb] += (mt * (ja0 * XRl[0, bb] + ja1 * XRl[1, bb]) + jz * B[i, fb]
+                              + ba * (Mc0 * XRl[0, bb] + Mc1 * XRl[1, bb]) + s_zz * ba * B[i, fb])
+            for k in range(sl_lo[i], sl_hi[i]):
+                A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
+                A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
+        for k in range(sl_lo[i], sl_hi[i]):
+            R[k] += r_own[k]
         # the tip of link i becomes the root of link i + 1
         if i < n - 1:
             c0 = L[i]
@@ -193,10 +222,10 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
             g1 = c0 * al - c1 * w * w + dd1
             tsc0 = -sb * c0 - cb * c1
             tsc1 = cb * c0 - sb * c1
-            u0 = -2.0 * w * c0 - 2.0 * d1
-            u1 = -2.0 * w * c1
-            w10 = cb * u0 - sb * u1
-            w11 = sb * u0 + cb * u1
+            uu0 = -2.0 * w * c0 - 2.0 * d1
+            uu1 = -2.0 * w * c1
+            w10 = cb * uu0 - sb * uu1
+            w11 = sb * uu0 + cb * uu1
             tsg0 = -sb * g0 - cb * g1
             tsg1 = cb * g0 - sb * g1
             AR[0] += cb * g0 - sb * g1
@@ -224,6 +253,14 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
                 DR[0, col] = cb * v0 - sb * v1
                 DR[1, col] = sb * v0 + cb * v1
 
+    # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices)
+    for r in range(nq):
+        i = E_link[r]
+        if i < 0:
+            continue
+        for k in range(E_ptr[r], E_ptr[r + 1]):
+            A[r, E_idx[k]] += ya[i] * E_M[k] + yb[i] * E_G[k]
+
     # geometric stiffness d(sum_p m_p J_p^T at_p)/dq at fixed at_p (symmetric), times c_q
     if c_q != 0.0:
         F0 = 0.0
@@ -248,15 +285,16 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
                 s2 += L[i] * U0 + ct1 * U1
             for p in range(pt_lo[i], pt_hi[i]):
                 m = m_p[p]
+                if m == 0.0:
+                    continue
                 u0 = cb * at[p, 0] + sb * at[p, 1]
                 u1 = -sb * at[p, 0] + cb * at[p, 1]
-                if m != 0.0:
-                    for k in range(nc):
-                        col = pc[p, k]
-                        if col < 0:
-                            break
-                        v1v[col] += m * (u1 * pcx[p, k] - u0 * pcy[p, k])
-                    s2 += m * (cp[p, 0] * u0 + cp[p, 1] * u1)
+                for k in range(nc):
+                    col = pc[p, k]
+                    if col < 0:
+                        break
+                    v1v[col] += m * (u1 * pcx[p, k] - u0 * pcy[p, k])
+                s2 += m * (cp[p, 0] * u0 + cp[p, 1] * u1)
                 F0 += m * at[p, 0]
                 F1 += m * at[p, 1]
             for a in range(nf):
@@ -293,8 +331,6 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
                 if cb2 < 0:
                     break
                 A[ca, cb2] += c_qdd * ja * rv[r, b]
-                if want_M:
-                    M[ca, cb2] += ja * rv[r, b]
 
     # elastic and damping forces, springs and joint torques
     for r in range(nq):
@@ -318,15 +354,13 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
 
 
 @njit(cache=True)
-def arrow_solve(A, rhs, blk_lo, blk_hi, blk_hb, n_int, work):
-    """Solve ``A x = rhs`` for an arrowhead matrix (already in arrowhead order): banded
+def arrow_solve(W, rhs, blk_lo, blk_hi, blk_hb, n_int):
+    """Solve ``W x = rhs`` for an arrowhead matrix (already in arrowhead order): banded
     diagonal blocks ``[blk_lo[b], blk_hi[b])`` of half-bandwidth ``blk_hb[b]`` covering
-    ``[0, n_int)``, then a dense border. ``work`` (same shape as A) is overwritten with
-    the factors. Returns ``(x, ok)``; ``ok`` is False when a pivot of the banded part is
-    zero, non-finite or small against its row (no pivoting is done there)."""
-    nf = A.shape[0]
-    W = work
-    W[:, :] = A
+    ``[0, n_int)``, then a dense border. ``W`` is overwritten with the factors. Returns
+    ``(x, ok)``; ``ok`` is False when a pivot of the banded part is zero, non-finite or
+    small against its row (no pivoting is done there)."""
+    nf = W.shape[0]
     x = rhs.copy()
     for b in range(blk_lo.size):
         lo = blk_lo[b]
@@ -390,7 +424,7 @@ def arrow_solve(A, rhs, blk_lo, blk_hi, blk_hb, n_int, work):
 
 @njit(cache=True)
 def _free_system(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, M, perm, Rf, Af):
-    assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, False, R, A, M)
+    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A)
     nf = perm.size
     for a in range(nf):
         Rf[a] = R[perm[a]]
@@ -399,12 +433,17 @@ def _free_system(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, M, perm, Rf, Af):
 
 
 @njit(cache=True)
-def _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, work):
-    """``-Af^-1 Rf`` by the arrowhead elimination, else a dense LU; status 0 = ok,
+def _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, A, perm):
+    """``-Af^-1 Rf`` by the arrowhead elimination (which overwrites ``Af``), else a dense
+    LU with partial pivoting of the free block of ``A`` gathered again; status 0 = ok,
     1 = singular."""
     try:
-        dx, ok = arrow_solve(Af, -Rf, blk_lo, blk_hi, blk_hb, n_int, work)
+        dx, ok = arrow_solve(Af, -Rf, blk_lo, blk_hi, blk_hb, n_int)
         if not ok:
+            nf = perm.size
+            for a in range(nf):
+                for b in range(nf):
+                    Af[a, b] = A[perm[a], perm[b]]
             dx = np.linalg.solve(Af, -Rf)
         st = 0
     except Exception:  # noqa: BLE001 - numba raises a generic error for a singular matrix
@@ -415,15 +454,18 @@ def _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, work):
 
 @njit(cache=True)
 def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, perm,
-                   blk_lo, blk_hi, blk_hb, n_int, x_tol, max_iter, max_backtracks):
+                   blk_lo, blk_hi, blk_hb, n_int, x_rtol, x_atol, max_iter, max_backtracks):
     """One generalized-alpha step by Newton on the free coordinates ``perm`` (listed in
-    arrowhead order): the same algorithm, numbers and stopping rules as
+    arrowhead order): the same algorithm, tolerance, numbers and stopping rules as
     ``GeneralizedAlpha.step`` with :func:`flexdeploy.integrate.newton.newton`.
 
     Returns ``(q, qd, qdd, aux, iterations, residual_norm, increment_norm, reason)`` with
     reason 0 converged, 1 max_iter, 2 diverged, 3 nonfinite, 4 singular."""
     nq = sq.size
     nf = perm.size
+    scale = np.max(np.abs(sq)) if nq else 1.0
+    vmax = np.max(np.abs(sqd)) if nq else 0.0
+    x_tol = x_rtol * (scale + h * vmax) + x_atol
     b, g, am, af = beta, gamma, alpha_m, alpha_f
     c_a = 1.0 / (b * h * h)
     c_v = g / (b * h)
@@ -435,7 +477,6 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
     M = np.empty((1, 1))
     Rf = np.empty(nf)
     Af = np.empty((nf, nf))
-    work = np.empty((nf, nf))
     q = sq.copy()
     qd = np.zeros(nq)
     qdd = np.zeros(nq)
@@ -468,7 +509,7 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
         r_norm = np.max(np.abs(Rf))
         if not np.isfinite(r_norm):
             return q, qd, qdd, aux, it, r_norm, dx_norm, 3
-        dx, st = _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, work)
+        dx, st = _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, A, perm)
         if st != 0:
             return q, qd, qdd, aux, it, r_norm, dx_norm, 4
         dx_norm = np.max(np.abs(dx))
@@ -489,8 +530,8 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
                 break
             step *= 0.5
         x = x_new
-        Rf[:] = Rn
-        Af[:, :] = An
+        Rf, Rn = Rn, Rf
+        Af, An = An, Af
         r2 = r2_new
         if first < 0.0:
             first = dx_norm
@@ -502,10 +543,11 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
 
 @njit(cache=True)
 def point_outputs(lay, q, qd):
-    """``(kinetic energy, gravity potential, angular momentum about the origin, tips)`` from
-    the point positions ``r_p`` and velocities ``J_p qd`` (the output row of every step)."""
+    """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
+    energy)`` from the point positions ``r_p`` and velocities ``J_p qd`` and from ``K`` (the
+    output row of every step)."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
-     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay[:24]
     n = B.shape[0]
     nc = pc.shape[1]
     beta = B @ q
@@ -571,7 +613,13 @@ def point_outputs(lay, q, qd):
             om += rv[r, k] * qd[rc[r, k]]
         ke += 0.5 * rJ[r] * om * om
         hm += rJ[r] * om
-    return ke, pot, hm, tips
+    strain = 0.0  # 0.5 q^T K q
+    for r in range(K_ptr.size - 1):
+        kq = 0.0
+        for k in range(K_ptr[r], K_ptr[r + 1]):
+            kq += K_val[k] * q[K_idx[k]]
+        strain += q[r] * kq
+    return ke, pot, hm, tips, 0.5 * strain
 
 
 REASONS = ("converged", "max_iter", "diverged", "nonfinite", "singular")
@@ -640,7 +688,38 @@ def build_layout(chain) -> tuple:
             np.array([sl.start for sl in chain.slices], dtype=np.int64),
             np.array([sl.stop for sl in chain.slices], dtype=np.int64),
             _pad(rc, -1, np.int64), _pad(rv, 0.0, float), np.ascontiguousarray(chain.rot_J, dtype=float),
-            K_ptr, K_idx, K_val, C_val, joint, np.ascontiguousarray(chain.gravity, dtype=float))
+            K_ptr, K_idx, K_val, C_val, joint, np.ascontiguousarray(chain.gravity, dtype=float),
+            *_own_blocks(chain))
+
+
+def _own_blocks(chain) -> tuple:
+    """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q) and
+    ``sum m C^T C``, ``sum m C^T S C`` as one CSR over q (values E_M, E_G; E_link: the link
+    of each row, -1 for the joint angles)."""
+    n, nq = chain.n_links, chain.n_q
+    mtot = np.array([float(np.sum(fe.m_p)) for fe in chain.fe])
+    MCx = np.zeros((n, nq))
+    MCy = np.zeros((n, nq))
+    EM = np.zeros((nq, nq))
+    EG = np.zeros((nq, nq))
+    link = np.full(nq, -1, dtype=np.int64)
+    for i, (fe, sl) in enumerate(zip(chain.fe, chain.slices)):
+        if not fe.n_dof:
+            continue
+        C = chain._Cloc[i]
+        m = fe.m_p
+        Cx, Cy = C[:, 0, :], C[:, 1, :]
+        MCx[i, sl] = m @ Cx
+        MCy[i, sl] = m @ Cy
+        EM[sl, sl] = (Cx.T * m) @ Cx + (Cy.T * m) @ Cy
+        EG[sl, sl] = (Cy.T * m) @ Cx - (Cx.T * m) @ Cy
+        link[sl] = i
+    pat = (EM != 0) | (EG != 0)
+    ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
+    idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
+    rows = np.repeat(np.arange(nq), pat.sum(axis=1))
+    return (mtot, MCx, MCy, ptr, idx, np.ascontiguousarray(EM[rows, idx]), np.ascontiguousarray(EG[rows, idx]),
+            link)
 
 
 def arrow_order(chain, lay, free: np.ndarray) -> tuple:

@@ -54,8 +54,7 @@ class _Recorder:
     def row(self, s: StepState, tally: _Tally) -> np.ndarray:
         ch = self.chain
         n = ch.n_links
-        ke, grav, hmom, tips = ch.point_outputs(s.q, s.qd)
-        strain = ch.strain_energy(s.q)
+        ke, grav, hmom, tips, strain = ch.point_outputs(s.q, s.qd)
         spring = ch.spring_energy(s.q)
         total = ke + strain + spring + grav - tally.work_torque + tally.damped + tally.lost
         if math.isnan(tally.e0):
@@ -123,8 +122,13 @@ def _simulate(model: Model, progress: bool) -> Result:
     _track_tips(chain, state, tally)
     stop = False
 
+    lockable_cache: dict[int, np.ndarray] = {}
+
     def lockable() -> np.ndarray:
-        return np.array([j for j in range(n) if direction[j] != 0 and j in free], dtype=int)
+        key = free.size  # free only ever loses joints, one per lock
+        if key not in lockable_cache:
+            lockable_cache[key] = np.array([j for j in range(n) if direction[j] != 0 and j in free], dtype=int)
+        return lockable_cache[key]
 
     def attempt(s: StepState, h: float) -> tuple[StepState, float]:
         """One accepted step of length <= h (halving on failure)."""
@@ -243,16 +247,14 @@ def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, dire
     Hermite interpolant it examines is at most ``max(g0, g1) + 4/27 (|d0| + |d1|)`` (the
     end-value weights are in [0, 1] and sum to 1, the slope weights are at most 4/27 in
     magnitude), so if that bound is negative for every joint it returns None anyway."""
-    if joints.size == 0:
-        return None
     h = s1.t - s0.t
-    d = direction[joints]
-    g0 = d * (s0.q[joints] - theta_lock[joints])
-    g1 = d * (s1.q[joints] - theta_lock[joints])
-    slope = h * (np.abs(s0.qd[joints]) + np.abs(s1.qd[joints]))
-    if np.all(np.maximum(g0, g1) + 0.15 * slope < 0.0):
-        return None
-    return find_crossing(s0, s1, joints, theta_lock, direction)
+    for j in joints.tolist():  # a few joints: plain floats are faster than numpy here
+        d = float(direction[j])
+        g0 = d * (float(s0.q[j]) - float(theta_lock[j]))
+        g1 = d * (float(s1.q[j]) - float(theta_lock[j]))
+        if not max(g0, g1) + 0.15 * h * (abs(float(s0.qd[j])) + abs(float(s1.qd[j]))) < 0.0:
+            return find_crossing(s0, s1, joints, theta_lock, direction)
+    return None
 
 
 def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:
@@ -262,7 +264,7 @@ def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:
     dq = s1.q - s0.q
     tau = 0.5 * (chain.joint_torque(s0.qd) + chain.joint_torque(s1.qd))
     tally.work_torque += float(tau @ dq[:n])
-    if np.any(chain.C_damp):
+    if chain.has_damping:
         fd = 0.5 * (chain.C_damp @ s0.qd + chain.C_damp @ s1.qd)
         tally.damped += float(fd @ dq)
 
