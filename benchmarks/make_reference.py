@@ -5,12 +5,11 @@
 
 The file was generated from the code *before* any performance work (the commit recorded
 in the file as ``_commit``; run this script from a worktree of that commit) and is the
-contract of ``tests/test_regression.py``: optimized
-code must give the same lock times, final state and energy residual to 1e-10 relative, or
-to within what a round-off-sized perturbation of the reference run itself changes (stored
-as ``{case}/{key}_roundoff``: some results of a flexible chain that latches amplify
-round-off far beyond 1e-10, and no change of the order of floating-point sums can keep
-them to 1e-10; see the test).
+contract of ``tests/test_regression.py``: optimized code must give the same lock times,
+final state and energy residual to 1e-10 relative, or to within what a round-off-sized
+perturbation of the reference run itself changes (stored as ``{case}/{key}_roundoff``:
+some results of a flexible chain that latches amplify round-off far beyond 1e-10, and no
+change of the order of floating-point sums can keep them to 1e-10; see the test).
 Do not regenerate it to make that test pass; regenerate it only for an intended change
 of the results, and say so in the commit message.
 """

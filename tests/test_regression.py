@@ -104,3 +104,31 @@ def test_compiled_newton_step_is_the_python_one(name):
     assert s_f.q[1] == s0.q[1] and s_f.qd[1] == 0.0
     for a, b in ((s_f.qd, s_r.qd), (s_f.qdd, s_r.qdd), (s_f.aux, s_r.aux)):
         assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
+
+
+def test_arrowhead_solve_and_its_dense_fallback():
+    """Two banded blocks (half-bandwidth 2) and a border of 3: the elimination matches a
+    dense solve; a zero pivot in a block makes it give up and the caller solve densely."""
+    from flexdeploy import kernels
+
+    rng = np.random.default_rng(1)
+    nb, n_int = 3, 10
+    nf = n_int + nb
+    A = np.zeros((nf, nf))
+    lo, hi, hb = np.array([0, 5]), np.array([5, 10]), np.array([2, 2])
+    for a, b in zip(lo, hi):
+        for r in range(a, b):
+            for c in range(max(a, r - 2), min(b, r + 3)):
+                A[r, c] = rng.normal()
+            A[r, r] += 10.0
+    A[n_int:, :] = rng.normal(size=(nb, nf))
+    A[:, n_int:] = rng.normal(size=(nf, nb))
+    A[n_int:, n_int:] += 10.0 * np.eye(nb)
+    rhs = rng.normal(size=nf)
+    x, ok = kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, n_int)
+    assert ok and np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+    A[0, 0] = 0.0
+    assert not kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, n_int)[1]
+    perm = np.arange(nf)
+    dx, status = kernels._solve_free(A.copy(), -rhs, lo, hi, hb, n_int, A, perm)
+    assert status == 0 and np.allclose(dx, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
