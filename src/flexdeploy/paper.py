@@ -385,6 +385,7 @@ def convergence_study(quick: bool = False, progress=print) -> str:
         m, _ = load_model(overrides=[f"mesh.elements_per_link={ne_step}", f"solver.dt_s={dt}",
                                      f"solver.t_end_s={T_END}"])
         step_rows.append(_study_run(f"dt {dt:g} s", m))
+    CONV_ROWS["mesh"], CONV_ROWS["step"] = mesh_rows, step_rows
     return ("## Convergence of the paper case (Timoshenko, cubic Lagrange elements, Newmark, natural start)\n\n"
             "### Mesh (dt = 1e-3 s)\n\n" + _study_table(mesh_rows, True) +
             f"\n\n### Time step ({ne_step} elements per link)\n\n" + _study_table(step_rows, True) + "\n")
@@ -415,6 +416,39 @@ def shear_study(quick: bool = False, progress=print) -> str:
 
 
 SHEAR_ROWS: dict[float, list[StudyRow]] = {}  # filled by shear_study, read by the findings
+CONV_ROWS: dict[str, list[StudyRow]] = {}  # filled by convergence_study
+
+
+def convergence_findings() -> str:
+    """The default mesh and step, justified by the convergence tables."""
+    if not CONV_ROWS:
+        return ""
+    mesh, step = CONV_ROWS["mesh"], CONV_ROWS["step"]
+    ref_m, ref_s = mesh[-1], step[-1]
+    m8 = next((r for r in mesh if r.label.startswith("8 ")), mesh[-2])
+    s1 = next((r for r in step if r.label == "dt 0.001 s"), step[1])
+
+    def rel(a, b, f):
+        return 100 * abs(getattr(a, f) - getattr(b, f)) / abs(getattr(b, f))
+
+    spread_t = max(r.t_lock for r in step) - min(r.t_lock for r in step)
+    spread_a = max(r.amp1_mm for r in step) - min(r.amp1_mm for r in step)
+    spread_f = (max(r.freq1_hz for r in step) - min(r.freq1_hz for r in step)) / ref_s.freq1_hz
+    return (
+        "**Convergence finding.** Mesh: 8 cubic elements per link are converged against 16 to "
+        f"{abs(m8.t_lock - ref_m.t_lock) * 1e6:.1f} us in the lock time, {rel(m8, ref_m, 'tip1_pct'):.2f} % "
+        f"and {rel(m8, ref_m, 'tip2_pct'):.2f} % in the phase-1 peaks and {rel(m8, ref_m, 'amp1_mm'):.2f} % "
+        "in the phase-2 amplitude of link 1, which justifies the default mesh. Time step: the results do "
+        "*not* converge monotonically - over dt from 2e-3 to 1.25e-4 s the lock time moves within "
+        f"{spread_t * 1e3:.2f} ms and the link-1 phase-2 amplitude within {spread_a:.1f} mm "
+        f"({100 * spread_a / ref_s.amp1_mm:.1f} %) without a consistent order, because theta_2 (measured "
+        "from the deformed tip of link 1) and the tip peaks carry bending and shear modes far above what "
+        "any of these steps resolves; the phase-2 frequency ({ref_s.freq1_hz:.3f} Hz) agrees to "
+        f"{spread_f:.0e} relative. At dt = 1e-3 s "
+        f"(the default) the lock time is {abs(s1.t_lock - ref_s.t_lock) * 1e3:.2f} ms and the link-1 "
+        f"amplitude {rel(s1, ref_s, 'amp1_mm'):.1f} % from the dt = 1.25e-4 s values: the lock instant is "
+        "determined to about half a millisecond, peak deflections to a few per cent. (On a model whose "
+        "modes the steps resolve, the tests show the lock time converging at second order.)\n")
 
 
 def latch_study(quick: bool = False, progress=print) -> str:
@@ -535,6 +569,7 @@ def write_docs(docs_dir: str | Path, quick: bool = False, progress=print) -> Pat
         cal,
         "",
         conv,
+        convergence_findings(),
         shear,
         shear_findings(),
         latch,
