@@ -443,7 +443,7 @@ def convergence_findings() -> str:
         f"{spread_t * 1e3:.2f} ms and the link-1 phase-2 amplitude within {spread_a:.1f} mm "
         f"({100 * spread_a / ref_s.amp1_mm:.1f} %) without a consistent order, because theta_2 (measured "
         "from the deformed tip of link 1) and the tip peaks carry bending and shear modes far above what "
-        "any of these steps resolves; the phase-2 frequency ({ref_s.freq1_hz:.3f} Hz) agrees to "
+        f"any of these steps resolves; the phase-2 frequency ({ref_s.freq1_hz:.3f} Hz) agrees to "
         f"{spread_f:.0e} relative. At dt = 1e-3 s "
         f"(the default) the lock time is {abs(s1.t_lock - ref_s.t_lock) * 1e3:.2f} ms and the link-1 "
         f"amplitude {rel(s1, ref_s, 'amp1_mm'):.1f} % from the dt = 1.25e-4 s values: the lock instant is "
