@@ -109,8 +109,8 @@ def table(cands: list[Candidate]) -> str:
             abs(a - b) < 1e-6 for a, b in zip(c.fit_theta_init_deg, (20.0, -120.0)))
         ok = "yes" if c.fit_cost <= 1.0 else f"no (off by {c.fit_cost:.0f} units)"
         if at_bound:
-            ok += "; the fit sits on a bound of the search box (theta_1(0) in [-20, 20], theta_2(0) in "
-            ok += "[-200, -120] deg): no plausible start"
+            ok = ("no: the best fit sits on a bound of the search box (theta_1(0) in [-20, 20], "
+                  "theta_2(0) in [-200, -120] deg), so no plausible start reproduces the paper")
         rows.append(f"| {sense} | {c.torque} | {c.natural_t_s:.4f} | {c.natural_theta1_deg:.2f} | "
                     f"({c.fit_theta_init_deg[0]:.3f}, {c.fit_theta_init_deg[1]:.3f}) | {c.fit_t_s:.4f} | "
                     f"{c.fit_theta1_deg:.2f} | {ok} |")

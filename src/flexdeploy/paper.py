@@ -557,7 +557,7 @@ def write_docs(docs_dir: str | Path, quick: bool = False, progress=print) -> Pat
         "# Reproducing Na & Kim (2006) with flexdeploy",
         "",
         "Regenerate this page and its figures with `flexdeploy paper --docs docs` "
-        "(about 20-30 minutes on the 2-core development machine). "
+        "(a few minutes on the 2-core development machine once the kernels are compiled). "
         f"Mode: {'quick' if quick else 'full: 8 cubic Timoshenko elements per link, dt = 1e-3 s, Newmark'}.",
         "",
         summary_markdown(res, quick).split("\n", 2)[2],
