@@ -10,6 +10,7 @@ peak-to-peak range), mean and dominant frequency over the 2 s after the lock.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 
@@ -19,9 +20,9 @@ from flexdeploy.analysis import vibration
 
 def report(theory: str, extra: list[str]) -> list[str]:
     model, _ = load_model(overrides=[f'model.beam_theory="{theory}"', *extra])
-    t_lock_guess = 2.92
-    model = model.replace(solver=type(model.solver)(**{**model.solver.__dict__,
-                                                        "t_end_s": max(model.solver.t_end_s, t_lock_guess + 2.05)}))
+    t_lock_guess = 2.92  # s: the run must cover 2 s after the lock
+    t_end = max(model.solver.t_end_s, t_lock_guess + 2.05)
+    model = model.replace(solver=dataclasses.replace(model.solver, t_end_s=t_end))
     r = simulate(model)
     ev = r.events[0]
     t0 = ev["t_s"]
@@ -29,7 +30,7 @@ def report(theory: str, extra: list[str]) -> list[str]:
     k2 = int(np.argmin(np.abs(r.t - (t0 + 2.0))))
     lines = [f"{theory}: lock t = {t0:.5f} s, theta_1 = {ev['theta_1_deg']:.3f} deg, "
              f"omega_1 before/after = {ev['omega_before_1_deg_s']:.3f}/{ev['omega_after_1_deg_s']:.3f} deg/s, "
-             f"energy lost = {ev['energy_lost_j']:.5f} J of {ev['kinetic_before_j']:.5f} J, "
+             f"energy lost = {ev['energy_lost_j']:.3e} J of {ev['kinetic_before_j']:.5f} J, "
              f"theta_1(t_lock + 2 s) = {r['theta_1_deg'][k2]:.3f} deg (t = {r.t[k2]:.4f} s)"]
     for i in range(1, model.n_links + 1):
         if theory == "rigid":
