@@ -756,3 +756,11 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     perm += [k for k in range(chain.n_q) if is_free[k] and border[k]]
     return (np.array(perm, dtype=np.int64), np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64),
             np.array(hb, dtype=np.int64), n_int)
+
+
+def cache_is_warm() -> bool:
+    """Whether compiled kernels are cached beside this module (numba's default cache place);
+    False means the next call compiles them (about a minute, once per installation)."""
+    from pathlib import Path
+
+    return any((Path(__file__).parent / "__pycache__").glob("kernels.*.nbi"))

@@ -51,6 +51,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _check_outdir(out)
     model, title = load_model(args.config, args.set, args.preset)
     progress = not args.quiet and sys.stderr.isatty()
+    if not args.quiet:
+        from ..kernels import cache_is_warm
+
+        if not cache_is_warm():
+            print("flexdeploy: compiling the numerical kernels (first run after installing only; "
+                  "about a minute) ...", file=sys.stderr, flush=True)
     try:
         result = simulate(model, progress=progress)
     except SimulationError as exc:
