@@ -18,6 +18,7 @@ from pathlib import Path
 from flexdeploy.config import _MODEL_KEYS
 from flexdeploy.model import (
     BEAM_THEORIES,
+    REDUCTIONS,
     SCHEMES,
     SHEAR_INTEGRATIONS,
     TORQUE_MODELS,
@@ -43,6 +44,10 @@ MEANING = {
         "rayleigh_stiffness_s": "Rayleigh damping, stiffness part `b` [s], >= 0",
         "friction_rate_deg_s": "joint rate below which the `friction` torque is smoothed, "
                                "`-tau tanh(omega / omega_reg)` [deg/s], > 0",
+        "reduction": f"{_one_of(REDUCTIONS)}: `\"modes\"` replaces each link's elastic DOFs by its "
+                     "lowest clamped-free modes (component-mode reduction of the same FE model)",
+        "modes_per_link": "number of clamped-free modes kept per link with `reduction = \"modes\"`, >= 1 "
+                          "(at most the link's elastic DOFs)",
     },
     "links": {
         "length_m": "length `l` [m], > 0 (required)",

@@ -4,7 +4,7 @@ Layout (key names are the public contract)::
 
     title = "..."                      # optional
     [model]   beam_theory, gravity_m_s2, rayleigh_mass_1_s, rayleigh_stiffness_s,
-              friction_rate_deg_s
+              friction_rate_deg_s, reduction, modes_per_link
     [[links]] length_m, width_m + thickness_m | area_m2 + inertia_m4, density_kg_m3,
               youngs_modulus_pa, poisson_ratio | shear_modulus_pa, shear_coefficient,
               tip_mass_kg, tip_rotary_inertia_kg_m2
@@ -33,7 +33,7 @@ from .model import ConfigError, Joint, Link, Mesh, Model, Output, Solver
 
 _SECTIONS = {"model": None, "mesh": Mesh, "solver": Solver, "output": Output}
 _MODEL_KEYS = ("beam_theory", "gravity_m_s2", "rayleigh_mass_1_s", "rayleigh_stiffness_s",
-               "friction_rate_deg_s")
+               "friction_rate_deg_s", "reduction", "modes_per_link")
 _TOP = ("title", "model", "links", "joints", "mesh", "solver", "output")
 
 PRESETS = {

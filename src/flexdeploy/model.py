@@ -27,6 +27,7 @@ BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
 TORQUE_MODELS = ("constant", "friction")
 SCHEMES = ("newmark", "generalized-alpha")
 SHEAR_INTEGRATIONS = ("reduced", "full")
+REDUCTIONS = ("none", "modes")
 
 
 class ConfigError(ValueError):
@@ -352,6 +353,9 @@ class Model:
     coordinates, ``C = a M_ee + b K_ee`` per link (0 = the paper's undamped links).
     ``friction_rate_deg_s``: joint rate below which the ``friction`` torque is smoothed
     (``-tau tanh(omega / omega_reg)``).
+    ``reduction = "modes"``: each flexible link's elastic DOFs are replaced by its lowest
+    ``modes_per_link`` clamped-free modes (with its tip mass and tip rotary inertia), a
+    component-mode reduction of the same finite-element model; ``"none"``: the full model.
     """
 
     links: tuple[Link, ...]
@@ -364,6 +368,8 @@ class Model:
     rayleigh_mass_1_s: float = 0.0
     rayleigh_stiffness_s: float = 0.0
     friction_rate_deg_s: float = 0.05
+    reduction: str = "none"
+    modes_per_link: int = 4
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "links", tuple(self.links))
@@ -382,6 +388,8 @@ class Model:
         _nonneg("model.rayleigh_mass_1_s", self.rayleigh_mass_1_s)
         _nonneg("model.rayleigh_stiffness_s", self.rayleigh_stiffness_s)
         _positive("model.friction_rate_deg_s", self.friction_rate_deg_s)
+        _choice("model.reduction", self.reduction, REDUCTIONS)
+        _int_range("model.modes_per_link", self.modes_per_link, 1, 10000)
 
     @property
     def n_links(self) -> int:

@@ -60,6 +60,8 @@ class LinkFE:
     theory: str
     n_elements: int
     order: int
+    basis: np.ndarray | None = None  # reduced models: full DOFs = basis @ modal coordinates
+    full: LinkFE | None = None  # reduced models: the discretization the basis lives on
 
     def mass_matrix(self) -> np.ndarray:
         """Flexible block ``M_ee = sum_p m_p (Nw^T Nw + y^2 Npsi^T Npsi)`` (constant)."""
@@ -69,6 +71,9 @@ class LinkFE:
 
     def fields_at(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rows ``(Nw(x), Npsi(x))`` for arbitrary stations ``0 <= x <= l`` (for drawing)."""
+        if self.full is not None:
+            Nw_f, Npsi_f = self.full.fields_at(x)
+            return Nw_f @ self.basis, Npsi_f @ self.basis
         x = np.atleast_1d(np.asarray(x, dtype=float))
         Nw = np.zeros((x.size, self.n_dof))
         Npsi = np.zeros((x.size, self.n_dof))
