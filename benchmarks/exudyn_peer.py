@@ -200,11 +200,11 @@ def run_exudyn(model, dt: float, n_el: int, t_max: float, watch_state: bool = Tr
     else:
         ti.generalizedAlpha.useNewmark = False
         ti.generalizedAlpha.spectralRadius = rho
-    ss.solutionSettings.solutionWritePeriod = 1e9
-    ss.solutionSettings.sensorsWritePeriod = 1e9
     ss.solution.file.write = False
-    ss.displayStatistics = False
-    ss.displayComputationTime = False
+    ss.solution.file.writePeriod = 1e9
+    ss.solution.sensors.writePeriod = 1e9
+    ss.show.statistics = False
+    ss.show.computationTime = False
     t0 = time.perf_counter()
     mbs.SolveDynamic(ss, storeSolver=True)
     wall = time.perf_counter() - t0
