@@ -61,17 +61,22 @@ CASES = {
 QUICK = ["paper timoshenko p1 dt=1e-3", "paper rigid p1 dt=1e-3"]
 
 
-def run_case(overrides: list[str], repeat: int) -> dict:
-    model, _ = load_model(overrides=overrides)
-    warm, _ = load_model(overrides=overrides + ["solver.t_end_s=5e-3", "solver.dt_s=2.5e-4"])
-    simulate(warm)
+def _timed(model, repeat: int):
+    """``(result, median wall time [s])`` of ``repeat`` runs of ``model``."""
     walls = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         r = simulate(model)
         walls.append(time.perf_counter() - t0)
+    return r, statistics.median(walls)
+
+
+def run_case(overrides: list[str], repeat: int) -> dict:
+    model, _ = load_model(overrides=overrides)
+    warm, _ = load_model(overrides=overrides + ["solver.t_end_s=5e-3", "solver.dt_s=2.5e-4"])
+    simulate(warm)
+    r, wall = _timed(model, repeat)
     s = r.summary
-    wall = statistics.median(walls)
     return {"dofs": s["n_dof"], "steps": s["steps"], "newton": s["newton_iterations"],
             "it_per_step": s["newton_iterations_per_step"], "us_per_step": 1e6 * wall / s["steps"],
             "wall_s": wall, "lock_t_s": r.events[0]["t_s"] if r.events else float("nan")}
@@ -117,14 +122,8 @@ def scaling_case(n_links: int, repeat: int) -> None:
     """Child process of ``--scaling``: one chain, warm-up, timed runs; prints one JSON line."""
     simulate(scaling_model(n_links, t_end=5e-3))
     rss0 = _maxrss_mb()
-    model = scaling_model(n_links)
-    walls = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        r = simulate(model)
-        walls.append(time.perf_counter() - t0)
+    r, wall = _timed(scaling_model(n_links), repeat)
     s = r.summary
-    wall = statistics.median(walls)
     rss = _maxrss_mb()
     print(json.dumps({"links": n_links, "dofs": s["n_dof"], "steps": s["steps"],
                       "it_per_step": s["newton_iterations_per_step"], "us_per_step": 1e6 * wall / s["steps"],
