@@ -30,7 +30,7 @@ def _summary_lines(result, out: Path | None) -> list[str]:
     for e in result.events:
         th = ", ".join(f"theta_{i + 1} = {e[f'theta_{i + 1}_deg']:.3f} deg" for i in range(s["n_links"]))
         lines.append(f"  t = {e['t_s']:.5f} s: joint {e['joint']} {e['kind']} ({th}); "
-                     f"energy lost {e['energy_lost_j']:.4f} J")
+                     f"energy lost {e['energy_lost_j']:.4g} J")
     for phase, links in s["max_abs_tip_deflection_m"].items():
         parts = []
         for k, v in links.items():
