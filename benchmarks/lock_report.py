@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 
 from flexdeploy import load_model, simulate
-from flexdeploy.analysis import vibration
+from flexdeploy.analysis import after_lock, vibration
 
 
 def report(theory: str, extra: list[str]) -> list[str]:
@@ -26,7 +26,7 @@ def report(theory: str, extra: list[str]) -> list[str]:
     r = simulate(model)
     ev = r.events[0]
     t0 = ev["t_s"]
-    win = (r.t > t0) & (r.t <= t0 + 2.0)
+    win = after_lock(r)
     k2 = int(np.argmin(np.abs(r.t - (t0 + 2.0))))
     lines = [f"{theory}: lock t = {t0:.5f} s, theta_1 = {ev['theta_1_deg']:.3f} deg, "
              f"omega_1 before/after = {ev['omega_before_1_deg_s']:.3f}/{ev['omega_after_1_deg_s']:.3f} deg/s, "

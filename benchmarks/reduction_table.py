@@ -15,7 +15,7 @@ import statistics
 import time
 
 from flexdeploy import load_model, simulate
-from flexdeploy.analysis import vibration
+from flexdeploy.analysis import after_lock, vibration
 
 
 def measure(overrides: list[str], repeat: int) -> dict:
@@ -27,7 +27,7 @@ def measure(overrides: list[str], repeat: int) -> dict:
         r = simulate(model)
         walls.append(time.perf_counter() - t0)
     ev = r.events[0]
-    win = (r.t > ev["t_s"]) & (r.t <= ev["t_s"] + 2.0)
+    win = after_lock(r)
     v = [vibration(r.t[win], r[f"tip_w_{i}_m"][win]) for i in (1, 2)]
     return {"dofs": r.summary["n_dof"], "t": ev["t_s"], "a1": v[0].amplitude, "a2": v[1].amplitude,
             "f1": v[0].frequency_hz, "us": 1e6 * statistics.median(walls) / r.summary["steps"]}

@@ -47,6 +47,7 @@ def vibration(t: np.ndarray, x: np.ndarray) -> Vibration:
                      dominant_frequency(t, x))
 
 
-def phase_window(result, phase: int) -> np.ndarray:
-    """Boolean mask of the output rows in ``phase`` (1 = before the first lock)."""
-    return np.asarray(result["phase"]) == phase
+def after_lock(result, duration_s: float = 2.0, event: int = 0) -> np.ndarray:
+    """Boolean mask of the output rows in the ``duration_s`` after lock event ``event``."""
+    t0 = result.events[event]["t_s"]
+    return (result.t > t0) & (result.t <= t0 + duration_s)

@@ -90,7 +90,6 @@ class Chain:
         self.n_q = off
         nq = self.n_q
         self.sense = np.array([j.sense for j in model.joints], dtype=float)
-        self.theta_index = np.arange(n)
 
         B = np.zeros((n, nq))
         for i in range(n):

@@ -320,11 +320,10 @@ class StudyRow:
 
 
 def study_row(label: str, r: Result) -> StudyRow:
-    from .analysis import vibration
+    from .analysis import after_lock, vibration
 
     n = numbers(r)
-    t0 = r.events[0]["t_s"]
-    win = (r.t > t0) & (r.t <= t0 + 2.0)
+    win = after_lock(r)
     v = [vibration(r.t[win], r[f"tip_w_{i}_m"][win]) for i in (1, 2)]
     return StudyRow(label, n.t_lock, n.theta1, n.tip1_pct, n.tip2_pct, 1e3 * v[0].amplitude, 1e3 * v[1].amplitude,
                     v[0].frequency_hz, v[1].frequency_hz, r.summary["steps"], r.summary["wall_s"])

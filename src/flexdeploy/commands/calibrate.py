@@ -37,21 +37,19 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.flexible:
         import dataclasses
 
+        from ..paper import numbers
         from ..simulate import simulate
 
         m = convention_model(best.sense2, best.torque)
         joints = tuple(dataclasses.replace(j, initial_angle_deg=a) for j, a in zip(m.joints, (th1, th2)))
         m = m.replace(joints=joints, solver=dataclasses.replace(m.solver, stop_at_lock=True, t_end_s=4.0))
-        r = simulate(m)
-        ev = r.events[0]
-        tips = r.summary["max_abs_tip_deflection_m"]["phase_1"]
-        pct = [100 * tips[f"link_{i}"] / m.links[i - 1].length_m for i in (1, 2)]
+        n = numbers(simulate(m))
         print("\nflexible (Timoshenko) model from the fitted start, predictions vs the paper:")
         print("| quantity | paper | flexdeploy |\n|---|---|---|")
-        print(f"| lock time [s] | {PAPER_FLEXIBLE['t_lock_s']} | {ev['t_s']:.4f} |")
-        print(f"| theta_1 at lock [deg] | {PAPER_FLEXIBLE['theta1_deg']} | {ev['theta_1_deg']:.2f} |")
-        print(f"| max tip w link 1 [% l1] | {PAPER_FLEXIBLE['tip1_pct']} | {pct[0]:.3f} |")
-        print(f"| max tip w link 2 [% l2] | {PAPER_FLEXIBLE['tip2_pct']} | {pct[1]:.3f} |")
+        print(f"| lock time [s] | {PAPER_FLEXIBLE['t_lock_s']} | {n.t_lock:.4f} |")
+        print(f"| theta_1 at lock [deg] | {PAPER_FLEXIBLE['theta1_deg']} | {n.theta1:.2f} |")
+        print(f"| max tip w link 1 [% l1] | {PAPER_FLEXIBLE['tip1_pct']} | {n.tip1_pct:.3f} |")
+        print(f"| max tip w link 2 [% l2] | {PAPER_FLEXIBLE['tip2_pct']} | {n.tip2_pct:.3f} |")
     return 0
 
 
