@@ -107,28 +107,55 @@ def test_compiled_newton_step_is_the_python_one(name):
 
 
 def test_arrowhead_solve_and_its_dense_fallback():
-    """Two banded blocks (half-bandwidth 2) and a border of 3: the elimination matches a
-    dense solve; a zero pivot in a block makes it give up and the caller solve densely."""
+    """Two banded blocks (half-bandwidth 2) and a border of 3 of which the first block
+    touches 2: the elimination matches a dense solve; a zero pivot in a block makes the
+    arrowhead factorization give up and the free-matrix factorization go dense."""
     from flexdeploy import kernels
 
     rng = np.random.default_rng(1)
     nb, n_int = 3, 10
     nf = n_int + nb
     A = np.zeros((nf, nf))
-    lo, hi, hb = np.array([0, 5]), np.array([5, 10]), np.array([2, 2])
-    for a, b in zip(lo, hi):
+    lo, hi, hb, bnb = np.array([0, 5]), np.array([5, 10]), np.array([2, 2]), np.array([2, 3])
+    for a, b, k in zip(lo, hi, bnb):
         for r in range(a, b):
             for c in range(max(a, r - 2), min(b, r + 3)):
                 A[r, c] = rng.normal()
             A[r, r] += 10.0
-    A[n_int:, :] = rng.normal(size=(nb, nf))
-    A[:, n_int:] = rng.normal(size=(nf, nb))
-    A[n_int:, n_int:] += 10.0 * np.eye(nb)
+        A[n_int:n_int + k, a:b] = rng.normal(size=(k, b - a))
+        A[a:b, n_int:n_int + k] = rng.normal(size=(b - a, k))
+    A[n_int:, n_int:] = rng.normal(size=(nb, nb)) + 10.0 * np.eye(nb)
     rhs = rng.normal(size=nf)
-    x, ok = kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, n_int)
+    x, ok = kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)
     assert ok and np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
     A[0, 0] = 0.0
-    assert not kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, n_int)[1]
+    assert not kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)[1]
     perm = np.arange(nf)
-    dx, status = kernels._solve_free(A.copy(), -rhs, lo, hi, hb, n_int, A, perm)
-    assert status == 0 and np.allclose(dx, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+    arrow = (lo, hi, hb, bnb, n_int)
+    fac = kernels.new_factors(nf, n_int)
+    Af = A.copy()
+    assert kernels.factor_free(Af, A, perm, arrow, fac) and fac[4][0] == 1
+    assert np.allclose(kernels.apply_free(Af, arrow, fac, rhs), np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+
+
+def test_border_extents_cover_the_newton_matrix_pattern():
+    """Every nonzero of the free Newton matrix (at a random state) coupling a link's
+    interior block with the border lies within that block's border extent ``blk_nb``,
+    and within the block the half-bandwidth holds: the structure the factorization
+    relies on."""
+    for name in ("paper_timoshenko_p3", "chain3_eb_kitchen_sink", "chain3_timoshenko"):
+        ch = Chain(CASES[name])
+        rng = np.random.default_rng(7)
+        q, qd, qdd = (rng.normal(0, 0.3, ch.n_q) for _ in range(3))
+        _, A, _ = ch.residual_and_tangent(q, qd, qdd, 1.0, 2e3, 4e6)
+        for free in (np.arange(ch.n_q), np.array([k for k in range(ch.n_q) if k != 1])):
+            perm, (lo, hi, hb, nb, n_int) = ch.arrow_order(free)
+            W = A[np.ix_(perm, perm)]
+            allowed = np.zeros(W.shape, dtype=bool)
+            allowed[n_int:, n_int:] = True
+            for a, b, h, k in zip(lo, hi, hb, nb):
+                for r in range(a, b):
+                    allowed[r, max(a, r - h):min(b, r + h + 1)] = True
+                allowed[a:b, n_int:n_int + k] = True
+                allowed[n_int:n_int + k, a:b] = True
+            assert not np.any((W != 0) & ~allowed), name

@@ -365,16 +365,22 @@ class Chain:
         :meth:`residual_and_tangent`, converged when the increment is at most
         ``x_rtol (max|q| + h max|qd|) + x_atol``; the Newton matrix is solved by arrowhead
         elimination."""
-        key = free.tobytes() if free.dtype == np.int64 else np.asarray(free, dtype=np.int64).tobytes()
-        arrow = self._arrow.get(key)
-        if arrow is None:
-            arrow = self._kernels.arrow_order(self, self._layout, np.asarray(free, dtype=np.int64))
-            self._arrow[key] = arrow
-        perm, lo, hi, hb, n_int = arrow
+        perm, structure = self.arrow_order(free)
         out = self._kernels.newmark_newton(self._layout, q, qd, qdd, aux, float(h), float(beta), float(gamma),
-                                           float(alpha_m), float(alpha_f), perm, lo, hi, hb, n_int,
+                                           float(alpha_m), float(alpha_f), perm, structure,
                                            float(x_rtol), float(x_atol), int(max_iter), int(max_backtracks))
         return out[:7] + (self._kernels.REASONS[out[7]],)
+
+    def arrow_order(self, free: np.ndarray) -> tuple:
+        """The arrowhead order of the free coordinates ``free`` and its block structure
+        (:func:`flexdeploy.kernels.arrow_order`), cached per set of free coordinates."""
+        free = np.asarray(free, dtype=np.int64)
+        key = free.tobytes()
+        arrow = self._arrow.get(key)
+        if arrow is None:
+            arrow = self._kernels.arrow_order(self, self._layout, free)
+            self._arrow[key] = arrow
+        return arrow
 
     def _residual_and_tangent_numpy(self, q, qd, qdd, c_q: float, c_qd: float, c_qdd: float):
         ps = self.points(q, qd, qdd, derivatives=True)
@@ -441,6 +447,17 @@ class Chain:
         pot = -float(self.m_p @ (ps.r @ self.gravity)) if self.has_gravity else 0.0
         hm = float(self.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0]) + self.rot_J @ rot)
         return ke, pot, hm, ps.tips, self.strain_energy(q)
+
+    def point_outputs_many(self, Q: np.ndarray, QD: np.ndarray):
+        """:meth:`point_outputs` of each row of ``Q``, ``QD`` (m, n_q): arrays ``(ke, pot, hm)``
+        of shape (m,), tips (m, n, 2) and strain (m,)."""
+        if self._layout is not None:
+            ke, pot, hm, tips, strain = self._kernels.point_outputs_many(
+                self._layout, np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(QD, dtype=float))
+            return ke, (pot if self.has_gravity else np.zeros_like(pot)), hm, tips, strain
+        out = [self.point_outputs(q, qd) for q, qd in zip(Q, QD)]
+        ke, pot, hm, tips, strain = (np.array(v, dtype=float) for v in zip(*out))
+        return ke, pot, hm, tips.reshape(len(out), self.n_links, 2), strain
 
     def tip_positions(self, q) -> np.ndarray:
         """Global tip position of each link [m], shape (n, 2)."""

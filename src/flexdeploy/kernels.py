@@ -39,10 +39,12 @@ from numba import njit
 # 13 sl_lo, 14 sl_hi (n,) elastic DOF range of each link
 # 15 rc (nr, nrc) int, 16 rv (nr, nrc), 17 rJ (nr,)   rotary inertias: angle = rv . q[rc], inertia rJ
 # 18 K_ptr, 19 K_idx, 20 K_val, 21 C_val             CSR of K and of the Rayleigh damping C
-# 22 joint (6, n): k_s, theta0, tau, is_friction, omega_reg, (unused)
+# 22 joint (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
 # 23 gravity (2,)
 # 24 mtot (n,), 25 MCx, 26 MCy (n, nq)                sum m, sum m C of each link
 # 27 E_ptr, 28 E_idx, 29 E_M, 30 E_G, 31 E_link       CSR of sum m C^T C, sum m C^T S C
+# 32 Cd, 33 CSd (n, nq)    sum m C^T d, sum m C^T S d of each link (d_p = [x_p, y_p])
+# 34 md (n, 2), 35 Id (n,) sum m d, sum m |d|^2 of each link
 
 
 @njit(cache=True)
@@ -51,13 +53,24 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
     ``want_M``, the mass matrix ``M`` (= ``A`` at ``c = (0, 0, 1)``). The terms of
     ``Chain.residual_and_tangent``; see :func:`_assemble`."""
     if want_M:
-        _assemble(lay, q, qd, qdd, 0.0, 0.0, 1.0, R, M)
-    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A)
+        _assemble(lay, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True)
+    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True)
 
 
 @njit(cache=True)
-def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
-    """``R`` and ``A``, summed link by link in the link's own frame.
+def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
+    """``R`` and, with ``tangent``, ``A`` (else ``A`` is not touched): the residual alone
+    costs far less (:func:`_inertia_residual`)."""
+    if tangent:
+        _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A)
+    else:
+        _inertia_residual(lay, q, qd, qdd, R)
+        _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, False)
+
+
+@njit(cache=True)
+def _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
+    """``R`` and ``A``, summed point by point, link by link in the link's own frame.
 
     For a point of link ``i`` with local coordinates ``c_p`` (own-DOF rows ``C_p``),
     ``J_p = [JR + T S c_p b^T | T C_p]`` (frame columns | own columns; ``JR``: Jacobian of
@@ -69,7 +82,7 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
     and a few scalars: a handful of operations per point instead of a 12 x 12 block."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
-     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link) = lay
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link) = lay[:32]
     n, nq = B.shape
     P = m_p.size
     nf = fc.shape[1]
@@ -108,14 +121,14 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
                 break
             f = fc[i, k]
             cols[nfi] = f
+            nfi += 1
             # root Jacobian and X of the root in the link frame: T^T JR, T^T XR
             x0 = c_q * DR[0, f] + c_qd * ER[0, f] + c_qdd * JR[0, f]
             x1 = c_q * DR[1, f] + c_qd * ER[1, f] + c_qdd * JR[1, f]
-            JRl[0, nfi] = cb * JR[0, f] + sb * JR[1, f]
-            JRl[1, nfi] = -sb * JR[0, f] + cb * JR[1, f]
-            XRl[0, nfi] = cb * x0 + sb * x1
-            XRl[1, nfi] = -sb * x0 + cb * x1
-            nfi += 1
+            JRl[0, nfi - 1] = cb * JR[0, f] + sb * JR[1, f]
+            JRl[1, nfi - 1] = -sb * JR[0, f] + cb * JR[1, f]
+            XRl[0, nfi - 1] = cb * x0 + sb * x1
+            XRl[1, nfi - 1] = -sb * x0 + cb * x1
         Mz0 = 0.0
         Mz1 = 0.0
         Mc0 = 0.0
@@ -159,6 +172,9 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
             u1 = -sb * at0 + cb * at1
             sc0 = -c1  # S c
             sc1 = c0
+            s_R += m * (sc0 * u0 + sc1 * u1)
+            Fat0 += m * at0
+            Fat1 += m * at1
             # z = c_q S g + c_qd (-2 bd c + 2 S cd) + c_qdd S c
             z0 = c_q * (-g1) + c_qd * (-2.0 * w * c0 - 2.0 * d1) + c_qdd * sc0
             z1 = c_q * g0 + c_qd * (-2.0 * w * c1 + 2.0 * d0) + c_qdd * sc1
@@ -170,9 +186,6 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
             Mc0 += m * sc0
             Mc1 += m * sc1
             s_zz += m * (sc0 * z0 + sc1 * z1)
-            s_R += m * (sc0 * u0 + sc1 * u1)
-            Fat0 += m * at0
-            Fat1 += m * at1
             for k in range(nc):
                 col = pc[p, k]
                 if col < 0:
@@ -207,51 +220,7 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
             R[k] += r_own[k]
         # the tip of link i becomes the root of link i + 1
         if i < n - 1:
-            c0 = L[i]
-            c1 = 0.0
-            d1 = 0.0
-            dd1 = 0.0
-            for k in range(tc.shape[1]):
-                col = tc[i, k]
-                if col < 0:
-                    break
-                c1 += tcy[i, k] * q[col]
-                d1 += tcy[i, k] * qd[col]
-                dd1 += tcy[i, k] * qdd[col]
-            g0 = -c1 * al - c0 * w * w - 2.0 * w * d1
-            g1 = c0 * al - c1 * w * w + dd1
-            tsc0 = -sb * c0 - cb * c1
-            tsc1 = cb * c0 - sb * c1
-            uu0 = -2.0 * w * c0 - 2.0 * d1
-            uu1 = -2.0 * w * c1
-            w10 = cb * uu0 - sb * uu1
-            w11 = sb * uu0 + cb * uu1
-            tsg0 = -sb * g0 - cb * g1
-            tsg1 = cb * g0 - sb * g1
-            AR[0] += cb * g0 - sb * g1
-            AR[1] += sb * g0 + cb * g1
-            for k in range(nfi):
-                f = cols[k]
-                b = B[i, f]
-                JR[0, f] += tsc0 * b
-                JR[1, f] += tsc1 * b
-                ER[0, f] += w10 * b
-                ER[1, f] += w11 * b
-                DR[0, f] += tsg0 * b
-                DR[1, f] += tsg1 * b
-            for k in range(tc.shape[1]):
-                col = tc[i, k]
-                if col < 0:
-                    break
-                cy = tcy[i, k]
-                JR[0, col] = -sb * cy
-                JR[1, col] = cb * cy
-                ER[0, col] = -2.0 * w * cb * cy
-                ER[1, col] = -2.0 * w * sb * cy
-                v0 = -al * cy
-                v1 = -w * w * cy
-                DR[0, col] = cb * v0 - sb * v1
-                DR[1, col] = sb * v0 + cb * v1
+            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, True)
 
     # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices)
     for r in range(nq):
@@ -313,6 +282,126 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
                         break
                     A[f, g2] -= s2 * bf * B[i, g2]
 
+    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True)
+
+
+@njit(cache=True)
+def _inertia_residual(lay, q, qd, qdd, R):
+    """The inertia part of ``R`` (``R`` is reset), from per-link inertia invariants.
+
+    A point of link ``i`` has local coordinates ``c_p = d_p + C_p e`` (``d_p``: its
+    undeformed place, ``e``: the link's elastic DOFs) and acceleration
+    ``a_p = AR + T g_p`` with ``g_p = (al S - w^2 I) c_p + 2 w S C_p e' + C_p e''``. Every
+    sum ``sum_p m_p J_p^T (a_p - g)`` is then linear or quadratic in ``e, e', e''`` with
+    constant coefficients: ``sum m``, ``sum m d`` (md), ``sum m |d|^2`` (Id), ``sum m C``
+    (MCx, MCy), ``sum m C^T d`` (Cd), ``sum m C^T S d`` (CSd), ``M_E = sum m C^T C`` and
+    ``G_E = sum m C^T S C`` (``G_E`` antisymmetric). With ``U = T^T (AR - g)``:
+
+    * own DOFs: ``MC^T U + al CSd - w^2 Cd + (al G_E - w^2 M_E) e + 2 w G_E e' + M_E e''``;
+    * frame columns: ``JR^T F + b s``, where ``F = sum m (a_p - g) = m (AR - g) + T sum m g_p``
+      and ``s = sum m (S c_p) . (T^T (a_p - g)) = (S sum m c) . U + al sum m |c|^2
+      + 2 w sum m c . c' + sum m (S c) . c''``, whose sums expand to
+      ``Id + 2 Cd.e + e.M_E e``, ``Cd.e' + e'.M_E e`` and ``CSd.e'' + e''.G_E e``.
+
+    Four sparse products with ``M_E``, ``G_E`` per evaluation instead of a pass over every
+    mass point: the same numbers as :func:`_assemble_full` to round-off."""
+    (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
+    n, nq = B.shape
+    nf = fc.shape[1]
+    R[:] = 0.0
+    yM = np.zeros(nq)  # M_E e
+    yG = np.zeros(nq)  # G_E e
+    yGd = np.zeros(nq)  # G_E e'
+    yMdd = np.zeros(nq)  # M_E e''
+    for r in range(nq):
+        if E_link[r] < 0:
+            continue
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        for k in range(E_ptr[r], E_ptr[r + 1]):
+            c = E_idx[k]
+            a0 += E_M[k] * q[c]
+            a1 += E_G[k] * q[c]
+            a2 += E_G[k] * qd[c]
+            a3 += E_M[k] * qdd[c]
+        yM[r] = a0
+        yG[r] = a1
+        yGd[r] = a2
+        yMdd[r] = a3
+    JR = np.zeros((2, nq))
+    AR = np.zeros(2)
+    cols = np.empty(nf, dtype=np.int64)
+    for i in range(n):
+        beta = 0.0
+        w = 0.0
+        al = 0.0
+        nfi = 0
+        for k in range(nf):
+            f = fc[i, k]
+            if f < 0:
+                break
+            cols[nfi] = f
+            nfi += 1
+            b = B[i, f]
+            beta += b * q[f]
+            w += b * qd[f]
+            al += b * qdd[f]
+        cb = np.cos(beta)
+        sb = np.sin(beta)
+        r0 = AR[0] - grav[0]
+        r1 = AR[1] - grav[1]
+        U0 = cb * r0 + sb * r1
+        U1 = -sb * r0 + cb * r1
+        w2 = w * w
+        Ic = Id[i]
+        s_cd = 0.0
+        s_sc = 0.0
+        mc0 = md[i, 0]
+        mc1 = md[i, 1]
+        mv0 = 0.0
+        mv1 = 0.0
+        ma0 = 0.0
+        ma1 = 0.0
+        for k in range(sl_lo[i], sl_hi[i]):
+            e = q[k]
+            ed = qd[k]
+            edd = qdd[k]
+            Ic += 2.0 * Cd[i, k] * e + e * yM[k]
+            s_cd += Cd[i, k] * ed + ed * yM[k]
+            s_sc += CSd[i, k] * edd + edd * yG[k]
+            mc0 += MCx[i, k] * e
+            mc1 += MCy[i, k] * e
+            mv0 += MCx[i, k] * ed
+            mv1 += MCy[i, k] * ed
+            ma0 += MCx[i, k] * edd
+            ma1 += MCy[i, k] * edd
+            R[k] += (MCx[i, k] * U0 + MCy[i, k] * U1 + al * CSd[i, k] - w2 * Cd[i, k] + al * yG[k] - w2 * yM[k]
+                     + 2.0 * w * yGd[k] + yMdd[k])
+        # sum m g_p = (al S - w^2 I) sum m c + 2 w S sum m c' + sum m c''
+        sg0 = -al * mc1 - w2 * mc0 - 2.0 * w * mv1 + ma0
+        sg1 = al * mc0 - w2 * mc1 + 2.0 * w * mv0 + ma1
+        mt = mtot[i]
+        F0 = mt * r0 + cb * sg0 - sb * sg1
+        F1 = mt * r1 + sb * sg0 + cb * sg1
+        s_R = -mc1 * U0 + mc0 * U1 + al * Ic + 2.0 * w * s_cd + s_sc
+        for a in range(nfi):
+            f = cols[a]
+            R[f] += JR[0, f] * F0 + JR[1, f] * F1 + B[i, f] * s_R
+        if i < n - 1:
+            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, JR, JR, AR, False)
+
+
+@njit(cache=True)
+def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
+    """Add the joint and tip rotary inertias, the elastic and damping forces, the springs
+    and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``)."""
+    (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay[:24]
+    n, nq = B.shape
     # rotary inertias of joints and tips (angles linear in q)
     for r in range(rJ.size):
         ang = 0.0
@@ -326,18 +415,25 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
                 break
             ja = rJ[r] * rv[r, a]
             R[ca] += ja * ang
-            for b in range(rc.shape[1]):
+            for b in range(rc.shape[1] if tangent else 0):
                 cb2 = rc[r, b]
                 if cb2 < 0:
                     break
                 A[ca, cb2] += c_qdd * ja * rv[r, b]
 
     # elastic and damping forces, springs and joint torques
+    damped = joint[5, 0] != 0.0
     for r in range(nq):
+        f = 0.0
         for k in range(K_ptr[r], K_ptr[r + 1]):
-            c = K_idx[k]
-            R[r] += K_val[k] * q[c] + C_val[k] * qd[c]
-            A[r, c] += c_q * K_val[k] + c_qd * C_val[k]
+            f += K_val[k] * q[K_idx[k]]
+        if damped:
+            for k in range(K_ptr[r], K_ptr[r + 1]):
+                f += C_val[k] * qd[K_idx[k]]
+        R[r] += f
+        if tangent:
+            for k in range(K_ptr[r], K_ptr[r + 1]):
+                A[r, K_idx[k]] += c_q * K_val[k] + c_qd * C_val[k]
     for j in range(n):
         k_s = joint[0, j]
         tau = joint[2, j]
@@ -350,157 +446,314 @@ def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
             tq = tau
             dtq = 0.0
         R[j] -= k_s * (joint[1, j] - q[j]) + tq
-        A[j, j] += c_q * k_s - c_qd * dtq
+        if tangent:
+            A[j, j] += c_q * k_s - c_qd * dtq
+
 
 
 @njit(cache=True)
-def arrow_solve(W, rhs, blk_lo, blk_hi, blk_hb, n_int):
-    """Solve ``W x = rhs`` for an arrowhead matrix (already in arrowhead order): banded
+def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
+    """Move the root kinematics from link ``i``'s root to its tip (the root of link
+    ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the
+    derivatives ``ER = d a/d qd`` and ``DR = d a/d q`` (``cols[:nfi]``: link ``i``'s frame
+    columns; ``cb, sb, w, al``: its frame angle's cos, sin, rate and acceleration)."""
+    c0 = L[i]
+    c1 = 0.0
+    d1 = 0.0
+    dd1 = 0.0
+    for k in range(tc.shape[1]):
+        col = tc[i, k]
+        if col < 0:
+            break
+        c1 += tcy[i, k] * q[col]
+        d1 += tcy[i, k] * qd[col]
+        dd1 += tcy[i, k] * qdd[col]
+    g0 = -c1 * al - c0 * w * w - 2.0 * w * d1
+    g1 = c0 * al - c1 * w * w + dd1
+    tsc0 = -sb * c0 - cb * c1
+    tsc1 = cb * c0 - sb * c1
+    uu0 = -2.0 * w * c0 - 2.0 * d1
+    uu1 = -2.0 * w * c1
+    w10 = cb * uu0 - sb * uu1
+    w11 = sb * uu0 + cb * uu1
+    tsg0 = -sb * g0 - cb * g1
+    tsg1 = cb * g0 - sb * g1
+    AR[0] += cb * g0 - sb * g1
+    AR[1] += sb * g0 + cb * g1
+    for k in range(nfi):
+        f = cols[k]
+        b = B[i, f]
+        JR[0, f] += tsc0 * b
+        JR[1, f] += tsc1 * b
+        if not tangent:
+            continue
+        ER[0, f] += w10 * b
+        ER[1, f] += w11 * b
+        DR[0, f] += tsg0 * b
+        DR[1, f] += tsg1 * b
+    for k in range(tc.shape[1]):
+        col = tc[i, k]
+        if col < 0:
+            break
+        cy = tcy[i, k]
+        JR[0, col] = -sb * cy
+        JR[1, col] = cb * cy
+        if not tangent:
+            continue
+        ER[0, col] = -2.0 * w * cb * cy
+        ER[1, col] = -2.0 * w * sb * cy
+        v0 = -al * cy
+        v1 = -w * w * cy
+        DR[0, col] = cb * v0 - sb * v1
+        DR[1, col] = sb * v0 + cb * v1
+
+
+@njit(cache=True)
+def lu_factor(S, piv):
+    """In place LU with partial pivoting of the square ``S`` (LAPACK's getrf convention:
+    at column ``k`` rows ``k`` and ``piv[k]`` were swapped). False if a pivot is zero or
+    non-finite."""
+    n = S.shape[0]
+    for k in range(n):
+        p = k
+        vmax = abs(S[k, k])
+        for r in range(k + 1, n):
+            if abs(S[r, k]) > vmax:
+                vmax = abs(S[r, k])
+                p = r
+        piv[k] = p
+        if not (vmax > 0.0) or not np.isfinite(vmax):
+            return False
+        if p != k:
+            for c in range(n):
+                S[k, c], S[p, c] = S[p, c], S[k, c]
+        inv = 1.0 / S[k, k]
+        for r in range(k + 1, n):
+            lr = S[r, k] * inv
+            S[r, k] = lr
+            if lr != 0.0:
+                for c in range(k + 1, n):
+                    S[r, c] -= lr * S[k, c]
+    return True
+
+
+@njit(cache=True)
+def lu_solve(S, piv, x):
+    """Overwrite ``x`` with ``S^-1 x`` from the factors of :func:`lu_factor`."""
+    n = S.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
+    for r in range(n):
+        s = x[r]
+        for c in range(r):
+            s -= S[r, c] * x[c]
+        x[r] = s
+    for r in range(n - 1, -1, -1):
+        s = x[r]
+        for c in range(r + 1, n):
+            s -= S[r, c] * x[c]
+        x[r] = s / S[r, r]
+
+
+@njit(cache=True)
+def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
+    """Factor the arrowhead matrix ``W`` (already in arrowhead order) in place: banded
     diagonal blocks ``[blk_lo[b], blk_hi[b])`` of half-bandwidth ``blk_hb[b]`` covering
-    ``[0, n_int)``, then a dense border. ``W`` is overwritten with the factors. Returns
-    ``(x, ok)``; ``ok`` is False when a pivot of the banded part is zero, non-finite or
-    small against its row (no pivoting is done there)."""
+    ``[0, n_int)``, each coupled only with the first ``blk_nb[b]`` border coordinates,
+    then a dense border. The interior is eliminated without pivoting (multipliers kept in
+    ``W``); the Schur complement on the border is copied to ``S`` and LU-factored with
+    partial pivoting (``piv``). Returns 0 on success, 1 if a pivot of the banded part is
+    zero, non-finite or small against its row (no pivoting is done there), 2 if the
+    Schur complement is singular."""
     nf = W.shape[0]
-    x = rhs.copy()
     for b in range(blk_lo.size):
         lo = blk_lo[b]
         hi = blk_hi[b]
         hb = blk_hb[b]
+        bend = n_int + blk_nb[b]
         for k in range(lo, hi):
-            piv = W[k, k]
+            pk = W[k, k]
             kend = min(k + hb + 1, hi)
             rmax = 0.0
             for c in range(k, kend):
                 rmax = max(rmax, abs(W[k, c]))
-            for c in range(n_int, nf):
+            for c in range(n_int, bend):
                 rmax = max(rmax, abs(W[k, c]))
-            if not (abs(piv) > 1e-12 * rmax) or not np.isfinite(piv):
-                return x, False
-            inv = 1.0 / piv
-            # rows below in the band, then the border rows
+            if not (abs(pk) > 1e-12 * rmax) or not np.isfinite(pk):
+                return 1
+            inv = 1.0 / pk
+            # rows below in the band, then the border rows this block touches
             for r in range(k + 1, kend):
                 lr = W[r, k] * inv
+                W[r, k] = lr
                 if lr != 0.0:
-                    W[r, k] = lr
                     for c in range(k + 1, kend):
                         W[r, c] -= lr * W[k, c]
-                    for c in range(n_int, nf):
+                    for c in range(n_int, bend):
                         W[r, c] -= lr * W[k, c]
-                    x[r] -= lr * x[k]
-                else:
-                    W[r, k] = 0.0
-            for r in range(n_int, nf):
+            for r in range(n_int, bend):
                 lr = W[r, k] * inv
+                W[r, k] = lr
                 if lr != 0.0:
-                    W[r, k] = lr
                     for c in range(k + 1, kend):
                         W[r, c] -= lr * W[k, c]
-                    for c in range(n_int, nf):
+                    for c in range(n_int, bend):
                         W[r, c] -= lr * W[k, c]
-                    x[r] -= lr * x[k]
-                else:
-                    W[r, k] = 0.0
-    # dense Schur complement on the border, partial pivoting
     nb = nf - n_int
-    if nb > 0:
-        S = np.ascontiguousarray(W[n_int:, n_int:])
-        y = np.linalg.solve(S, x[n_int:])
-        x[n_int:] = y
-    # back substitution through the banded blocks (last block first)
+    for r in range(nb):
+        for c in range(nb):
+            S[r, c] = W[n_int + r, n_int + c]
+    return 0 if lu_factor(S, piv) else 2
+
+
+@njit(cache=True)
+def arrow_apply(W, S, piv, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
+    """``W^-1 rhs`` from the factors of :func:`arrow_factor` (a new array)."""
+    x = rhs.copy()
+    arrow_apply_inplace(W, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
+    return x
+
+
+@njit(cache=True)
+def arrow_apply_inplace(W, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
+    """Overwrite ``x`` with ``W^-1 x`` (:func:`arrow_apply`)."""
+    nf = W.shape[0]
+    for b in range(blk_lo.size):
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        bend = n_int + blk_nb[b]
+        for k in range(blk_lo[b], hi):
+            xk = x[k]
+            if xk == 0.0:
+                continue
+            for r in range(k + 1, min(k + hb + 1, hi)):
+                x[r] -= W[r, k] * xk
+            for r in range(n_int, bend):
+                x[r] -= W[r, k] * xk
+    if nf > n_int:
+        lu_solve(S, piv, x[n_int:])
     for b in range(blk_lo.size - 1, -1, -1):
         lo = blk_lo[b]
         hi = blk_hi[b]
         hb = blk_hb[b]
+        bend = n_int + blk_nb[b]
         for k in range(hi - 1, lo - 1, -1):
             s = x[k]
-            kend = min(k + hb + 1, hi)
-            for c in range(k + 1, kend):
+            for c in range(k + 1, min(k + hb + 1, hi)):
                 s -= W[k, c] * x[c]
-            for c in range(n_int, nf):
+            for c in range(n_int, bend):
                 s -= W[k, c] * x[c]
             x[k] = s / W[k, k]
-    return x, True
 
 
 @njit(cache=True)
-def _free_system(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, M, perm, Rf, Af):
-    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A)
+def arrow_solve(W, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
+    """``(W^-1 rhs, ok)`` by :func:`arrow_factor` and :func:`arrow_apply` (``W`` is
+    overwritten with the factors)."""
+    nb = W.shape[0] - n_int
+    S = np.empty((nb, nb))
+    piv = np.empty(nb, dtype=np.int64)
+    if arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int) != 0:
+        return rhs.copy(), False
+    return arrow_apply(W, S, piv, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int), True
+
+
+@njit(cache=True)
+def _free_system(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, Rf, Af, tangent):
+    """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
+    ``perm``, gathered in that order into ``Rf`` (``Af``)."""
+    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
     nf = perm.size
     for a in range(nf):
         Rf[a] = R[perm[a]]
+    if tangent:
+        for a in range(nf):
+            pa = perm[a]
+            for b in range(nf):
+                Af[a, b] = A[pa, perm[b]]
+
+
+@njit(cache=True)
+def factor_free(Af, A, perm, arrow, fac):
+    """Factor the free Newton matrix ``Af`` (gathered from ``A``) in place: by the
+    arrowhead elimination, or when that meets a small pivot, by a dense LU with partial
+    pivoting of ``Af`` gathered again. ``fac = (S, piv, mode)`` receives the factors;
+    ``mode[0]`` 0 = arrowhead, 1 = dense. Returns False if the matrix is singular."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    S, piv, Sd, pivd, mode = fac
+    st = arrow_factor(Af, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
+    if st == 0:
+        mode[0] = 0
+        return True
+    if st == 2:
+        return False
+    nf = perm.size
+    for a in range(nf):
         for b in range(nf):
-            Af[a, b] = A[perm[a], perm[b]]
+            Sd[a, b] = A[perm[a], perm[b]]
+    mode[0] = 1
+    return lu_factor(Sd, pivd)
 
 
 @njit(cache=True)
-def _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, A, perm):
-    """``-Af^-1 Rf`` by the arrowhead elimination (which overwrites ``Af``), else a dense
-    LU with partial pivoting of the free block of ``A`` gathered again; status 0 = ok,
-    1 = singular."""
-    try:
-        dx, ok = arrow_solve(Af, -Rf, blk_lo, blk_hi, blk_hb, n_int)
-        if not ok:
-            nf = perm.size
-            for a in range(nf):
-                for b in range(nf):
-                    Af[a, b] = A[perm[a], perm[b]]
-            dx = np.linalg.solve(Af, -Rf)
-        st = 0
-    except Exception:  # noqa: BLE001 - numba raises a generic error for a singular matrix
-        dx = np.zeros(Rf.size)
-        st = 1
-    return dx, st
+def apply_free(Af, arrow, fac, rhs):
+    """``Af^-1 rhs`` from the factors of :func:`factor_free` (a new array)."""
+    x = rhs.copy()
+    apply_free_inplace(Af, arrow, fac, x)
+    return x
 
 
 @njit(cache=True)
-def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, perm,
-                   blk_lo, blk_hi, blk_hb, n_int, x_rtol, x_atol, max_iter, max_backtracks):
+def apply_free_inplace(Af, arrow, fac, x):
+    """Overwrite ``x`` with ``Af^-1 x`` (:func:`apply_free`)."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    S, piv, Sd, pivd, mode = fac
+    if mode[0] == 0:
+        arrow_apply_inplace(Af, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
+    else:
+        lu_solve(Sd, pivd, x)
+
+
+@njit(cache=True)
+def new_factors(nf, n_int):
+    """Work arrays for :func:`factor_free`."""
+    nb = nf - n_int
+    return (np.empty((nb, nb)), np.empty(nb, dtype=np.int64), np.empty((nf, nf)), np.empty(nf, dtype=np.int64),
+            np.zeros(1, dtype=np.int64))
+
+
+@njit(cache=True)
+def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, perm, arrow,
+                   x_rtol, x_atol, max_iter, max_backtracks):
     """One generalized-alpha step by Newton on the free coordinates ``perm`` (listed in
-    arrowhead order): the same algorithm, tolerance, numbers and stopping rules as
-    ``GeneralizedAlpha.step`` with :func:`flexdeploy.integrate.newton.newton`.
+    arrowhead order; ``arrow = (blk_lo, blk_hi, blk_hb, blk_nb, n_int)``): the same
+    algorithm, tolerance, numbers and stopping rules as ``GeneralizedAlpha.step`` with
+    :func:`flexdeploy.integrate.newton.newton`, the Newton matrix evaluated at every
+    iterate.
 
     Returns ``(q, qd, qdd, aux, iterations, residual_norm, increment_norm, reason)`` with
     reason 0 converged, 1 max_iter, 2 diverged, 3 nonfinite, 4 singular."""
     nq = sq.size
     nf = perm.size
-    scale = np.max(np.abs(sq)) if nq else 1.0
-    vmax = np.max(np.abs(sqd)) if nq else 0.0
-    x_tol = x_rtol * (scale + h * vmax) + x_atol
-    b, g, am, af = beta, gamma, alpha_m, alpha_f
-    c_a = 1.0 / (b * h * h)
-    c_v = g / (b * h)
-    c_qdd = (1.0 - am) / ((1.0 - af) * b * h * h)
-    q_base = sq + h * sqd + h * h * (0.5 - b) * saux
-    v_base = sqd + h * (1.0 - g) * saux
+    x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
+    c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
     R = np.empty(nq)
     A = np.empty((nq, nq))
-    M = np.empty((1, 1))
     Rf = np.empty(nf)
     Af = np.empty((nf, nf))
     q = sq.copy()
     qd = np.zeros(nq)
     qdd = np.zeros(nq)
     aux = np.zeros(nq)
-
-    x = np.empty(nf)
-    for a in range(nf):
-        k = perm[a]
-        aux_pred = (sqdd[k] - am * saux[k]) / (1.0 - am)
-        x[a] = q_base[k] + h * h * b * aux_pred
-
-    def unpack(xf):
-        for a in range(nf):
-            k = perm[a]
-            q[k] = xf[a]
-            aux[k] = c_a * (xf[a] - q_base[k])
-            qd[k] = v_base[k] + h * g * aux[k]
-            qdd[k] = ((1.0 - am) * aux[k] + am * saux[k] - af * sqdd[k]) / (1.0 - af)
-
-    dx_norm = np.inf
     if nf == 0:
         return q, qd, qdd, aux, 0, 0.0, 0.0, 0
-    unpack(x)
-    _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, M, perm, Rf, Af)
+    x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
+    fac = new_factors(nf, arrow[4])
+    dx_norm = np.inf
+    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+    _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
     r2 = np.sqrt(np.sum(Rf * Rf))
     first = -1.0
     Rn = np.empty(nf)
@@ -509,22 +762,22 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
         r_norm = np.max(np.abs(Rf))
         if not np.isfinite(r_norm):
             return q, qd, qdd, aux, it, r_norm, dx_norm, 3
-        dx, st = _solve_free(Af, Rf, blk_lo, blk_hi, blk_hb, n_int, A, perm)
-        if st != 0:
+        if not factor_free(Af, A, perm, arrow, fac):
             return q, qd, qdd, aux, it, r_norm, dx_norm, 4
+        dx = apply_free(Af, arrow, fac, -Rf)
         dx_norm = np.max(np.abs(dx))
         if not np.isfinite(dx_norm):
             return q, qd, qdd, aux, it, r_norm, dx_norm, 3
         if dx_norm <= x_tol:
-            unpack(x + dx)
+            _unpack(x + dx, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             return q, qd, qdd, aux, it, r_norm, dx_norm, 0
         step = 1.0
         x_new = x
         r2_new = r2
         for _ in range(max_backtracks + 1):
             x_new = x + step * dx
-            unpack(x_new)
-            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, M, perm, Rn, An)
+            _unpack(x_new, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rn, An, True)
             r2_new = np.sqrt(np.sum(Rn * Rn))
             if np.isfinite(r2_new) and r2_new <= r2:
                 break
@@ -537,8 +790,49 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
             first = dx_norm
         elif it >= 4 and dx_norm > 1e3 * first:
             return q, qd, qdd, aux, it, r_norm, dx_norm, 2
-    unpack(x)
+    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
     return q, qd, qdd, aux, max_iter, np.max(np.abs(Rf)), dx_norm, 1
+
+
+@njit(cache=True)
+def _x_tol(sq, sqd, h, x_rtol, x_atol):
+    """Newton's increment tolerance: ``x_rtol (max|q| + h max|qd|) + x_atol``."""
+    scale = np.max(np.abs(sq)) if sq.size else 1.0
+    vmax = np.max(np.abs(sqd)) if sq.size else 0.0
+    return x_rtol * (scale + h * vmax) + x_atol
+
+
+@njit(cache=True)
+def _newton_coefficients(h, beta, gamma, alpha_m, alpha_f):
+    """``(c_v, c_qdd)``: d qd / d q and d qdd / d q of the step (see integrate.newmark)."""
+    return gamma / (beta * h), (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
+
+
+@njit(cache=True)
+def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm):
+    """``(x0, q_base, v_base)``: the predictor of the free coordinates (keep the
+    acceleration) and the known parts of ``q_{n+1}``, ``qd_{n+1}``."""
+    q_base = sq + h * sqd + h * h * (0.5 - beta) * saux
+    v_base = sqd + h * (1.0 - gamma) * saux
+    x = np.empty(perm.size)
+    for a in range(perm.size):
+        k = perm[a]
+        aux_pred = (sqdd[k] - alpha_m * saux[k]) / (1.0 - alpha_m)
+        x[a] = q_base[k] + h * h * beta * aux_pred
+    return x, q_base, v_base
+
+
+@njit(cache=True)
+def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux):
+    """The state at ``t + h`` from the free coordinates ``xf`` (locked ones keep ``q``,
+    zero rate)."""
+    c_a = 1.0 / (beta * h * h)
+    for a in range(perm.size):
+        k = perm[a]
+        q[k] = xf[a]
+        aux[k] = c_a * (xf[a] - q_base[k])
+        qd[k] = v_base[k] + h * gamma * aux[k]
+        qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
 @njit(cache=True)
@@ -622,6 +916,21 @@ def point_outputs(lay, q, qd):
     return ke, pot, hm, tips, 0.5 * strain
 
 
+@njit(cache=True)
+def point_outputs_many(lay, Q, QD):
+    """:func:`point_outputs` of each row of ``Q``, ``QD``: arrays ``(ke, pot, hm, tips, strain)``."""
+    m = Q.shape[0]
+    n = lay[0].shape[0]
+    ke = np.empty(m)
+    pot = np.empty(m)
+    hm = np.empty(m)
+    strain = np.empty(m)
+    tips = np.empty((m, n, 2))
+    for r in range(m):
+        ke[r], pot[r], hm[r], tips[r], strain[r] = point_outputs(lay, Q[r], QD[r])
+    return ke, pot, hm, tips, strain
+
+
 REASONS = ("converged", "max_iter", "diverged", "nonfinite", "singular")
 
 
@@ -680,6 +989,7 @@ def build_layout(chain) -> tuple:
     joint[2] = chain.tau
     joint[3] = chain.is_friction
     joint[4] = chain.omega_reg
+    joint[5, 0] = 1.0 if chain.has_damping else 0.0
     return (B, L, pt_lo, pt_hi,
             np.concatenate([fe.x_p for fe in chain.fe]), np.concatenate([fe.y_p for fe in chain.fe]),
             np.ascontiguousarray(chain.m_p),
@@ -693,9 +1003,9 @@ def build_layout(chain) -> tuple:
 
 
 def _own_blocks(chain) -> tuple:
-    """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q) and
+    """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q),
     ``sum m C^T C``, ``sum m C^T S C`` as one CSR over q (values E_M, E_G; E_link: the link
-    of each row, -1 for the joint angles)."""
+    of each row, -1 for the joint angles) and the invariants of :func:`_inertia_residual`."""
     n, nq = chain.n_links, chain.n_q
     mtot = np.array([float(np.sum(fe.m_p)) for fe in chain.fe])
     MCx = np.zeros((n, nq))
@@ -714,18 +1024,40 @@ def _own_blocks(chain) -> tuple:
         EM[sl, sl] = (Cx.T * m) @ Cx + (Cy.T * m) @ Cy
         EG[sl, sl] = (Cy.T * m) @ Cx - (Cx.T * m) @ Cy
         link[sl] = i
+    Cd = np.zeros((n, nq))
+    CSd = np.zeros((n, nq))
+    md = np.zeros((n, 2))
+    Id = np.zeros(n)
+    for i, (fe, sl) in enumerate(zip(chain.fe, chain.slices)):
+        m = fe.m_p
+        d = np.stack([fe.x_p, fe.y_p], axis=1)
+        md[i] = m @ d
+        Id[i] = float(m @ np.sum(d * d, axis=1))
+        if fe.n_dof:
+            C = chain._Cloc[i]
+            Cd[i, sl] = np.einsum("p,pak,pa->k", m, C, d)
+            Sd = np.stack([-d[:, 1], d[:, 0]], axis=1)
+            CSd[i, sl] = np.einsum("p,pak,pa->k", m, C, Sd)
     pat = (EM != 0) | (EG != 0)
     ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
     idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
     rows = np.repeat(np.arange(nq), pat.sum(axis=1))
     return (mtot, MCx, MCy, ptr, idx, np.ascontiguousarray(EM[rows, idx]), np.ascontiguousarray(EG[rows, idx]),
-            link)
+            link, Cd, CSd, md, Id)
 
 
 def arrow_order(chain, lay, free: np.ndarray) -> tuple:
-    """``(perm, blk_lo, blk_hi, blk_hb, n_int)``: the free coordinates in arrowhead order
-    (each link's interior DOFs, then the border: free joint angles and the tip DOFs that
-    later links hang on) and the banded blocks of the interior."""
+    """``(perm, (blk_lo, blk_hi, blk_hb, blk_nb, n_int))``: the free coordinates in
+    arrowhead order and the structure of the interior blocks.
+
+    Each link's interior DOFs come first (one banded block per link, half-bandwidth
+    ``blk_hb``), then the border: the free joint angles and the tip DOFs that later links
+    hang on, *link by link* (``theta_1``, tip of link 1, ``theta_2``, tip of link 2, ...).
+    A point of link ``i`` moves with the frame columns of link ``i`` (joint angles
+    ``1..i``, tips of links ``1..i-1``) and its own DOFs, so link ``i``'s interior block
+    couples only with the border up to and including link ``i``'s entries: the first
+    ``blk_nb`` border coordinates. Eliminating it costs ``O(n_int_i (hb + blk_nb)^2)``
+    instead of ``O(n_int_i n_border^2)``, which is what keeps long chains cheap."""
     n = chain.n_links
     fc = lay[12]
     is_free = np.zeros(chain.n_q, dtype=bool)
@@ -741,21 +1073,31 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     for p in range(pc.shape[0]):
         c = pc[p][pc[p] >= 0]
         pat[np.ix_(c, c)] = True
-    perm, lo, hi, hb = [], [], [], []
-    for sl in chain.slices:
+    perm, lo, hi, hb, owner = [], [], [], [], []
+    for i, sl in enumerate(chain.slices):
         inner = [k for k in range(sl.start, sl.stop) if is_free[k] and not border[k]]
         if not inner:
             continue
         lo.append(len(perm))
         perm += inner
         hi.append(len(perm))
+        owner.append(i)
         sub = pat[np.ix_(inner, inner)]
         r, c = np.nonzero(sub)
         hb.append(int(np.max(np.abs(r - c))) if r.size else 0)
     n_int = len(perm)
-    perm += [k for k in range(chain.n_q) if is_free[k] and border[k]]
-    return (np.array(perm, dtype=np.int64), np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64),
-            np.array(hb, dtype=np.int64), n_int)
+    border_end = []  # border size after link i's entries
+    n_border = 0
+    for i, sl in enumerate(chain.slices):
+        own = [i] + list(range(sl.start, sl.stop))
+        add = [k for k in own if is_free[k] and border[k]]
+        perm += add
+        n_border += len(add)
+        border_end.append(n_border)
+    nb = [border_end[i] for i in owner]
+    arrow = (np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64), np.array(hb, dtype=np.int64),
+             np.array(nb, dtype=np.int64), n_int)
+    return np.array(perm, dtype=np.int64), arrow
 
 
 def cache_is_warm() -> bool:

@@ -25,6 +25,7 @@ from typing import Any
 
 BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
 TORQUE_MODELS = ("constant", "friction")
+NEWTON_MATRIX = ("every-iteration", "reuse")
 SCHEMES = ("newmark", "generalized-alpha")
 SHEAR_INTEGRATIONS = ("reduced", "full")
 REDUCTIONS = ("none", "modes")
@@ -298,7 +299,13 @@ class Solver:
     no latch applied), for phase-1 studies. ``scheme = "newmark"`` is the average-acceleration rule
     (beta = 1/4, gamma = 1/2, no numerical damping); ``"generalized-alpha"`` (Chung-Hulbert,
     in the Arnold-Bruls form that enforces the equations of motion at t_{n+1}) damps the
-    high-frequency ringing with spectral radius ``rho_inf`` at infinite frequency."""
+    high-frequency ringing with spectral radius ``rho_inf`` at infinite frequency.
+    ``newton_matrix = "every-iteration"`` evaluates and factors the Newton matrix at every
+    iterate (full Newton: converged states are exact to round-off once the increment is
+    below the tolerance); ``"reuse"`` keeps a factored matrix across steps while it
+    contracts fast (modified Newton, about 1.7 times faster on flexible chains), at the
+    price of leaving errors of about 1e-3 of the Newton tolerance in q per step, which the
+    step turns into errors of about 2e-3 tol / dt in the rates (see docs/performance.md)."""
 
     dt_s: float = 1e-3
     t_end_s: float = 5.0
@@ -310,6 +317,7 @@ class Solver:
     max_step_cuts: int = 8
     lock_tol_rad: float = 1e-10
     stop_at_lock: bool = False
+    newton_matrix: str = "every-iteration"
 
     def __post_init__(self) -> None:
         _positive("solver.dt_s", self.dt_s)
@@ -327,6 +335,7 @@ class Solver:
         _positive("solver.lock_tol_rad", self.lock_tol_rad)
         if not isinstance(self.stop_at_lock, bool):
             raise ConfigError("solver.stop_at_lock", self.stop_at_lock, "must be true or false")
+        _choice("solver.newton_matrix", self.newton_matrix, NEWTON_MATRIX)
 
     @property
     def n_steps_nominal(self) -> int:

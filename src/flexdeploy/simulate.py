@@ -29,7 +29,8 @@ class SimulationError(RuntimeError):
 @dataclass
 class _Tally:
     steps: int = 0
-    newton_iterations: int = 0
+    newton_iterations: int = 0  # linear solves
+    factorizations: int = 0  # of the Newton matrix, in the compiled loop
     step_cuts: int = 0
     location_trials: int = 0
     work_torque: float = 0.0
@@ -42,36 +43,60 @@ class _Tally:
 
 
 class _Recorder:
-    """Builds the output rows (SPEC §4) from states."""
+    """Builds the output rows (SPEC §4) from states, a batch at a time."""
 
     def __init__(self, chain: Chain):
         self.chain = chain
         self.names = column_names(chain.n_links)
-        self.rows: list[np.ndarray] = []
-        self.q: list[np.ndarray] = []
-        self.qd: list[np.ndarray] = []
+        self._rows: list[np.ndarray] = []
+        self._q: list[np.ndarray] = []
+        self._qd: list[np.ndarray] = []
 
-    def row(self, s: StepState, tally: _Tally) -> np.ndarray:
+    def rows_of(self, t, Q, QD, work, damped, tally: _Tally) -> np.ndarray:
+        """Output rows (m, columns) of the states ``(t[k], Q[k], QD[k])`` with the joint-torque
+        work and damping dissipation ``work[k]``, ``damped[k]``; the phase and the latch
+        losses are the tally's (constant within a batch)."""
         ch = self.chain
         n = ch.n_links
-        ke, grav, hmom, tips, strain = ch.point_outputs(s.q, s.qd)
-        spring = ch.spring_energy(s.q)
-        total = ke + strain + spring + grav - tally.work_torque + tally.damped + tally.lost
+        m = len(t)
+        ke, grav, hmom, tips, strain = ch.point_outputs_many(Q, QD)
+        spring = ((ch.theta0 - Q[:, :n]) ** 2) @ (0.5 * ch.k_s)
+        lost = np.full(m, tally.lost)
+        total = ke + strain + spring + grav - work + damped + lost
         if math.isnan(tally.e0):
-            tally.e0 = total
+            tally.e0 = float(total[0])
         resid = total - tally.e0
-        tally.max_residual = max(tally.max_residual, abs(resid))
-        tip_w = ch.tip_deflection(s.q)
-        tip_wd = ch.tip_deflection(s.qd)
-        return np.concatenate([
-            [s.t, tally.phase], np.degrees(s.q[:n]), np.degrees(s.qd[:n]), tip_w, tip_wd,
-            tips[:, 0], tips[:, 1], ch.root_moment(s.q),
-            [ke, strain, spring, tally.work_torque, tally.lost, grav, tally.damped, resid, hmom]])
+        tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
+        W = ch._W_tip
+        root = np.where(ch._rigid, np.nan, Q @ ch._kappa_EI.T)
+        return np.column_stack([
+            t, np.full(m, float(tally.phase)), np.degrees(Q[:, :n]), np.degrees(QD[:, :n]), Q @ W.T, QD @ W.T,
+            tips[:, :, 0], tips[:, :, 1], root,
+            ke, strain, spring, work, lost, grav, damped, resid, hmom])
+
+    def record_batch(self, t, Q, QD, work, damped, tally: _Tally) -> None:
+        if len(t):
+            self._rows.append(self.rows_of(t, Q, QD, work, damped, tally))
+            self._q.append(np.array(Q, dtype=float))
+            self._qd.append(np.array(QD, dtype=float))
 
     def record(self, s: StepState, tally: _Tally) -> None:
-        self.rows.append(self.row(s, tally))
-        self.q.append(s.q.copy())
-        self.qd.append(s.qd.copy())
+        self.record_batch(np.array([s.t]), s.q[None, :], s.qd[None, :], np.array([tally.work_torque]),
+                          np.array([tally.damped]), tally)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(rows, q, qd)`` of everything recorded."""
+        return np.concatenate(self._rows), np.concatenate(self._q), np.concatenate(self._qd)
+
+
+def _compiled_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, direction):
+    """The compiled runner of ordinary steps, or None on the numpy reference path (which
+    keeps the whole loop in Python, the reference the compiled loop is tested against)."""
+    if chain.backend != "numba":
+        return None
+    from . import compiled_loop
+
+    return compiled_loop.CompiledLoop(chain, stepper, sv, theta_lock, direction)
 
 
 def _stepper(model: Model) -> GeneralizedAlpha:
@@ -151,8 +176,31 @@ def _simulate(model: Model, progress: bool) -> Result:
 
         bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
     h_ok = sv.dt_s
+    every = model.output.every
+    fast = _compiled_loop(chain, stepper, sv, theta_lock, direction)
+    k = 1
     try:
-        for k in range(1, n_steps + 1):
+        while k <= n_steps:
+            if fast is not None and k < n_steps and free.size and 2.0 * h_ok >= k * sv.dt_s - state.t \
+                    and abs(state.t - (k - 1) * sv.dt_s) <= 1e-12 * max(1.0, state.t):
+                # a run of ordinary steps, compiled; it stops before any step that needs more
+                k1 = min(n_steps - 1, k + (n_steps // 50 + 1 if bar is not None else n_steps))
+                state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
+                                                          tally.damped, every)
+                rec.record_batch(*rows, tally)
+                tally.work_torque, tally.damped = float(acc[0]), float(acc[1])
+                tally.newton_iterations += int(acc[2])
+                tally.factorizations += int(acc[3])
+                tally.steps += int(acc[4])
+                for i in range(n):
+                    key = (tally.phase, i)
+                    tally.max_tip[key] = max(tally.max_tip.get(key, 0.0), float(acc[5 + i]))
+                if bar is not None:
+                    bar.update(k_next - k)
+                k = k_next
+                h_ok = sv.dt_s
+                if code in (fast.OK, fast.BUFFER_FULL):
+                    continue
             t_target = min(k * sv.dt_s, sv.t_end_s)
             while state.t < t_target - 1e-12 * max(1.0, t_target) and not stop:
                 h = min(t_target - state.t, 2.0 * h_ok)
@@ -196,13 +244,14 @@ def _simulate(model: Model, progress: bool) -> Result:
                 bar.update(1)
             if stop:
                 break
-            if k % model.output.every == 0 or k == n_steps:
+            if k % every == 0 or k == n_steps:
                 rec.record(state, tally)
+            k += 1
     finally:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - wall0
-    rows = np.array(rec.rows)
+    rows, q_rows, qd_rows = rec.arrays()
     summary = {
         "version": __version__,
         "beam_theory": model.beam_theory,
@@ -211,6 +260,7 @@ def _simulate(model: Model, progress: bool) -> Result:
         "steps": tally.steps,
         "newton_iterations": tally.newton_iterations,
         "newton_iterations_per_step": tally.newton_iterations / max(tally.steps, 1),
+        "newton_matrix_factorizations": tally.factorizations,
         "step_cuts": tally.step_cuts,
         "lock_location_trial_steps": tally.location_trials,
         "wall_s": wall,
@@ -223,7 +273,7 @@ def _simulate(model: Model, progress: bool) -> Result:
         "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
     }
     return Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
-                  q=np.array(rec.q), qd=np.array(rec.qd))
+                  q=q_rows, qd=qd_rows)
 
 
 def _warnings(tally: _Tally, rows: np.ndarray, names: list[str]) -> list[str]:

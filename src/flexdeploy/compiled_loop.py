@@ -1,0 +1,289 @@
+"""The time loop, compiled: runs of ordinary steps in one call.
+
+:func:`flexdeploy.simulate.simulate` hands a run of *ordinary* steps to :func:`advance`:
+steps on the grid ``t_k = k dt`` at the nominal step, with nothing happening. It takes
+control back for anything else, before that step is taken:
+
+* a joint may cross its lock angle within the step (the cubic-Hermite bound of
+  ``simulate._crossing``; the Python loop then locates the crossing and applies the latch);
+* Newton's method does not converge quickly here (the Python loop retakes the step with
+  the full Newton iteration, its backtracking and its step cuts);
+* the output buffer is full, or the run reaches the last step of the block.
+
+Within the run, the step is the one of :class:`flexdeploy.integrate.GeneralizedAlpha`
+(same predictor, same update formulas, same increment tolerance) and the bookkeeping that
+of ``simulate`` (joint-torque work and damping dissipation by the trapezoidal rule, the
+largest tip deflection of each link, an output row every ``output.every`` steps).
+
+**Newton's matrix is kept while it works** (modified Newton): the factorization of the
+free Newton matrix is reused from step to step, and only the residual is evaluated at
+each iterate. It is re-evaluated and refactored at the current iterate when the observed
+contraction ``theta = |dx_k| / |dx_(k-1)|`` exceeds ``THETA_MAX`` (or the increment grows,
+or the step length changed). The stopping rule is the full Newton's, ``|dx| <= tol``; with
+``theta <= THETA_MAX`` the error left after the last increment is at most
+``theta / (1 - theta) tol``, so the converged state is the full Newton's to within the
+Newton tolerance (the regression tests run at round-off tolerances and check that the
+results are the same). What it saves: a residual-only evaluation and a solve with stored
+factors cost a fraction of assembling and factoring the Newton matrix.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from .integrate import StepState
+from .kernels import (
+    _free_system,
+    _newton_coefficients,
+    _predictor,
+    _unpack,
+    _x_tol,
+    apply_free_inplace,
+    factor_free,
+    new_factors,
+)
+
+
+def _drop_stale_cache() -> None:
+    """numba keys the cache of this module's kernels on this file alone, but they compile
+    in the kernels of ``kernels.py``: cached code older than ``kernels.py`` is stale (an
+    editable install after a pull) and is removed here so that it recompiles."""
+    here = Path(__file__)
+    try:
+        newest = here.with_name("kernels.py").stat().st_mtime
+        for f in (here.parent / "__pycache__").glob(here.stem + ".*.nb[ic]"):
+            if f.stat().st_mtime < newest:
+                f.unlink()
+    except OSError:
+        pass
+
+
+_drop_stale_cache()
+
+THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
+KAPPA = 1e-3  # stop when the error left after the last increment is below KAPPA tol
+ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
+
+OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+    """Residual and Newton matrix at the current iterate, matrix factored; False if singular."""
+    R, A, Rf, Af, fac, jst = ws
+    _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
+    ok = factor_free(Af, A, perm, arrow, fac)
+    jst[0] = 1.0 if ok else 0.0
+    jst[1] = h
+    return ok
+
+
+@njit(cache=True)
+def modified_newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
+                         x_rtol, x_atol, max_iter, theta_max, kappa, q, qd, qdd, aux):
+    """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h``, by Newton with
+    the factored matrix of ``ws = (R, A, Rf, Af, factors, [valid, h])`` kept from earlier
+    calls while it converges fast (see the module notes). Writes the new state into
+    ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero on locked coordinates).
+
+    Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
+    contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
+    R, A, Rf, Af, fac, jst = ws
+    x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
+    c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
+    x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
+    if aux_guess.size:
+        for a in range(perm.size):
+            x[a] = q_base[perm[a]] + h * h * beta * aux_guess[perm[a]]
+    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+    n_fact = 0
+    if jst[0] == 0.0 or abs(h - jst[1]) > 1e-3 * h or theta_max < 0.0:
+        n_fact += 1
+        if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+            return 1, 0, n_fact
+        fresh = True  # the matrix is that of the current iterate
+    else:
+        _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+        fresh = False
+    prev = np.inf
+    its = 0
+    nf = perm.size
+    dx = np.empty(nf)
+    while its < max_iter:
+        dxn = 0.0
+        for a in range(nf):
+            dx[a] = -Rf[a]
+            dxn = max(dxn, abs(Rf[a]))
+        if not np.isfinite(dxn):
+            return 1, its, n_fact
+        apply_free_inplace(Af, arrow, fac, dx)
+        its += 1
+        dxn = np.max(np.abs(dx))
+        if not np.isfinite(dxn):
+            return 1, its, n_fact
+        # contraction: observed, or for a first increment with a kept matrix the largest allowed
+        theta = dxn / prev if prev < np.inf else (0.0 if fresh else theta_max)
+        if dxn <= x_tol and theta * dxn <= kappa * (1.0 - theta) * x_tol:
+            _unpack(x + dx, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+            return 0, its, n_fact
+        if dxn >= prev:
+            if fresh:
+                return 1, its, n_fact
+            # an old matrix that no longer contracts: evaluate it here and redo the iteration
+            n_fact += 1
+            if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+                return 1, its, n_fact
+            fresh = True
+            prev = np.inf
+            continue
+        x = x + dx
+        _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+        if theta > theta_max:
+            n_fact += 1
+            if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+                return 1, its, n_fact
+            fresh = True
+        else:
+            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+            fresh = False
+        prev = dxn
+    return 1, its, n_fact
+
+
+@njit(cache=True)
+def _joint_torque(joint, j, w):
+    """Joint ``j``'s torque at rate ``w`` (as ``Chain.joint_torque``)."""
+    if joint[3, j] != 0.0:
+        return -joint[2, j] * np.tanh(w / joint[4, j])
+    return joint[2, j]
+
+
+@njit(cache=True)
+def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
+            max_iter, theta_max, kappa, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally):
+    """Take steps ``k0 .. k1`` (to ``t_k = k dt``) from the state ``(q, qd, qdd, aux)`` at
+    time ``t`` (after step ``k0 - 1``), updating that state in place.
+
+    ``lockable``: joints that can lock (indices), with ``theta_lock``, ``direction``;
+    ``every``: record the state after step ``k`` when ``k % every == 0`` into ``out_t``,
+    ``out_q``, ``out_qd`` and ``out_w`` (joint-torque work and damping dissipation so far);
+    ``tally``: ``[work, dissipation, iterations, factorizations, steps, max |w_tip| of each
+    link ...]``, accumulated.
+
+    Returns ``(k, t, rows, code)``: the next step to take, the time reached, the rows
+    recorded and why it stopped (``OK``: after ``k1``; ``CROSSING``: step ``k`` may cross a
+    lock angle; ``NEWTON``: step ``k`` did not converge here; ``BUFFER_FULL``)."""
+    B, tc, tcy = lay[0], lay[10], lay[11]
+    K_ptr, K_idx, C_val, joint = lay[18], lay[19], lay[21], lay[22]
+    n, nq = B.shape
+    nf = perm.size
+    ws = (np.empty(nq), np.empty((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, arrow[4]),
+          np.zeros(2))
+    damped = False
+    for v in C_val:
+        if v != 0.0:
+            damped = True
+    aux_old = np.empty(0)  # aux of the step before: the predictor guesses aux_(n+1) = aux_(n-1)
+    qn = np.empty(nq)
+    qdn = np.zeros(nq)
+    qddn = np.zeros(nq)
+    auxn = np.zeros(nq)
+    rows = 0
+    cap = out_t.size
+    for k in range(k0, k1 + 1):
+        if k % every == 0 and rows == cap:
+            return k, t, rows, BUFFER_FULL
+        h = k * dt - t
+        qn[:] = q
+        st, its, nfa = modified_newton_step(lay, perm, arrow, ws, q, qd, qdd, aux, aux_old, h, beta, gamma, alpha_m,
+                                            alpha_f, x_rtol, x_atol, max_iter, theta_max, kappa, qn, qdn, qddn, auxn)
+        tally[2] += its
+        tally[3] += nfa
+        if st != 0:
+            return k, t, rows, NEWTON
+        for j in lockable:
+            d = direction[j]
+            g0 = d * (q[j] - theta_lock[j])
+            g1 = d * (qn[j] - theta_lock[j])
+            if not max(g0, g1) + 0.15 * h * (abs(qd[j]) + abs(qdn[j])) < 0.0:
+                return k, t, rows, CROSSING
+        # work of the joint torques and of damping over the step, trapezoidal (simulate._account)
+        work = 0.0
+        for j in range(n):
+            work += 0.5 * (_joint_torque(joint, j, qd[j]) + _joint_torque(joint, j, qdn[j])) * (qn[j] - q[j])
+        tally[0] += work
+        if damped:
+            dis = 0.0
+            for r in range(nq):
+                f = 0.0
+                for m in range(K_ptr[r], K_ptr[r + 1]):
+                    f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
+                dis += 0.5 * f * (qn[r] - q[r])
+            tally[1] += dis
+        if aux_old.size == 0:
+            aux_old = np.empty(nq)
+        aux_old[:] = aux
+        q[:] = qn
+        qd[:] = qdn
+        qdd[:] = qddn
+        aux[:] = auxn
+        t = t + h
+        tally[4] += 1
+        for i in range(n):
+            w = 0.0
+            for m in range(tc.shape[1]):
+                if tc[i, m] < 0:
+                    break
+                w += tcy[i, m] * q[tc[i, m]]
+            tally[5 + i] = max(tally[5 + i], abs(w))
+        if k % every == 0:
+            out_t[rows] = t
+            out_q[rows] = q
+            out_qd[rows] = qd
+            out_w[rows, 0] = tally[0]
+            out_w[rows, 1] = tally[1]
+            rows += 1
+    return k1 + 1, t, rows, OK
+
+
+class CompiledLoop:
+    """Runs of ordinary steps of one chain, compiled (:func:`advance`), with the output
+    buffers kept between calls."""
+
+    OK, CROSSING, NEWTON, BUFFER_FULL = OK, CROSSING, NEWTON, BUFFER_FULL
+
+    def __init__(self, chain, stepper, solver, theta_lock: np.ndarray, direction: np.ndarray,
+                 rows_per_call: int = ROWS_PER_CALL):
+        self.chain = chain
+        self.stepper = stepper
+        self.solver = solver
+        self.theta_lock = np.ascontiguousarray(np.nan_to_num(theta_lock), dtype=float)
+        self.direction = np.ascontiguousarray(direction, dtype=float)
+        nq = chain.n_q
+        self.out_t = np.empty(rows_per_call)
+        self.out_q = np.empty((rows_per_call, nq))
+        self.out_qd = np.empty((rows_per_call, nq))
+        self.out_w = np.empty((rows_per_call, 2))
+
+    def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
+            work: float, dissipation: float, every: int):
+        """Steps ``k0 .. k1`` from ``state``; returns ``(state, k_next, code, rows, tally)``
+        with ``rows = (t, q, qd, work, dissipation)`` (views into the buffers: copy or use
+        them before the next call) and ``tally`` the accumulator of :func:`advance`."""
+        ch, st = self.chain, self.stepper
+        perm, arrow = ch.arrow_order(free)
+        q, qd, qdd, aux = (np.array(a, dtype=float) for a in (state.q, state.qd, state.qdd, state.aux))
+        tally = np.zeros(5 + ch.n_links)
+        tally[0] = work
+        tally[1] = dissipation
+        k, t, nr, code = advance(ch._layout, perm, arrow, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
+                                 float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
+                                 float(st.x_rtol), float(st.x_atol), int(st.max_iter),
+                                 THETA_MAX if self.solver.newton_matrix == "reuse" else -1.0, KAPPA,
+                                 np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock, self.direction,
+                                 int(every), self.out_t, self.out_q, self.out_qd, self.out_w, tally)
+        rows = (self.out_t[:nr], self.out_q[:nr], self.out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])
+        return StepState(t, q, qd, qdd, aux), int(k), int(code), rows, tally

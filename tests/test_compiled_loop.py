@@ -1,0 +1,119 @@
+"""The compiled time loop (flexdeploy.compiled_loop) against the Python loop it replaces.
+
+The Python loop (every step through GeneralizedAlpha.step, the output row by row) stays
+in simulate.py: it takes the steps the compiled loop hands back (lock location, step
+cuts, the last step) and it is the whole loop on the numpy reference backend. Here both
+run the same models and must agree: to round-off with the full Newton iteration, and to
+a small multiple of the Newton tolerance with the kept Newton matrix.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import sys
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+import pytest
+
+from flexdeploy import simulate
+from flexdeploy.chain import Chain
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import make_reference  # noqa: E402
+
+SIM = importlib.import_module("flexdeploy.simulate")
+
+
+def _python_loop(model):
+    with mock.patch.object(SIM, "_compiled_loop", lambda *a: None):
+        return simulate(model)
+
+
+def _with(model, **solver):
+    return dataclasses.replace(model, solver=dataclasses.replace(model.solver, **solver))
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out.update(_flat(v, f"{prefix}{k}/") if isinstance(v, dict) else {prefix + k: v})
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper_rigid", "paper_timoshenko_p3", "chain3_eb_kitchen_sink",
+                                  "paper_timoshenko_galpha"])
+def test_compiled_loop_gives_the_python_loop_results(name):
+    """Tight tolerances (make_reference's cases): the same rows at the same times
+    (``output.every = 7``, so that the recording schedule matters); lock times to 1e-9 s;
+    up to the first lock every output column to 1e-9 of its size (energies: of the
+    largest kinetic energy; a flexible chain's phase 1 grows a round-off change to about
+    1e-10 by the lock, test_regression.py), rates to 1e-8 (a
+    round-off change ``eps |q|`` of the coordinates is one of ``2 eps |q| / dt`` in the
+    Newmark rates). After a latch of a flexible chain round-off is amplified
+    (tests/test_regression.py measures by how much: 1e-9 in q, 1e-6 in the elastic
+    rates; more in the root moments, which weigh the high modes), so there the columns
+    are held to 1e-5 of their size."""
+    model = dataclasses.replace(make_reference.cases()[name], output=dataclasses.replace(
+        make_reference.cases()[name].output, every=7))
+    model = _with(model, t_end_s=min(model.solver.t_end_s, 1.5 if "galpha" in name else 3.0))
+    fast, ref = simulate(model), _python_loop(model)
+    assert [e["t_s"] for e in fast.events] == pytest.approx([e["t_s"] for e in ref.events], abs=1e-9)
+    assert fast.q.shape == ref.q.shape
+    assert np.allclose(fast.t, ref.t, rtol=0, atol=1e-9)
+    t_lock = ref.events[0]["t_s"] if ref.events else np.inf
+    before = ref.t < t_lock - 1e-9
+    e_scale = float(np.max(ref.columns["energy_kinetic_j"]))
+    for key, col in ref.columns.items():
+        scale = float(np.nanmax(np.abs(col))) if np.any(np.isfinite(col)) else 0.0
+        if key.startswith("energy") or key == "work_torque_j":
+            scale = e_scale
+        got = fast.columns[key]
+        rel = 1e-8 if ("omega" in key or "dot" in key) else 1e-9
+        assert np.allclose(got[before], col[before], rtol=0, atol=rel * scale + 1e-13, equal_nan=True), key
+        assert np.allclose(got, col, rtol=0, atol=1e-5 * scale + 1e-13, equal_nan=True), key
+    assert fast.summary["steps"] == ref.summary["steps"]
+    tips_f, tips_r = _flat(fast.summary["max_abs_tip_deflection_m"]), _flat(ref.summary["max_abs_tip_deflection_m"])
+    assert tips_f.keys() == tips_r.keys()
+    for k in tips_r:
+        assert tips_f[k] == pytest.approx(tips_r[k], rel=1e-6, abs=1e-15), k
+    # the full Newton in the loop: about one factorization per iteration
+    assert fast.summary["newton_matrix_factorizations"] >= 0.5 * fast.summary["newton_iterations"]
+
+
+def test_kept_newton_matrix_is_close_and_factors_rarely():
+    """``solver.newton_matrix = "reuse"`` on the paper case (2 quadratic elements per link,
+    phase 1): the lock time within 1e-6 s and the lock angle within 1e-6 rad of the full
+    Newton's, with less than a third of its factorizations."""
+    base = make_reference.cases()["paper_timoshenko_p3"]
+    model = _with(base, newton_rtol=1e-10, newton_atol=1e-12, lock_tol_rad=1e-10, stop_at_lock=True, t_end_s=3.5)
+    full = simulate(model)
+    kept = simulate(_with(model, newton_matrix="reuse"))
+    assert abs(kept.events[0]["t_s"] - full.events[0]["t_s"]) < 1e-6
+    assert abs(np.radians(kept.events[0]["theta_1_deg"] - full.events[0]["theta_1_deg"])) < 1e-6
+    assert kept.summary["newton_matrix_factorizations"] < full.summary["newton_matrix_factorizations"] / 3
+
+
+def test_residual_from_inertia_invariants_is_the_point_sum():
+    """The residual-only evaluation (per-link invariants) equals the point-by-point sum of
+    the full assembly to round-off of the inertia forces, on every reference case."""
+    from flexdeploy import kernels
+
+    for name, model in make_reference.cases().items():
+        ch = Chain(model)
+        rng = np.random.default_rng(3)
+        q, qd, qdd = (rng.normal(0, 0.3, ch.n_q) for _ in range(3))
+        R_full, R_res, A = np.empty(ch.n_q), np.empty(ch.n_q), np.empty((ch.n_q, ch.n_q))
+        kernels._assemble(ch._layout, q, qd, qdd, 1.0, 2e3, 4e6, R_full, A, True)
+        kernels._assemble(ch._layout, q, qd, qdd, 1.0, 2e3, 4e6, R_res, A, False)
+        inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
+        assert np.max(np.abs(R_full - R_res)) <= 1e-14 * inertia, name
+
+
+def test_fully_locked_structure_runs_on_the_python_loop():
+    """No free coordinate (rigid chain, every joint locked): nothing for the compiled loop."""
+    model = make_reference.cases()["chain3_rigid"]
+    r = simulate(_with(model, t_end_s=3.0))
+    assert r.summary["steps"] > 0
