@@ -99,10 +99,10 @@ MEANING = {
         "max_step_cuts": "halvings of a failing step before the run stops, 0 to 60",
         "lock_tol_rad": "tolerance on the joint angle at a located lock [rad], > 0",
         "stop_at_lock": "`true`: end the run at the first lock (event kind `stop`, no latch applied)",
-        "newton_matrix": f"{_one_of(NEWTON_MATRIX)}: Newton matrix evaluated and factored at every iterate "
-                         "(full Newton, exact to round-off), or kept across steps while it contracts fast "
-                         "(modified Newton: about 1.7x faster on flexible chains, errors of about 1e-3 of the "
-                         "Newton tolerance per step; see performance.md)",
+        "newton_matrix": f"{_one_of(NEWTON_MATRIX)}: Newton matrix evaluated at the iterates of every step "
+                         "(results of full Newton), or kept across steps while it contracts fast (modified "
+                         "Newton: fewer factorizations, leaves errors of up to 1e-3 of the Newton tolerance per "
+                         "step, amplified ~2/dt in the rates; see performance.md)",
     },
     "output": {
         "every": "keep every k-th step in the time series (events and the last step always), >= 1",

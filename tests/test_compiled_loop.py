@@ -50,7 +50,7 @@ def test_compiled_loop_gives_the_python_loop_results(name):
     (``output.every = 7``, so that the recording schedule matters); lock times to 1e-9 s;
     up to the first lock every output column to 1e-9 of its size (energies: of the
     largest kinetic energy; a flexible chain's phase 1 grows a round-off change to about
-    1e-10 by the lock, test_regression.py), rates to 1e-8 (a
+    1e-10 by the lock, test_regression.py), rates and root moments to 1e-8 (a
     round-off change ``eps |q|`` of the coordinates is one of ``2 eps |q| / dt`` in the
     Newmark rates). After a latch of a flexible chain round-off is amplified
     (tests/test_regression.py measures by how much: 1e-9 in q, 1e-6 in the elastic
@@ -71,7 +71,7 @@ def test_compiled_loop_gives_the_python_loop_results(name):
         if key.startswith("energy") or key == "work_torque_j":
             scale = e_scale
         got = fast.columns[key]
-        rel = 1e-8 if ("omega" in key or "dot" in key) else 1e-9
+        rel = 1e-8 if ("omega" in key or "dot" in key or "moment" in key) else 1e-9
         assert np.allclose(got[before], col[before], rtol=0, atol=rel * scale + 1e-13, equal_nan=True), key
         assert np.allclose(got, col, rtol=0, atol=1e-5 * scale + 1e-13, equal_nan=True), key
     assert fast.summary["steps"] == ref.summary["steps"]
@@ -79,8 +79,8 @@ def test_compiled_loop_gives_the_python_loop_results(name):
     assert tips_f.keys() == tips_r.keys()
     for k in tips_r:
         assert tips_f[k] == pytest.approx(tips_r[k], rel=1e-6, abs=1e-15), k
-    # the full Newton in the loop: about one factorization per iteration
-    assert fast.summary["newton_matrix_factorizations"] >= 0.5 * fast.summary["newton_iterations"]
+    # Newton in the loop: a fresh matrix in every step
+    assert fast.summary["newton_matrix_factorizations"] >= fast.summary["steps"] - 10
 
 
 def test_kept_newton_matrix_is_close_and_factors_rarely():
@@ -96,20 +96,27 @@ def test_kept_newton_matrix_is_close_and_factors_rarely():
     assert kept.summary["newton_matrix_factorizations"] < full.summary["newton_matrix_factorizations"] / 3
 
 
-def test_residual_from_inertia_invariants_is_the_point_sum():
-    """The residual-only evaluation (per-link invariants) equals the point-by-point sum of
-    the full assembly to round-off of the inertia forces, on every reference case."""
+def test_assembly_from_inertia_invariants_is_the_point_sum():
+    """R and the Newton matrix from the per-link invariants (kernels._assemble_inv, what
+    runs) equal the point-by-point sums (kernels._assemble_full) to round-off, on every
+    reference case and for the residual-only evaluation too."""
     from flexdeploy import kernels
 
     for name, model in make_reference.cases().items():
         ch = Chain(model)
         rng = np.random.default_rng(3)
         q, qd, qdd = (rng.normal(0, 0.3, ch.n_q) for _ in range(3))
-        R_full, R_res, A = np.empty(ch.n_q), np.empty(ch.n_q), np.empty((ch.n_q, ch.n_q))
-        kernels._assemble(ch._layout, q, qd, qdd, 1.0, 2e3, 4e6, R_full, A, True)
-        kernels._assemble(ch._layout, q, qd, qdd, 1.0, 2e3, 4e6, R_res, A, False)
-        inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
-        assert np.max(np.abs(R_full - R_res)) <= 1e-14 * inertia, name
+        nq = ch.n_q
+        R_pts, A_pts = np.empty(nq), np.empty((nq, nq))
+        R_inv, A_inv, R_res = np.empty(nq), np.empty((nq, nq)), np.empty(nq)
+        for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+            kernels._assemble_full(ch._layout, q, qd, qdd, *c, R_pts, A_pts)
+            kernels._assemble_inv(ch._layout, q, qd, qdd, *c, R_inv, A_inv, True)
+            kernels._assemble_inv(ch._layout, q, qd, qdd, *c, R_res, A_inv.copy(), False)
+            inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
+            assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
+            assert np.array_equal(R_res, R_inv), name
+            assert np.max(np.abs(A_inv - A_pts)) <= 1e-13 * np.max(np.abs(A_pts)), name
 
 
 def test_fully_locked_structure_runs_on_the_python_loop():

@@ -64,7 +64,8 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
-KAPPA = 1e-3  # stop when the error left after the last increment is below KAPPA tol
+THETA_CHORD = 1e-2  # fresh: confirm with the same factors after a contraction this strong
+KAPPA = 1e-3  # an increment from an older matrix: the error left must be below KAPPA tol
 ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
 
 OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
@@ -82,12 +83,28 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
 
 
 @njit(cache=True)
-def modified_newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
-                         x_rtol, x_atol, max_iter, theta_max, kappa, q, qd, qdd, aux):
-    """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h``, by Newton with
-    the factored matrix of ``ws = (R, A, Rf, Af, factors, [valid, h])`` kept from earlier
-    calls while it converges fast (see the module notes). Writes the new state into
-    ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero on locked coordinates).
+def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
+                x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
+    """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
+    method on the factored matrix in ``ws = (R, A, Rf, Af, factors, [valid, h])``; writes
+    the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
+    on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
+    acceleration.
+
+    When the matrix is evaluated (see the module notes):
+
+    * ``reuse = False`` (``solver.newton_matrix = "fresh"``): the first increment of a step
+      comes from the previous step's factors (a corrector of the predictor, never
+      accepted as the last one), then at every iterate, except that after a Newton
+      iteration that contracted the increment by ``theta <= theta_chord`` (Newton's
+      quadratic regime) the confirming solve uses the same factors;
+    * ``reuse = True`` (``"reuse"``): only when the step length changed or an iteration
+      contracted by more than ``theta_max`` (modified Newton).
+
+    Stopping rule: ``|dx| <= tol`` (the increment is applied) and, for an increment from
+    a matrix not evaluated at that iterate, ``theta |dx| <= kappa (1 - theta) tol``: the
+    error left, estimated from the observed contraction ``theta`` (for a first increment
+    from a kept matrix ``theta_max`` is assumed), is below ``kappa tol``.
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
@@ -95,12 +112,13 @@ def modified_newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
     x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
+    nf = perm.size
     if aux_guess.size:
-        for a in range(perm.size):
+        for a in range(nf):
             x[a] = q_base[perm[a]] + h * h * beta * aux_guess[perm[a]]
     _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
     n_fact = 0
-    if jst[0] == 0.0 or abs(h - jst[1]) > 1e-3 * h or theta_max < 0.0:
+    if jst[0] == 0.0 or abs(h - jst[1]) > 1e-3 * h:
         n_fact += 1
         if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
             return 1, 0, n_fact
@@ -110,23 +128,19 @@ def modified_newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h
         fresh = False
     prev = np.inf
     its = 0
-    nf = perm.size
     dx = np.empty(nf)
     while its < max_iter:
-        dxn = 0.0
         for a in range(nf):
             dx[a] = -Rf[a]
-            dxn = max(dxn, abs(Rf[a]))
-        if not np.isfinite(dxn):
-            return 1, its, n_fact
         apply_free_inplace(Af, arrow, fac, dx)
         its += 1
         dxn = np.max(np.abs(dx))
         if not np.isfinite(dxn):
             return 1, its, n_fact
-        # contraction: observed, or for a first increment with a kept matrix the largest allowed
-        theta = dxn / prev if prev < np.inf else (0.0 if fresh else theta_max)
-        if dxn <= x_tol and theta * dxn <= kappa * (1.0 - theta) * x_tol:
+        # contraction of this iteration; unknown (taken as 1: never accepted) for a first
+        # increment from a kept matrix
+        theta = dxn / prev if prev < np.inf else (0.0 if fresh else 1.0)
+        if dxn <= x_tol and (fresh or theta * dxn <= kappa * (1.0 - theta) * x_tol):
             _unpack(x + dx, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             return 0, its, n_fact
         if dxn >= prev:
@@ -141,14 +155,18 @@ def modified_newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h
             continue
         x = x + dx
         _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-        if theta > theta_max:
+        if reuse:
+            keep = theta <= theta_max or (prev == np.inf and not fresh)  # a first increment: measure it first
+        else:
+            keep = fresh and prev < np.inf and theta <= theta_chord
+        if keep:
+            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+            fresh = False
+        else:
             n_fact += 1
             if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
                 return 1, its, n_fact
             fresh = True
-        else:
-            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
-            fresh = False
         prev = dxn
     return 1, its, n_fact
 
@@ -163,7 +181,7 @@ def _joint_torque(joint, j, w):
 
 @njit(cache=True)
 def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
-            max_iter, theta_max, kappa, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally):
+            max_iter, reuse, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally):
     """Take steps ``k0 .. k1`` (to ``t_k = k dt``) from the state ``(q, qd, qdd, aux)`` at
     time ``t`` (after step ``k0 - 1``), updating that state in place.
 
@@ -186,7 +204,12 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
     for v in C_val:
         if v != 0.0:
             damped = True
-    aux_old = np.empty(0)  # aux of the step before: the predictor guesses aux_(n+1) = aux_(n-1)
+    # aux of the last steps: the predictor extrapolates every other step, 2 aux_(n-1) - aux_(n-3)
+    # (the unresolved high modes of a flexible chain alternate from one step to the next)
+    hist = np.zeros((3, nq))
+    n_hist = 0
+    guess = np.empty(nq)
+    no_guess = np.empty(0)
     qn = np.empty(nq)
     qdn = np.zeros(nq)
     qddn = np.zeros(nq)
@@ -198,8 +221,12 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
             return k, t, rows, BUFFER_FULL
         h = k * dt - t
         qn[:] = q
-        st, its, nfa = modified_newton_step(lay, perm, arrow, ws, q, qd, qdd, aux, aux_old, h, beta, gamma, alpha_m,
-                                            alpha_f, x_rtol, x_atol, max_iter, theta_max, kappa, qn, qdn, qddn, auxn)
+        if n_hist >= 3:
+            for r in range(nq):
+                guess[r] = 2.0 * hist[(k - 1) % 3, r] - hist[(k - 3) % 3, r]
+        st, its, nfa = newton_step(lay, perm, arrow, ws, q, qd, qdd, aux, guess if n_hist >= 3 else no_guess, h,
+                                   beta, gamma, alpha_m, alpha_f, x_rtol, x_atol, max_iter, reuse, THETA_MAX,
+                                   THETA_CHORD, KAPPA, qn, qdn, qddn, auxn)
         tally[2] += its
         tally[3] += nfa
         if st != 0:
@@ -223,9 +250,8 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
                     f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
                 dis += 0.5 * f * (qn[r] - q[r])
             tally[1] += dis
-        if aux_old.size == 0:
-            aux_old = np.empty(nq)
-        aux_old[:] = aux
+        hist[k % 3] = aux  # aux_(k-1), the state before step k
+        n_hist += 1
         q[:] = qn
         qd[:] = qdn
         qdd[:] = qddn
@@ -282,7 +308,7 @@ class CompiledLoop:
         k, t, nr, code = advance(ch._layout, perm, arrow, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
                                  float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
                                  float(st.x_rtol), float(st.x_atol), int(st.max_iter),
-                                 THETA_MAX if self.solver.newton_matrix == "reuse" else -1.0, KAPPA,
+                                 self.solver.newton_matrix == "reuse",
                                  np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock, self.direction,
                                  int(every), self.out_t, self.out_q, self.out_qd, self.out_w, tally)
         rows = (self.out_t[:nr], self.out_q[:nr], self.out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])

@@ -59,18 +59,16 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
 
 @njit(cache=True)
 def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
-    """``R`` and, with ``tangent``, ``A`` (else ``A`` is not touched): the residual alone
-    costs far less (:func:`_inertia_residual`)."""
-    if tangent:
-        _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A)
-    else:
-        _inertia_residual(lay, q, qd, qdd, R)
-        _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, False)
+    """``R`` and, with ``tangent``, ``A`` (else ``A`` is not touched), by
+    :func:`_assemble_inv`."""
+    _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
 
 
 @njit(cache=True)
 def _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
-    """``R`` and ``A``, summed point by point, link by link in the link's own frame.
+    """``R`` and ``A``, summed point by point, link by link in the link's own frame: the
+    direct form of the sums that :func:`_assemble_inv` evaluates from invariants, kept
+    as its check (tests/test_compiled_loop.py).
 
     For a point of link ``i`` with local coordinates ``c_p`` (own-DOF rows ``C_p``),
     ``J_p = [JR + T S c_p b^T | T C_p]`` (frame columns | own columns; ``JR``: Jacobian of
@@ -286,35 +284,47 @@ def _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
 
 
 @njit(cache=True)
-def _inertia_residual(lay, q, qd, qdd, R):
-    """The inertia part of ``R`` (``R`` is reset), from per-link inertia invariants.
+def _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
+    """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R``, ``A``
+    are reset; without ``tangent`` ``A`` is not touched).
 
     A point of link ``i`` has local coordinates ``c_p = d_p + C_p e`` (``d_p``: its
     undeformed place, ``e``: the link's elastic DOFs) and acceleration
     ``a_p = AR + T g_p`` with ``g_p = (al S - w^2 I) c_p + 2 w S C_p e' + C_p e''``. Every
-    sum ``sum_p m_p J_p^T (a_p - g)`` is then linear or quadratic in ``e, e', e''`` with
+    point sum of :func:`_assemble_full` is linear or quadratic in ``e, e', e''`` with
     constant coefficients: ``sum m``, ``sum m d`` (md), ``sum m |d|^2`` (Id), ``sum m C``
     (MCx, MCy), ``sum m C^T d`` (Cd), ``sum m C^T S d`` (CSd), ``M_E = sum m C^T C`` and
-    ``G_E = sum m C^T S C`` (``G_E`` antisymmetric). With ``U = T^T (AR - g)``:
+    ``G_E = sum m C^T S C`` (antisymmetric). With ``U = T^T (AR - g)``:
 
-    * own DOFs: ``MC^T U + al CSd - w^2 Cd + (al G_E - w^2 M_E) e + 2 w G_E e' + M_E e''``;
-    * frame columns: ``JR^T F + b s``, where ``F = sum m (a_p - g) = m (AR - g) + T sum m g_p``
-      and ``s = sum m (S c_p) . (T^T (a_p - g)) = (S sum m c) . U + al sum m |c|^2
-      + 2 w sum m c . c' + sum m (S c) . c''``, whose sums expand to
-      ``Id + 2 Cd.e + e.M_E e``, ``Cd.e' + e'.M_E e`` and ``CSd.e'' + e''.G_E e``.
+    * residual, own DOFs: ``MC^T U + al CSd - w^2 Cd + (al G_E - w^2 M_E) e + 2 w G_E e' + M_E e''``;
+    * residual, frame columns: ``JR^T F + b s`` with ``F = m (AR - g) + T sum m g_p`` and
+      ``s = (S sum m c) . U + al sum m |c|^2 + 2 w sum m c . c' + sum m (S c) . c''``;
+      the quadratic sums expand to ``Id + 2 Cd.e + e.M_E e``, ``Cd.e' + e'.M_E e``,
+      ``CSd.e'' + e''.G_E e`` (and ``sum m (S c).c' = CSd.e' + e'.G_E e``,
+      ``sum m c.c'' = Cd.e'' + e''.M_E e``);
+    * Newton matrix: ``z_p = -b_y c + a_y S c - 2 c_q w c' + 2 c_qd S c' + c_q S c''`` (the
+      ``z`` of :func:`_assemble_full`) and ``Y^T S c``, ``-S u_p``, ``c . u_p`` are linear in
+      ``c, c', c''`` too, so ``sum m z``, ``sum m (S c).z``, ``sum m C^T z``,
+      ``sum m C^T Y^T S c`` and the geometric term's ``sum m C^T (-S u)``, ``sum m c.u``
+      follow from the same invariants and six sparse products ``M_E e, G_E e, M_E e',
+      G_E e', M_E e'', G_E e''``.
 
-    Four sparse products with ``M_E``, ``G_E`` per evaluation instead of a pass over every
-    mass point: the same numbers as :func:`_assemble_full` to round-off."""
+    The same numbers as the point-by-point sums of :func:`_assemble_full` to round-off
+    (tests/test_compiled_loop.py), at a cost independent of the number of mass points."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
      mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
     n, nq = B.shape
     nf = fc.shape[1]
     R[:] = 0.0
+    if tangent:
+        A[:, :] = 0.0
     yM = np.zeros(nq)  # M_E e
     yG = np.zeros(nq)  # G_E e
+    yMd = np.zeros(nq)  # M_E e'
     yGd = np.zeros(nq)  # G_E e'
     yMdd = np.zeros(nq)  # M_E e''
+    yGdd = np.zeros(nq)  # G_E e''
     for r in range(nq):
         if E_link[r] < 0:
             continue
@@ -322,19 +332,39 @@ def _inertia_residual(lay, q, qd, qdd, R):
         a1 = 0.0
         a2 = 0.0
         a3 = 0.0
+        a4 = 0.0
+        a5 = 0.0
         for k in range(E_ptr[r], E_ptr[r + 1]):
             c = E_idx[k]
-            a0 += E_M[k] * q[c]
-            a1 += E_G[k] * q[c]
-            a2 += E_G[k] * qd[c]
-            a3 += E_M[k] * qdd[c]
+            em = E_M[k]
+            eg = E_G[k]
+            a0 += em * q[c]
+            a1 += eg * q[c]
+            a2 += em * qd[c]
+            a3 += eg * qd[c]
+            a4 += em * qdd[c]
+            a5 += eg * qdd[c]
         yM[r] = a0
         yG[r] = a1
-        yGd[r] = a2
-        yMdd[r] = a3
+        yMd[r] = a2
+        yGd[r] = a3
+        yMdd[r] = a4
+        yGdd[r] = a5
     JR = np.zeros((2, nq))
+    ER = np.zeros((2, nq))
+    DR = np.zeros((2, nq))
     AR = np.zeros(2)
     cols = np.empty(nf, dtype=np.int64)
+    JRl = np.empty((2, nf))
+    XRl = np.empty((2, nf))
+    ya = np.empty(n)  # Y = ya I + yb S of each link
+    yb = np.empty(n)
+    betas = np.empty(n)
+    v_own = np.zeros(nq)  # sum m C^T z
+    w_own = np.zeros(nq)  # sum m C^T Y^T S c
+    g_own = np.zeros(nq)  # sum m C^T (-S u), geometric term
+    F_own = np.empty((n, 2))  # sum m (a_p - g) of each link
+    s2_own = np.empty(n)  # sum m c . u of each link
     for i in range(n):
         beta = 0.0
         w = 0.0
@@ -350,16 +380,33 @@ def _inertia_residual(lay, q, qd, qdd, R):
             beta += b * q[f]
             w += b * qd[f]
             al += b * qdd[f]
+        betas[i] = beta
         cb = np.cos(beta)
         sb = np.sin(beta)
+        w2 = w * w
+        a_y = c_qdd - c_q * w2
+        b_y = c_q * al + 2.0 * c_qd * w
+        ya[i] = a_y
+        yb[i] = b_y
+        if tangent:
+            for a in range(nfi):
+                f = cols[a]
+                # root Jacobian and X of the root in the link frame: T^T JR, T^T XR
+                x0 = c_q * DR[0, f] + c_qd * ER[0, f] + c_qdd * JR[0, f]
+                x1 = c_q * DR[1, f] + c_qd * ER[1, f] + c_qdd * JR[1, f]
+                JRl[0, a] = cb * JR[0, f] + sb * JR[1, f]
+                JRl[1, a] = -sb * JR[0, f] + cb * JR[1, f]
+                XRl[0, a] = cb * x0 + sb * x1
+                XRl[1, a] = -sb * x0 + cb * x1
         r0 = AR[0] - grav[0]
         r1 = AR[1] - grav[1]
         U0 = cb * r0 + sb * r1
         U1 = -sb * r0 + cb * r1
-        w2 = w * w
-        Ic = Id[i]
-        s_cd = 0.0
-        s_sc = 0.0
+        Ic = Id[i]  # sum m |c|^2
+        s_cd = 0.0  # sum m c . c'
+        s_sc = 0.0  # sum m (S c) . c''
+        s_scd = 0.0  # sum m (S c) . c'
+        s_ccdd = 0.0  # sum m c . c''
         mc0 = md[i, 0]
         mc1 = md[i, 1]
         mv0 = 0.0
@@ -373,6 +420,8 @@ def _inertia_residual(lay, q, qd, qdd, R):
             Ic += 2.0 * Cd[i, k] * e + e * yM[k]
             s_cd += Cd[i, k] * ed + ed * yM[k]
             s_sc += CSd[i, k] * edd + edd * yG[k]
+            s_scd += CSd[i, k] * ed + ed * yG[k]
+            s_ccdd += Cd[i, k] * edd + edd * yM[k]
             mc0 += MCx[i, k] * e
             mc1 += MCy[i, k] * e
             mv0 += MCx[i, k] * ed
@@ -391,8 +440,103 @@ def _inertia_residual(lay, q, qd, qdd, R):
         for a in range(nfi):
             f = cols[a]
             R[f] += JR[0, f] * F0 + JR[1, f] * F1 + B[i, f] * s_R
+        if tangent:
+            F_own[i, 0] = F0
+            F_own[i, 1] = F1
+            s2_own[i] = mc0 * U0 + mc1 * U1 - w2 * Ic - 2.0 * w * s_scd + s_ccdd
+            # z = al1 c + al2 S c + al3 c' + al4 S c' + al5 S c''
+            al1 = -b_y
+            al2 = a_y
+            al3 = -2.0 * c_q * w
+            al4 = 2.0 * c_qd
+            al5 = c_q
+            Mz0 = al1 * mc0 - al2 * mc1 + al3 * mv0 - al4 * mv1 - al5 * ma1
+            Mz1 = al1 * mc1 + al2 * mc0 + al3 * mv1 + al4 * mv0 + al5 * ma0
+            Mc0 = -mc1  # sum m S c
+            Mc1 = mc0
+            s_zz = al2 * Ic + al3 * s_scd + al4 * s_cd + al5 * s_ccdd
+            for k in range(sl_lo[i], sl_hi[i]):
+                Cc = Cd[i, k] + yM[k]  # sum m C^T c
+                CSc = CSd[i, k] + yG[k]  # sum m C^T S c
+                v_own[k] = al1 * Cc + al2 * CSc + al3 * yMd[k] + al4 * yGd[k] + al5 * yGdd[k]
+                w_own[k] = a_y * CSc + b_y * Cc
+                g_own[k] = MCx[i, k] * U1 - MCy[i, k] * U0 + al * Cc + w2 * CSc + 2.0 * w * yMd[k] - yGdd[k]
+            for a in range(nfi):
+                fa = cols[a]
+                ba = B[i, fa]
+                ja0 = JRl[0, a]
+                ja1 = JRl[1, a]
+                jz = ja0 * Mz0 + ja1 * Mz1
+                # JRl^T Y (row of the frame-own block)
+                jy0 = ja0 * a_y + ja1 * b_y
+                jy1 = -ja0 * b_y + ja1 * a_y
+                for bb in range(nfi):
+                    fb = cols[bb]
+                    A[fa, fb] += (mt * (ja0 * XRl[0, bb] + ja1 * XRl[1, bb]) + jz * B[i, fb]
+                                  + ba * (Mc0 * XRl[0, bb] + Mc1 * XRl[1, bb]) + s_zz * ba * B[i, fb])
+                for k in range(sl_lo[i], sl_hi[i]):
+                    A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
+                    A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
         if i < n - 1:
-            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, JR, JR, AR, False)
+            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent)
+    if tangent:
+        # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices)
+        for r in range(nq):
+            i = E_link[r]
+            if i < 0:
+                continue
+            for k in range(E_ptr[r], E_ptr[r + 1]):
+                A[r, E_idx[k]] += ya[i] * E_M[k] + yb[i] * E_G[k]
+        if c_q != 0.0:
+            _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, A)
+    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+
+
+@njit(cache=True)
+def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, A):
+    """Add ``c_q`` times the geometric stiffness ``d(sum_p m_p J_p^T at_p)/dq`` at fixed
+    point accelerations to ``A`` (symmetric), from each link's own sums ``g_own``
+    (``sum m C^T (-S u)``), ``F_own`` (``sum m at``), ``s2_own`` (``sum m c . u``) and the
+    force its tip carries (everything beyond it), links taken from the free end."""
+    n, nq = B.shape
+    nf = fc.shape[1]
+    F0 = 0.0
+    F1 = 0.0
+    v1v = np.zeros(nq)
+    for i in range(n - 1, -1, -1):
+        cb = np.cos(betas[i])
+        sb = np.sin(betas[i])
+        s2 = s2_own[i]
+        for k in range(sl_lo[i], sl_hi[i]):
+            v1v[k] = g_own[k]
+        if i < n - 1:
+            U0 = cb * F0 + sb * F1
+            U1 = -sb * F0 + cb * F1
+            ct1 = 0.0
+            for k in range(tc.shape[1]):
+                col = tc[i, k]
+                if col < 0:
+                    break
+                ct1 += tcy[i, k] * q[col]
+                v1v[col] += -U0 * tcy[i, k]
+            s2 += L[i] * U0 + ct1 * U1
+        F0 += F_own[i, 0]
+        F1 += F_own[i, 1]
+        for a in range(nf):
+            f = fc[i, a]
+            if f < 0:
+                break
+            bf = c_q * B[i, f]
+            if bf == 0.0:
+                continue
+            for k in range(sl_lo[i], sl_hi[i]):
+                A[f, k] += bf * v1v[k]
+                A[k, f] += bf * v1v[k]
+            for b2 in range(nf):
+                g2 = fc[i, b2]
+                if g2 < 0:
+                    break
+                A[f, g2] -= s2 * bf * B[i, g2]
 
 
 @njit(cache=True)
@@ -1005,7 +1149,7 @@ def build_layout(chain) -> tuple:
 def _own_blocks(chain) -> tuple:
     """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q),
     ``sum m C^T C``, ``sum m C^T S C`` as one CSR over q (values E_M, E_G; E_link: the link
-    of each row, -1 for the joint angles) and the invariants of :func:`_inertia_residual`."""
+    of each row, -1 for the joint angles) and the invariants of :func:`_assemble_inv`."""
     n, nq = chain.n_links, chain.n_q
     mtot = np.array([float(np.sum(fe.m_p)) for fe in chain.fe])
     MCx = np.zeros((n, nq))

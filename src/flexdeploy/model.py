@@ -25,7 +25,7 @@ from typing import Any
 
 BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
 TORQUE_MODELS = ("constant", "friction")
-NEWTON_MATRIX = ("every-iteration", "reuse")
+NEWTON_MATRIX = ("fresh", "reuse")
 SCHEMES = ("newmark", "generalized-alpha")
 SHEAR_INTEGRATIONS = ("reduced", "full")
 REDUCTIONS = ("none", "modes")
@@ -300,12 +300,14 @@ class Solver:
     (beta = 1/4, gamma = 1/2, no numerical damping); ``"generalized-alpha"`` (Chung-Hulbert,
     in the Arnold-Bruls form that enforces the equations of motion at t_{n+1}) damps the
     high-frequency ringing with spectral radius ``rho_inf`` at infinite frequency.
-    ``newton_matrix = "every-iteration"`` evaluates and factors the Newton matrix at every
-    iterate (full Newton: converged states are exact to round-off once the increment is
-    below the tolerance); ``"reuse"`` keeps a factored matrix across steps while it
-    contracts fast (modified Newton, about 1.7 times faster on flexible chains), at the
-    price of leaving errors of about 1e-3 of the Newton tolerance in q per step, which the
-    step turns into errors of about 2e-3 tol / dt in the rates (see docs/performance.md)."""
+    ``newton_matrix = "fresh"``: Newton's matrix is evaluated and factored at the iterates
+    of every step (its first increment uses the previous step's factors as a corrector of
+    the predictor and is never the accepted one), so the accepted increments are Newton
+    steps and the results are those of full Newton to far below the tolerance;
+    ``"reuse"`` keeps a factored matrix across steps while it contracts fast (modified
+    Newton: fewer factorizations, but it leaves errors of up to 1e-3 of the Newton
+    tolerance in q per step, which the step turns into ~2/dt larger errors in the rates;
+    the convergence-order tests do not pass with it; see docs/performance.md)."""
 
     dt_s: float = 1e-3
     t_end_s: float = 5.0
@@ -317,7 +319,7 @@ class Solver:
     max_step_cuts: int = 8
     lock_tol_rad: float = 1e-10
     stop_at_lock: bool = False
-    newton_matrix: str = "every-iteration"
+    newton_matrix: str = "fresh"
 
     def __post_init__(self) -> None:
         _positive("solver.dt_s", self.dt_s)
