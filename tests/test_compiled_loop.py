@@ -109,10 +109,12 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         nq = ch.n_q
         R_pts, A_pts = np.empty(nq), np.empty((nq, nq))
         R_inv, A_inv, R_res = np.empty(nq), np.empty((nq, nq)), np.empty(nq)
+        sc = kernels.new_scratch(ch._layout)  # one workspace for every call, as in a run
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+            q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
             kernels._assemble_full(ch._layout, q, qd, qdd, *c, R_pts, A_pts)
-            kernels._assemble_inv(ch._layout, q, qd, qdd, *c, R_inv, A_inv, True)
-            kernels._assemble_inv(ch._layout, q, qd, qdd, *c, R_res, A_inv.copy(), False)
+            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True)
+            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False)
             inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name

@@ -44,6 +44,7 @@ from .kernels import (
     apply_free_inplace,
     factor_free,
     new_factors,
+    new_scratch,
 )
 
 
@@ -74,8 +75,8 @@ OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
 @njit(cache=True)
 def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored; False if singular."""
-    R, A, Rf, Af, fac, jst = ws
-    _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
+    R, A, Rf, Af, fac, jst, sc = ws
+    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
     ok = factor_free(Af, A, perm, arrow, fac)
     jst[0] = 1.0 if ok else 0.0
     jst[1] = h
@@ -86,7 +87,7 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
 def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
-    method on the factored matrix in ``ws = (R, A, Rf, Af, factors, [valid, h])``; writes
+    method on the factored matrix in ``ws = (R, A, Rf, Af, factors, [valid, h], scratch)``; writes
     the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
     on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
@@ -108,7 +109,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
-    R, A, Rf, Af, fac, jst = ws
+    R, A, Rf, Af, fac, jst, sc = ws
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
     x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
@@ -124,7 +125,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
             return 1, 0, n_fact
         fresh = True  # the matrix is that of the current iterate
     else:
-        _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+        _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
         fresh = False
     prev = np.inf
     its = 0
@@ -160,7 +161,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
         else:
             keep = fresh and prev < np.inf and theta <= theta_chord
         if keep:
-            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
             fresh = False
         else:
             n_fact += 1
@@ -199,7 +200,7 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
     n, nq = B.shape
     nf = perm.size
     ws = (np.empty(nq), np.empty((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, arrow[4]),
-          np.zeros(2))
+          np.zeros(2), new_scratch(lay))
     damped = False
     for v in C_val:
         if v != 0.0:

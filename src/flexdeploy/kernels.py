@@ -60,8 +60,20 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
 @njit(cache=True)
 def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
     """``R`` and, with ``tangent``, ``A`` (else ``A`` is not touched), by
-    :func:`_assemble_inv`."""
-    _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+    :func:`_assemble_inv` with a scratch workspace of its own."""
+    _assemble_inv(lay, new_scratch(lay), q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+
+
+@njit(cache=True)
+def new_scratch(lay):
+    """Work arrays of :func:`_assemble_inv` (allocated once per run, not per evaluation)."""
+    n, nq = lay[0].shape
+    nf = lay[12].shape[1]
+    return (np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq),
+            np.zeros((2, nq)), np.zeros((2, nq)), np.zeros((2, nq)), np.zeros(2),
+            np.zeros(nf, dtype=np.int64), np.zeros((2, nf)), np.zeros((2, nf)),
+            np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
+            np.zeros((n, 2)), np.zeros(n), np.zeros(nq))
 
 
 @njit(cache=True)
@@ -284,7 +296,7 @@ def _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
 
 
 @njit(cache=True)
-def _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
+def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R``, ``A``
     are reset; without ``tangent`` ``A`` is not touched).
 
@@ -316,15 +328,17 @@ def _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
      mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
     n, nq = B.shape
     nf = fc.shape[1]
+    # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
+    # the root kinematics; per-link frame data; the own-DOF sums of the Newton matrix
+    (yM, yG, yMd, yGd, yMdd, yGdd, JR, ER, DR, AR, cols, JRl, XRl, ya, yb, betas,
+     v_own, w_own, g_own, F_own, s2_own, v1v) = sc
     R[:] = 0.0
+    JR[:, :] = 0.0
+    AR[:] = 0.0
     if tangent:
         A[:, :] = 0.0
-    yM = np.zeros(nq)  # M_E e
-    yG = np.zeros(nq)  # G_E e
-    yMd = np.zeros(nq)  # M_E e'
-    yGd = np.zeros(nq)  # G_E e'
-    yMdd = np.zeros(nq)  # M_E e''
-    yGdd = np.zeros(nq)  # G_E e''
+        ER[:, :] = 0.0
+        DR[:, :] = 0.0
     for r in range(nq):
         if E_link[r] < 0:
             continue
@@ -350,21 +364,8 @@ def _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
         yGd[r] = a3
         yMdd[r] = a4
         yGdd[r] = a5
-    JR = np.zeros((2, nq))
-    ER = np.zeros((2, nq))
-    DR = np.zeros((2, nq))
-    AR = np.zeros(2)
-    cols = np.empty(nf, dtype=np.int64)
-    JRl = np.empty((2, nf))
-    XRl = np.empty((2, nf))
-    ya = np.empty(n)  # Y = ya I + yb S of each link
-    yb = np.empty(n)
-    betas = np.empty(n)
-    v_own = np.zeros(nq)  # sum m C^T z
-    w_own = np.zeros(nq)  # sum m C^T Y^T S c
-    g_own = np.zeros(nq)  # sum m C^T (-S u), geometric term
-    F_own = np.empty((n, 2))  # sum m (a_p - g) of each link
-    s2_own = np.empty(n)  # sum m c . u of each link
+    # ya, yb: Y = ya I + yb S of each link; v_own = sum m C^T z, w_own = sum m C^T Y^T S c,
+    # g_own = sum m C^T (-S u); F_own = sum m (a_p - g), s2_own = sum m c . u of each link
     for i in range(n):
         beta = 0.0
         w = 0.0
@@ -488,12 +489,12 @@ def _assemble_inv(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
             for k in range(E_ptr[r], E_ptr[r + 1]):
                 A[r, E_idx[k]] += ya[i] * E_M[k] + yb[i] * E_G[k]
         if c_q != 0.0:
-            _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, A)
+            _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A)
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
 
 
 @njit(cache=True)
-def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, A):
+def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A):
     """Add ``c_q`` times the geometric stiffness ``d(sum_p m_p J_p^T at_p)/dq`` at fixed
     point accelerations to ``A`` (symmetric), from each link's own sums ``g_own``
     (``sum m C^T (-S u)``), ``F_own`` (``sum m at``), ``s2_own`` (``sum m c . u``) and the
@@ -502,7 +503,6 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
     nf = fc.shape[1]
     F0 = 0.0
     F1 = 0.0
-    v1v = np.zeros(nq)
     for i in range(n - 1, -1, -1):
         cb = np.cos(betas[i])
         sb = np.sin(betas[i])
@@ -805,10 +805,10 @@ def arrow_solve(W, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
 
 
 @njit(cache=True)
-def _free_system(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, Rf, Af, tangent):
+def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, Rf, Af, tangent):
     """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
-    ``perm``, gathered in that order into ``Rf`` (``Af``)."""
-    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+    ``perm``, gathered in that order into ``Rf`` (``Af``); ``sc``: :func:`new_scratch`."""
+    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
     nf = perm.size
     for a in range(nf):
         Rf[a] = R[perm[a]]
@@ -895,9 +895,10 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
         return q, qd, qdd, aux, 0, 0.0, 0.0, 0
     x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
     fac = new_factors(nf, arrow[4])
+    sc = new_scratch(lay)
     dx_norm = np.inf
     _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-    _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
+    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
     r2 = np.sqrt(np.sum(Rf * Rf))
     first = -1.0
     Rn = np.empty(nf)
@@ -921,7 +922,7 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
         for _ in range(max_backtracks + 1):
             x_new = x + step * dx
             _unpack(x_new, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-            _free_system(lay, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rn, An, True)
+            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rn, An, True)
             r2_new = np.sqrt(np.sum(Rn * Rn))
             if np.isfinite(r2_new) and r2_new <= r2:
                 break
