@@ -1,29 +1,32 @@
-"""Benchmark table: median wall time over repeats, steps, Newton iterations, us per step.
+"""Benchmark table: medians over repeats, one fresh process per case (not a timed test).
 
-    python benchmarks/run_benchmarks.py            # the paper case, 8 cubic elements per link
-    python benchmarks/run_benchmarks.py --quick    # fewer repeats, coarse cases only
+    python benchmarks/run_benchmarks.py            # paper case: 3 beam theories x dt 1e-3, 2.5e-4 x p1, p1+2s
+    python benchmarks/run_benchmarks.py --quick    # two cases, one run each
+    python benchmarks/run_benchmarks.py --cases "timoshenko p1 "   # names containing a substring
     python benchmarks/run_benchmarks.py --backend numpy   # the numpy reference path of Chain
     python benchmarks/run_benchmarks.py --cold     # also: JIT compile and cold-start times
-    python benchmarks/run_benchmarks.py --scaling  # chains of 4-32 links, one subprocess per case (+ --cold)
-    python benchmarks/run_benchmarks.py --memory   # peak memory vs t_end (paper case, 5 s and 20 s)
+    python benchmarks/run_benchmarks.py --scaling  # chains of 4-32 links (+ --cold)
+    python benchmarks/run_benchmarks.py --memory   # memory vs t_end, in memory and streamed
 
-Each case is simulated ``--repeat`` times in this process after one warm-up run of 20
-steps (which pays the loading of the compiled kernels); the table reports medians. Not a
-test: nothing here can fail on a slow machine. ``--cold`` times whole processes: the
-paper case for 20 steps with an empty numba cache (compilation), the same with the cache
-filled, and ``flexdeploy run`` of the default benchmark.
+Every case runs in a fresh subprocess: one warm-up run of 20 steps (which pays the loading
+of the compiled kernels), then ``--repeat`` timed runs; the row gives the medians, the
+Newton iterations (linear solves) and Newton-matrix factorizations per step, and the
+process's peak RSS (``ru_maxrss``; Python, numpy, numba and the loaded kernels are ~170 MB
+of it). "cold s" is a second fresh process that imports flexdeploy, builds the case and
+runs it once (numba cache filled). The paper cases use 8 cubic elements per link (98 DOFs);
+"p1" stops at the lock, "p1+2s" runs 2 s past it.
+
+``--cold`` times whole processes: 20 steps with an empty numba cache (compilation), the
+same with the cache filled, ``import flexdeploy`` alone and ``flexdeploy run`` of the
+default benchmark.
 
 ``--scaling`` runs accordion-folded chains of 4, 8, 16 and 32 identical Timoshenko panels
 (``tests/conftest.py``'s ``chain_model``: 0.5 m x 4 mm panels, 4 cubic elements each, so
-25 DOFs per link; dt 1e-3, 1 s) each in a fresh subprocess (warm-up, then ``--repeat``
-timed runs); peak memory is that process's ``ru_maxrss`` and its growth over the run
-(maxrss after the timed runs minus maxrss after the warm-up); cold start is a second fresh
-process that imports flexdeploy and runs the case once (numba cache filled). The exponent
-``p`` of ``us/step ~ DOFs^p`` is a log-log least-squares fit over the four cases.
+25 DOFs per link; dt 1e-3, 1 s) and fits ``us/step ~ DOFs^p`` (log-log least squares).
 
-``--memory`` runs the paper case (``output.every = 100``) to 5 s and to 20 s, each in a
-fresh subprocess, and prints its peak RSS and the tracemalloc peak of the run (numpy
-buffers; the compiled kernels' scratch arrays are not traced but are per call, not per step).
+``--memory`` runs the paper case with every step kept to 5 s and to 20 s, in memory and
+with ``output.stream = true``, each in a fresh subprocess, and prints the tracemalloc peak
+of the run (numpy buffers included) and the process's peak RSS.
 """
 
 from __future__ import annotations
@@ -48,16 +51,20 @@ import numpy as np
 from flexdeploy import load_model, simulate
 from flexdeploy.chain import Chain
 
-CASES = {
-    # name: overrides of the embedded paper benchmark
-    "paper timoshenko p1 dt=1e-3": ["solver.dt_s=1e-3", "solver.stop_at_lock=true", "solver.t_end_s=3.5"],
-    "paper timoshenko p1 dt=2.5e-4": ["solver.dt_s=2.5e-4", "solver.stop_at_lock=true", "solver.t_end_s=3.5"],
-    "paper timoshenko p1+2s dt=1e-3": ["solver.dt_s=1e-3", "solver.t_end_s=4.92"],
-    "paper euler-bernoulli p1 dt=1e-3": ['model.beam_theory="euler-bernoulli"', "solver.dt_s=1e-3",
-                                         "solver.stop_at_lock=true", "solver.t_end_s=3.5"],
-    "paper rigid p1 dt=1e-3": ['model.beam_theory="rigid"', "solver.dt_s=1e-3", "solver.stop_at_lock=true",
-                               "solver.t_end_s=3.5"],
-}
+
+def _paper_cases() -> dict[str, list[str]]:
+    """name -> overrides of the embedded paper benchmark: every beam theory at both steps,
+    phase 1 (stop at the lock) and phase 1 + 2 s after it."""
+    out = {}
+    for theory in ("timoshenko", "euler-bernoulli", "rigid"):
+        for dt in ("1e-3", "2.5e-4"):
+            base = [f'model.beam_theory="{theory}"', f"solver.dt_s={dt}"]
+            out[f"paper {theory} p1 dt={dt}"] = base + ["solver.stop_at_lock=true", "solver.t_end_s=3.5"]
+            out[f"paper {theory} p1+2s dt={dt}"] = base + ["solver.t_end_s=4.92"]
+    return out
+
+
+CASES = _paper_cases()
 QUICK = ["paper timoshenko p1 dt=1e-3", "paper rigid p1 dt=1e-3"]
 
 
@@ -71,15 +78,50 @@ def _timed(model, repeat: int):
     return r, statistics.median(walls)
 
 
-def run_case(overrides: list[str], repeat: int) -> dict:
-    model, _ = load_model(overrides=overrides)
-    warm, _ = load_model(overrides=overrides + ["solver.t_end_s=5e-3", "solver.dt_s=2.5e-4"])
-    simulate(warm)
-    r, wall = _timed(model, repeat)
+def _case_model(name: str, t_end: float | None = None):
+    if name.startswith("chain "):
+        return scaling_model(int(name.split()[1]), t_end=1.0 if t_end is None else t_end)
+    over = CASES[name] + ([f"solver.t_end_s={t_end}"] if t_end is not None else [])
+    return load_model(overrides=over)[0]
+
+
+def case_child(name: str, repeat: int, backend: str) -> None:
+    """Child process of the table: warm-up, ``repeat`` timed runs; prints one JSON line."""
+    if backend != "numba":
+        mock.patch("flexdeploy.simulate.Chain", functools.partial(Chain, backend=backend)).start()
+    simulate(_case_model(name, t_end=5e-3))
+    rss0 = _maxrss_mb()
+    r, wall = _timed(_case_model(name), repeat)
     s = r.summary
-    return {"dofs": s["n_dof"], "steps": s["steps"], "newton": s["newton_iterations"],
-            "it_per_step": s["newton_iterations_per_step"], "us_per_step": 1e6 * wall / s["steps"],
-            "wall_s": wall, "lock_t_s": r.events[0]["t_s"] if r.events else float("nan")}
+    print(json.dumps({"dofs": s["n_dof"], "steps": s["steps"], "newton": s["newton_iterations"],
+                      "it_per_step": s["newton_iterations_per_step"],
+                      "fact_per_step": s.get("newton_matrix_factorizations", 0) / max(s["steps"], 1),
+                      "us_per_step": 1e6 * wall / s["steps"], "wall_s": wall,
+                      "lock_t_s": r.events[0]["t_s"] if r.events else float("nan"),
+                      "maxrss_mb": _maxrss_mb(), "rss_growth_mb": _maxrss_mb() - rss0}))
+
+
+def run_case(name: str, repeat: int, backend: str = "numba") -> dict:
+    """One row of the table: a timed child process, and a second fresh process that runs
+    the case once from ``import flexdeploy`` (cold start, numba cache filled)."""
+    me = str(Path(__file__).resolve())
+    out = subprocess.run([sys.executable, me, "--case-child", name, "--repeat", str(repeat), "--backend", backend],
+                         check=True, capture_output=True, text=True).stdout
+    row = json.loads(out.strip().splitlines()[-1])
+    code = (f"import sys; sys.path.insert(0, {str(Path(me).parent)!r}); import run_benchmarks as rb; "
+            f"rb.simulate(rb._case_model({name!r}))")
+    row["cold_s"] = _process_s([sys.executable, "-c", code])
+    return row
+
+
+HEAD = (f"{'case':36s} {'DOFs':>5s} {'steps':>6s} {'it/step':>7s} {'fact/st':>7s} {'us/step':>8s} {'wall s':>7s} "
+        f"{'cold s':>7s} {'peak MB':>8s} {'lock t s':>9s}")
+
+
+def _line(name: str, row: dict) -> str:
+    return (f"{name:36s} {row['dofs']:5d} {row['steps']:6d} {row['it_per_step']:7.2f} {row['fact_per_step']:7.2f} "
+            f"{row['us_per_step']:8.1f} {row['wall_s']:7.2f} {row['cold_s']:7.2f} {row['maxrss_mb']:8.1f} "
+            f"{row['lock_t_s']:9.5f}")
 
 
 def _process_s(code: list[str], env: dict | None = None) -> float:
@@ -118,39 +160,17 @@ def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
-def scaling_case(n_links: int, repeat: int) -> None:
-    """Child process of ``--scaling``: one chain, warm-up, timed runs; prints one JSON line."""
-    simulate(scaling_model(n_links, t_end=5e-3))
-    rss0 = _maxrss_mb()
-    r, wall = _timed(scaling_model(n_links), repeat)
-    s = r.summary
-    rss = _maxrss_mb()
-    print(json.dumps({"links": n_links, "dofs": s["n_dof"], "steps": s["steps"],
-                      "it_per_step": s["newton_iterations_per_step"], "us_per_step": 1e6 * wall / s["steps"],
-                      "wall_s": wall, "locks": len(r.events), "maxrss_mb": rss, "rss_growth_mb": rss - rss0}))
-
-
 def scaling(repeat: int) -> None:
-    me = str(Path(__file__).resolve())
-    rows = []
-    head = (f"{'case':24s} {'DOFs':>5s} {'steps':>6s} {'it/step':>7s} {'us/step':>8s} {'wall s':>7s} "
-            f"{'cold s':>7s} {'peak MB':>8s} {'run +MB':>8s} {'locks':>5s}")
     print(f"scaling: Timoshenko chains, 4 cubic elements/link, dt 1e-3, 1 s; median of {repeat} run(s), "
           "one fresh process per case")
-    print(head)
-    print("-" * len(head))
+    print(HEAD)
+    print("-" * len(HEAD))
+    rows = []
     for n in SCALING_LINKS:
-        out = subprocess.run([sys.executable, me, "--scaling-case", str(n), "--repeat", str(repeat)],
-                             check=True, capture_output=True, text=True).stdout
-        row = json.loads(out.strip().splitlines()[-1])
-        code = (f"import sys, time; t0 = time.perf_counter(); sys.path.insert(0, {str(TESTS)!r}); "
-                "import flexdeploy as fd; from conftest import chain_model; "
-                f"fd.simulate(chain_model({n}, theory='timoshenko', n_el=4, order=3, dt=1e-3, t_end=1.0))")
-        row["cold_s"] = _process_s([sys.executable, "-c", code])
+        name = f"chain {n} links 1 s"
+        row = run_case(f"chain {n}", repeat)
         rows.append(row)
-        print(f"{f'chain {n} links 1 s':24s} {row['dofs']:5d} {row['steps']:6d} {row['it_per_step']:7.2f} "
-              f"{row['us_per_step']:8.0f} {row['wall_s']:7.2f} {row['cold_s']:7.2f} {row['maxrss_mb']:8.1f} "
-              f"{row['rss_growth_mb']:8.1f} {row['locks']:5d}", flush=True)
+        print(_line(name, row), flush=True)
     x = np.log([r["dofs"] for r in rows])
     y = np.log([r["us_per_step"] for r in rows])
     p, _ = np.polyfit(x, y, 1)
@@ -160,12 +180,14 @@ def scaling(repeat: int) -> None:
           f"successive pairs: {pairs})")
 
 
-def memory_case(t_end: float) -> None:
-    """Child process of ``--memory``: the paper case to ``t_end``; prints one JSON line."""
-    warm, _ = load_model(overrides=["solver.t_end_s=5e-3"])
+def memory_case(t_end: float, stream: bool) -> None:
+    """Child process of ``--memory``: the paper case to ``t_end``, every step kept, in
+    memory or streamed (``output.stream``); prints one JSON line."""
+    extra = ["output.every=1", f"output.stream={'true' if stream else 'false'}"]
+    warm, _ = load_model(overrides=["solver.t_end_s=5e-3"] + extra)
     simulate(warm)
     rss0 = _maxrss_mb()
-    model, _ = load_model(overrides=[f"solver.t_end_s={t_end}", "output.every=100"])
+    model, _ = load_model(overrides=[f"solver.t_end_s={t_end}"] + extra)
     tracemalloc.start()
     t0 = time.perf_counter()
     r = simulate(model)
@@ -180,19 +202,20 @@ def memory_case(t_end: float) -> None:
 
 def memory() -> None:
     me = str(Path(__file__).resolve())
-    head = (f"{'case':32s} {'steps':>6s} {'rows':>5s} {'wall s':>7s} {'series MB':>9s} {'traced MB':>9s} "
+    head = (f"{'case':32s} {'steps':>6s} {'rows':>6s} {'wall s':>7s} {'series MB':>9s} {'traced MB':>9s} "
             f"{'peak RSS MB':>11s} {'run +MB':>8s}")
-    print("memory: paper case (Timoshenko, 8 cubic el./link, dt 1e-3), output.every = 100, one process each "
+    print("memory: paper case (Timoshenko, 8 cubic el./link, dt 1e-3), every step kept, one process each "
           "(tracemalloc on, so wall s is inflated)")
     print(head)
     print("-" * len(head))
-    for t_end in (5.0, 20.0):
-        out = subprocess.run([sys.executable, me, "--memory-case", str(t_end)],
-                             check=True, capture_output=True, text=True).stdout
-        r = json.loads(out.strip().splitlines()[-1])
-        print(f"{f'paper t_end={t_end:g} s':32s} {r['steps']:6d} {r['rows']:5d} {r['wall_s']:7.2f} "
-              f"{r['series_mb']:9.3f} {r['traced_peak_mb']:9.2f} {r['maxrss_mb']:11.1f} {r['rss_growth_mb']:8.1f}",
-              flush=True)
+    for stream in (False, True):
+        for t_end in (5.0, 20.0):
+            cmd = [sys.executable, me, "--memory-case", str(t_end)] + (["--stream"] if stream else [])
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+            r = json.loads(out.strip().splitlines()[-1])
+            label = f"paper t_end={t_end:g} s {'streamed' if stream else 'in memory'}"
+            print(f"{label:32s} {r['steps']:6d} {r['rows']:6d} {r['wall_s']:7.2f} {r['series_mb']:9.2f} "
+                  f"{r['traced_peak_mb']:9.2f} {r['maxrss_mb']:11.1f} {r['rss_growth_mb']:8.1f}", flush=True)
 
 
 def main() -> None:
@@ -204,15 +227,14 @@ def main() -> None:
     ap.add_argument("--cases", nargs="*", help="names (substrings) of the cases to run")
     ap.add_argument("--scaling", action="store_true", help="chains of 4-32 links instead of the paper cases")
     ap.add_argument("--memory", action="store_true", help="peak memory, paper case to 5 s and 20 s")
-    ap.add_argument("--scaling-case", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--case-child", help=argparse.SUPPRESS)
     ap.add_argument("--memory-case", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.scaling_case:
-        return scaling_case(args.scaling_case, args.repeat)
+    if args.case_child:
+        return case_child(args.case_child, args.repeat, args.backend)
     if args.memory_case:
-        return memory_case(args.memory_case)
-    if args.backend != "numba":
-        mock.patch("flexdeploy.simulate.Chain", functools.partial(Chain, backend=args.backend)).start()
+        return memory_case(args.memory_case, args.stream)
     names = QUICK if args.quick else list(CASES)
     if args.cases:
         names = [n for n in names if any(c in n for c in args.cases)]
@@ -225,15 +247,12 @@ def main() -> None:
         if args.memory:
             memory()
         return
-    head = (f"{'case':36s} {'DOFs':>5s} {'steps':>6s} {'Newton':>7s} {'it/step':>7s} {'us/step':>8s} "
-            f"{'wall s':>7s} {'lock t s':>9s}")
-    print(f"backend {args.backend}, median of {repeat} run(s)")
-    print(head)
-    print("-" * len(head))
+    print(f"backend {args.backend}, median of {repeat} run(s) after a warm-up, one fresh process per case; "
+          "cold s: a second fresh process, import to end of one run (numba cache filled)")
+    print(HEAD)
+    print("-" * len(HEAD))
     for name in names:
-        row = run_case(CASES[name], repeat)
-        print(f"{name:36s} {row['dofs']:5d} {row['steps']:6d} {row['newton']:7d} {row['it_per_step']:7.2f} "
-              f"{row['us_per_step']:8.0f} {row['wall_s']:7.2f} {row['lock_t_s']:9.5f}", flush=True)
+        print(_line(name, run_case(name, repeat, args.backend)), flush=True)
 
 
 if __name__ == "__main__":

@@ -106,6 +106,8 @@ MEANING = {
     },
     "output": {
         "every": "keep every k-th step in the time series (events and the last step always), >= 1",
+        "stream": "`true`: write the time series to disk as the run goes (memory-mapped files) instead of "
+                  "holding it in memory, for very long runs",
     },
 }
 

@@ -346,12 +346,18 @@ class Solver:
 
 @dataclass(frozen=True)
 class Output:
-    """``every``: keep every k-th step in the time series (events and the last step always)."""
+    """``every``: keep every k-th step in the time series (events and the last step always).
+    ``stream``: write the series to disk as the run goes (memory-mapped raw files in a
+    temporary directory that lives as long as the :class:`~flexdeploy.results.Result`)
+    instead of holding it in memory, for runs whose series outgrow memory."""
 
     every: int = 1
+    stream: bool = False
 
     def __post_init__(self) -> None:
         _int_range("output.every", self.every, 1)
+        if not isinstance(self.stream, bool):
+            raise ConfigError("output.stream", self.stream, "must be true or false")
 
 
 @dataclass(frozen=True)

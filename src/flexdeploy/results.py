@@ -10,7 +10,9 @@ into place, so a directory never holds a half-written set):
   ``wall_s``, energy residual, version;
 * ``config.toml`` - the fully resolved configuration (runs repeat exactly from it);
 * ``results.nc`` - NetCDF (v3, via xarray) with the same series plus the generalized
-  coordinates ``q``, ``qd``, units as attributes and the configuration as an attribute.
+  coordinates ``q``, ``qd``, units as attributes and the configuration as an attribute;
+  for a streamed run (``output.stream = true``) ``q.npy`` and ``qd.npy`` instead, written
+  from the memory-mapped series without loading them.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import json
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +70,7 @@ class Result:
     q: np.ndarray
     qd: np.ndarray
     title: str | None = None
+    storage: Any = field(default=None, repr=False, compare=False)  # streamed files (output.stream)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
@@ -121,7 +124,7 @@ class Result:
         out.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=".flexdeploy-", dir=out))
         try:
-            _write_csv(tmp / "timeseries.csv", list(self.columns), np.column_stack(list(self.columns.values())))
+            _write_csv(tmp / "timeseries.csv", list(self.columns), list(self.columns.values()))
             ev_cols = _event_columns(self.events)
             with open(tmp / "events.csv", "w", newline="") as f:
                 w = csv.writer(f)
@@ -130,7 +133,11 @@ class Result:
                     w.writerow([_fmt(e.get(c, "")) for c in ev_cols])
             (tmp / "summary.json").write_text(json.dumps(_jsonable(self.summary), indent=2) + "\n")
             (tmp / "config.toml").write_text(dumps(self.model, self.title))
-            self.to_dataset().to_netcdf(tmp / "results.nc", engine="scipy")
+            if self.storage is None:
+                self.to_dataset().to_netcdf(tmp / "results.nc", engine="scipy")
+            else:  # streamed: the coordinates go as .npy, written from the memory map without a copy
+                np.save(tmp / "q.npy", self.q)
+                np.save(tmp / "qd.npy", self.qd)
             for p in tmp.iterdir():
                 os.replace(p, out / p.name)
         finally:
@@ -146,11 +153,16 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _write_csv(path: Path, names: list[str], data: np.ndarray) -> None:
-    buf = io.StringIO()
-    buf.write(",".join(names) + "\n")
-    np.savetxt(buf, data, delimiter=",", fmt="%.12g")
-    path.write_text(buf.getvalue())
+def _write_csv(path: Path, names: list[str], columns: list[np.ndarray], rows_per_chunk: int = 20000) -> None:
+    """CSV of equal-length columns, a chunk of rows at a time (bounded memory for long,
+    streamed series)."""
+    with open(path, "w") as f:
+        f.write(",".join(names) + "\n")
+        m = len(columns[0]) if columns else 0
+        for a in range(0, m, rows_per_chunk):
+            buf = io.StringIO()
+            np.savetxt(buf, np.column_stack([c[a:a + rows_per_chunk] for c in columns]), delimiter=",", fmt="%.12g")
+            f.write(buf.getvalue())
 
 
 def _event_columns(events: list[dict]) -> list[str]:
@@ -189,7 +201,10 @@ def load(directory: str | Path) -> Result:
     events = summary.get("events", [])
     q = qd = np.zeros((arr.shape[0], 0))
     nc = d / "results.nc"
-    if nc.exists():
+    if (d / "q.npy").exists() and not nc.exists():  # a streamed run
+        q = np.load(d / "q.npy", mmap_mode="r")
+        qd = np.load(d / "qd.npy", mmap_mode="r")
+    elif nc.exists():
         import xarray as xr
 
         with xr.open_dataset(nc, engine="scipy") as ds:

@@ -9,6 +9,7 @@ stops with a :class:`SimulationError` that says where and why.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -43,14 +44,24 @@ class _Tally:
 
 
 class _Recorder:
-    """Builds the output rows (SPEC §4) from states, a batch at a time."""
+    """Builds the output rows (SPEC §4) from states, a batch at a time, and keeps them in
+    memory or (``stream``) appends them to raw float64 files in a temporary directory,
+    memory-mapped at the end."""
 
-    def __init__(self, chain: Chain):
+    def __init__(self, chain: Chain, stream: bool = False):
         self.chain = chain
         self.names = column_names(chain.n_links)
         self._rows: list[np.ndarray] = []
         self._q: list[np.ndarray] = []
         self._qd: list[np.ndarray] = []
+        self.storage = None
+        self._files = None
+        self._n = 0
+        if stream:
+            import tempfile
+
+            self.storage = tempfile.TemporaryDirectory(prefix="flexdeploy-stream-")
+            self._files = [open(os.path.join(self.storage.name, f), "wb") for f in ("rows.f64", "q.f64", "qd.f64")]
 
     def rows_of(self, t, Q, QD, work, damped, tally: _Tally) -> np.ndarray:
         """Output rows (m, columns) of the states ``(t[k], Q[k], QD[k])`` with the joint-torque
@@ -75,18 +86,31 @@ class _Recorder:
             ke, strain, spring, work, lost, grav, damped, resid, hmom])
 
     def record_batch(self, t, Q, QD, work, damped, tally: _Tally) -> None:
-        if len(t):
-            self._rows.append(self.rows_of(t, Q, QD, work, damped, tally))
-            self._q.append(np.array(Q, dtype=float))
-            self._qd.append(np.array(QD, dtype=float))
+        if not len(t):
+            return
+        rows = self.rows_of(t, Q, QD, work, damped, tally)
+        if self._files is not None:
+            for f, a in zip(self._files, (rows, Q, QD)):
+                np.ascontiguousarray(a, dtype=np.float64).tofile(f)
+            self._n += len(t)
+            return
+        self._rows.append(rows)
+        self._q.append(np.array(Q, dtype=float))
+        self._qd.append(np.array(QD, dtype=float))
 
     def record(self, s: StepState, tally: _Tally) -> None:
         self.record_batch(np.array([s.t]), s.q[None, :], s.qd[None, :], np.array([tally.work_torque]),
                           np.array([tally.damped]), tally)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(rows, q, qd)`` of everything recorded."""
-        return np.concatenate(self._rows), np.concatenate(self._q), np.concatenate(self._qd)
+        """``(rows, q, qd)`` of everything recorded (memory-mapped, read-only, if streamed)."""
+        if self._files is None:
+            return np.concatenate(self._rows), np.concatenate(self._q), np.concatenate(self._qd)
+        for f in self._files:
+            f.close()
+        widths = (len(self.names), self.chain.n_q, self.chain.n_q)
+        return tuple(np.memmap(f.name, dtype=np.float64, mode="r", shape=(self._n, w))
+                     for f, w in zip(self._files, widths))
 
 
 def _compiled_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, direction):
@@ -141,7 +165,7 @@ def _simulate(model: Model, progress: bool) -> Result:
     free = np.arange(chain.n_q)
     state = stepper.start(chain, 0.0, q0, v0, free)
     tally = _Tally()
-    rec = _Recorder(chain)
+    rec = _Recorder(chain, stream=model.output.stream)
     events: list[dict] = []
     rec.record(state, tally)
     _track_tips(chain, state, tally)
@@ -272,8 +296,10 @@ def _simulate(model: Model, progress: bool) -> Result:
         "warnings": _warnings(tally, rows, rec.names),
         "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
     }
-    return Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
-                  q=q_rows, qd=qd_rows)
+    result = Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
+                    q=q_rows, qd=qd_rows)
+    result.storage = rec.storage  # the streamed files live as long as the result
+    return result
 
 
 def _warnings(tally: _Tally, rows: np.ndarray, names: list[str]) -> list[str]:
