@@ -983,14 +983,21 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
 @njit(cache=True)
 def point_outputs(lay, q, qd):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
-    energy)`` from the point positions ``r_p`` and velocities ``J_p qd`` and from ``K`` (the
-    output row of every step)."""
+    energy)`` (the output row of every step), from the inertia invariants of
+    :func:`_assemble_inv`: with ``R, V`` the root position and velocity of link ``i``,
+    ``T`` its frame, ``w`` its rate, ``mc = sum m c``, ``mv = sum m c'``,
+    ``Ic = sum m |c|^2`` and ``s = sum m (S c) . c' = sum m c x c'``,
+
+    * ``sum m |v|^2 / 2 = (m |V|^2 + 2 V . T (w S mc + mv) + w^2 Ic + 2 w s + e'.M_E e') / 2``,
+    * ``-sum m r . g = -(m R + T mc) . g``,
+    * ``sum m r x v = m R x V + R x T (w S mc + mv) + (T mc) x V + w Ic + s``;
+
+    plus the joint and tip rotary inertias, and ``q^T K q / 2`` from ``K``."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
-     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay[:24]
-    n = B.shape[0]
-    nc = pc.shape[1]
-    beta = B @ q
-    bd = B @ qd
+     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
+    n, nq = B.shape
+    nf = fc.shape[1]
     R0 = 0.0
     R1 = 0.0
     V0 = 0.0
@@ -1000,35 +1007,52 @@ def point_outputs(lay, q, qd):
     hm = 0.0
     tips = np.empty((n, 2))
     for i in range(n):
-        cb = np.cos(beta[i])
-        sb = np.sin(beta[i])
-        w = bd[i]
-        for p in range(pt_lo[i], pt_hi[i]):
-            m = m_p[p]
-            if m == 0.0:
-                continue
-            c0 = x_p[p]
-            c1 = y_p[p]
-            d0 = 0.0
-            d1 = 0.0
-            for k in range(nc):
-                col = pc[p, k]
-                if col < 0:
-                    break
-                c0 += pcx[p, k] * q[col]
-                c1 += pcy[p, k] * q[col]
-                d0 += pcx[p, k] * qd[col]
-                d1 += pcy[p, k] * qd[col]
-            r0 = R0 + cb * c0 - sb * c1
-            r1 = R1 + sb * c0 + cb * c1
-            # v = V_root + T (S c bd + cd)
-            l0 = -c1 * w + d0
-            l1 = c0 * w + d1
-            v0 = V0 + cb * l0 - sb * l1
-            v1 = V1 + sb * l0 + cb * l1
-            ke += 0.5 * m * (v0 * v0 + v1 * v1)
-            pot -= m * (r0 * grav[0] + r1 * grav[1])
-            hm += m * (r0 * v1 - r1 * v0)
+        beta = 0.0
+        w = 0.0
+        for k in range(nf):
+            f = fc[i, k]
+            if f < 0:
+                break
+            beta += B[i, f] * q[f]
+            w += B[i, f] * qd[f]
+        cb = np.cos(beta)
+        sb = np.sin(beta)
+        Ic = Id[i]
+        s_scd = 0.0
+        s_vv = 0.0
+        mc0 = md[i, 0]
+        mc1 = md[i, 1]
+        mv0 = 0.0
+        mv1 = 0.0
+        for r in range(sl_lo[i], sl_hi[i]):
+            yM = 0.0  # (M_E e)_r
+            yG = 0.0  # (G_E e)_r
+            yMd = 0.0  # (M_E e')_r
+            for k in range(E_ptr[r], E_ptr[r + 1]):
+                c = E_idx[k]
+                yM += E_M[k] * q[c]
+                yG += E_G[k] * q[c]
+                yMd += E_M[k] * qd[c]
+            e = q[r]
+            ed = qd[r]
+            Ic += 2.0 * Cd[i, r] * e + e * yM
+            s_scd += CSd[i, r] * ed + ed * yG
+            s_vv += ed * yMd
+            mc0 += MCx[i, r] * e
+            mc1 += MCy[i, r] * e
+            mv0 += MCx[i, r] * ed
+            mv1 += MCy[i, r] * ed
+        mt = mtot[i]
+        # u = w S mc + mv in the link frame, then T u
+        u0 = -w * mc1 + mv0
+        u1 = w * mc0 + mv1
+        tu0 = cb * u0 - sb * u1
+        tu1 = sb * u0 + cb * u1
+        tm0 = cb * mc0 - sb * mc1  # T mc
+        tm1 = sb * mc0 + cb * mc1
+        ke += 0.5 * (mt * (V0 * V0 + V1 * V1) + 2.0 * (V0 * tu0 + V1 * tu1) + w * w * Ic + 2.0 * w * s_scd + s_vv)
+        pot -= (mt * R0 + tm0) * grav[0] + (mt * R1 + tm1) * grav[1]
+        hm += mt * (R0 * V1 - R1 * V0) + (R0 * tu1 - R1 * tu0) + (tm0 * V1 - tm1 * V0) + w * Ic + s_scd
         c0 = L[i]
         c1 = 0.0
         d1 = 0.0
