@@ -72,7 +72,7 @@ ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
 OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored; False if singular."""
     R, A, Rf, Af, fac, jst, sc = ws
@@ -172,7 +172,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
     return 1, its, n_fact
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _joint_torque(joint, j, w):
     """Joint ``j``'s torque at rate ``w`` (as ``Chain.joint_torque``)."""
     if joint[3, j] != 0.0:

@@ -595,7 +595,7 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
 
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
     """Move the root kinematics from link ``i``'s root to its tip (the root of link
     ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the
@@ -681,7 +681,7 @@ def lu_factor(S, piv):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def lu_solve(S, piv, x):
     """Overwrite ``x`` with ``S^-1 x`` from the factors of :func:`lu_factor`."""
     n = S.shape[0]
@@ -760,7 +760,7 @@ def arrow_apply(W, S, piv, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def arrow_apply_inplace(W, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     """Overwrite ``x`` with ``W^-1 x`` (:func:`arrow_apply`)."""
     nf = W.shape[0]
@@ -849,7 +849,7 @@ def apply_free(Af, arrow, fac, rhs):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def apply_free_inplace(Af, arrow, fac, x):
     """Overwrite ``x`` with ``Af^-1 x`` (:func:`apply_free`)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
@@ -939,7 +939,7 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
     return q, qd, qdd, aux, max_iter, np.max(np.abs(Rf)), dx_norm, 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _x_tol(sq, sqd, h, x_rtol, x_atol):
     """Newton's increment tolerance: ``x_rtol (max|q| + h max|qd|) + x_atol``."""
     scale = np.max(np.abs(sq)) if sq.size else 1.0
@@ -947,13 +947,13 @@ def _x_tol(sq, sqd, h, x_rtol, x_atol):
     return x_rtol * (scale + h * vmax) + x_atol
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _newton_coefficients(h, beta, gamma, alpha_m, alpha_f):
     """``(c_v, c_qdd)``: d qd / d q and d qdd / d q of the step (see integrate.newmark)."""
     return gamma / (beta * h), (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm):
     """``(x0, q_base, v_base)``: the predictor of the free coordinates (keep the
     acceleration) and the known parts of ``q_{n+1}``, ``qd_{n+1}``."""
@@ -967,7 +967,7 @@ def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm):
     return x, q_base, v_base
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux):
     """The state at ``t + h`` from the free coordinates ``xf`` (locked ones keep ``q``,
     zero rate)."""
