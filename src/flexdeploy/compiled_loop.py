@@ -10,21 +10,29 @@ control back for anything else, before that step is taken:
   the full Newton iteration, its backtracking and its step cuts);
 * the output buffer is full, or the run reaches the last step of the block.
 
-Within the run, the step is the one of :class:`flexdeploy.integrate.GeneralizedAlpha`
-(same predictor, same update formulas, same increment tolerance) and the bookkeeping that
-of ``simulate`` (joint-torque work and damping dissipation by the trapezoidal rule, the
-largest tip deflection of each link, an output row every ``output.every`` steps).
+Within the run, the step is that of :class:`flexdeploy.integrate.GeneralizedAlpha` (same
+update formulas, same increment tolerance) and the bookkeeping that of ``simulate``
+(joint-torque work and damping dissipation by the trapezoidal rule, the largest tip
+deflection of each link, an output row every ``output.every`` steps). Two things differ,
+neither in the converged state beyond far below the Newton tolerance
+(tests/test_compiled_loop.py, tests/test_regression.py):
 
-**Newton's matrix is kept while it works** (modified Newton): the factorization of the
-free Newton matrix is reused from step to step, and only the residual is evaluated at
-each iterate. It is re-evaluated and refactored at the current iterate when the observed
-contraction ``theta = |dx_k| / |dx_(k-1)|`` exceeds ``THETA_MAX`` (or the increment grows,
-or the step length changed). The stopping rule is the full Newton's, ``|dx| <= tol``; with
-``theta <= THETA_MAX`` the error left after the last increment is at most
-``theta / (1 - theta) tol``, so the converged state is the full Newton's to within the
-Newton tolerance (the regression tests run at round-off tolerances and check that the
-results are the same). What it saves: a residual-only evaluation and a solve with stored
-factors cost a fraction of assembling and factoring the Newton matrix.
+* **predictor**: ``aux_(n+1) = 2 aux_(n-1) - aux_(n-3)``, a linear extrapolation over every
+  other step. Under the undamped Newmark rule the unresolved high modes of a flexible chain
+  alternate in sign from step to step (the joint angle theta_2, measured from link 1's tip
+  section, carries accelerations of about 1e7 rad/s^2 that flip every step), so keeping
+  the acceleration is the worst guess; this one follows the smooth and the alternating
+  part (10-24 times smaller predictor errors on the paper case);
+* **Newton matrix** (``solver.newton_matrix``, see :func:`newton_step`): with ``"fresh"``
+  (default) the first increment of a step comes from the previous step's factors and is
+  never the accepted one; then the matrix is evaluated at every iterate, except that the
+  confirming solve after a contraction ``theta <= THETA_CHORD`` (Newton's quadratic regime)
+  reuses the factors: about one factorization per step instead of three. ``"reuse"`` keeps
+  the factors across steps while they contract by ``THETA_MAX`` (modified Newton): fewer
+  factorizations, but it leaves errors of up to ``KAPPA`` times the tolerance in q per step,
+  which Newmark's ``qd = v_base + gamma / (beta h) (q - q_base)`` turns into ``2 / h``
+  larger errors in the rates, of one sign step after step; the convergence-order tests do
+  not pass with it, so it is opt-in (docs/performance.md).
 """
 
 from __future__ import annotations
