@@ -3,6 +3,7 @@
     pip install ".[bench]"                       # brings exudyn
     python benchmarks/exudyn_peer.py              # dt 1e-3 and 2.5e-4, median of 3 runs each
     python benchmarks/exudyn_peer.py --dt 1e-3 --repeat 5
+    python benchmarks/exudyn_peer.py --phase2     # also 2 s after the latch, side by side
 
 The Exudyn model is built from ``flexdeploy.load_model()[0]`` (the embedded Table 1
 benchmark, natural configuration), element by element:
@@ -27,8 +28,11 @@ benchmark, natural configuration), element by element:
   the same dt as flexdeploy; default Exudyn Newton (modified Newton, relative tolerance 1e-8);
 * lock: a ``preStepUserFunction`` reads the two rotation coordinates after every step,
   stops the run once ``theta_2`` has risen through 0, and the lock time / joint-1 angle are
-  found by cubic Hermite interpolation of (theta, theta_dot) over the crossing step.
-  Only phase 1 is run (no latch constraint is switched on).
+  found by cubic Hermite interpolation of (theta, theta_dot) over the crossing step;
+* ``--phase2``: also 2 s after the latch, the latch in Exudyn being an
+  ``ObjectConnectorCoordinate`` between the two rotation coordinates, inactive until the
+  located crossing (the run restarts from the step before it, takes one step to the lock
+  time and switches the constraint on there; see :func:`run_exudyn_latched`).
 
 Max tip deflections are ``w_i(l_i)`` in the root frame of link ``i`` (the frame of its root
 section, as flexdeploy's ``tip_w_i_m``), maximised over step ends. Timing: wall time of
@@ -47,6 +51,7 @@ import time
 import numpy as np
 
 import flexdeploy as fd
+from flexdeploy import analysis
 
 
 def _hermite_root(t0, t1, g0, g1, d0, d1):
@@ -72,7 +77,10 @@ def _hermite(s, h, y0, y1, d0, d1):
     return h00 * y0 + h10 * h * d0 + h01 * y1 + h11 * h * d1
 
 
-def build_exudyn(model, n_el: int):
+def build_exudyn(model, n_el: int, latch: bool = False):
+    """``(SC, mbs, idx)``; with ``latch`` also ``latches``: per joint after the first, an
+    inactive ``ObjectConnectorCoordinate`` between the two rotation coordinates (the
+    latch, switched on at the located crossing by :func:`run_exudyn_latched`)."""
     import exudyn as exu
     import exudyn.itemInterface as ei
 
@@ -88,6 +96,7 @@ def build_exudyn(model, n_el: int):
     root = np.zeros(2)
     beta = 0.0
     nodes = []  # per link: list of node numbers, root to tip
+    latches = []
     for i, (lk, jt) in enumerate(zip(links, joints)):
         beta = beta + jt.sense * theta0[i]  # stress-free start: psi_tip = 0
         e = np.array([math.cos(beta), math.sin(beta)])
@@ -139,11 +148,17 @@ def build_exudyn(model, n_el: int):
             mbs.AddLoad(ei.LoadCoordinate(markerNumber=m_root_rot, load=jt.sense * jt.torque_nm))
             if i > 0:
                 mbs.AddLoad(ei.LoadCoordinate(markerNumber=m_prev_rot, load=-jt.sense * jt.torque_nm))
+        if latch and i > 0:
+            latches.append(mbs.AddObject(ei.ObjectConnectorCoordinate(
+                markerNumbers=[m_prev_rot, m_root_rot], offset=0.0, activeConnector=False,
+                visualization={"show": False, "drawSize": -1.0, "color": [-1.0, -1.0, -1.0, -1.0]})))
         nodes.append(ns)
         root = root + e * lk.length_m
     mbs.Assemble()
     # ODE2 coordinate indices (x, y, phi) of every node
     idx = [[mbs.GetNodeODE2Index(n) for n in ns] for ns in nodes]
+    if latch:
+        return SC, mbs, idx, latches
     return SC, mbs, idx
 
 
@@ -215,6 +230,96 @@ def run_exudyn(model, dt: float, n_el: int, t_max: float, watch_state: bool = Tr
     return mbs, idx, watch, wall
 
 
+def _settings(dt: float, t0: float, t1: float, rho: float | None):
+    import exudyn as exu
+
+    ss = exu.SimulationSettings()
+    ti = ss.timeIntegration
+    ti.startTime = t0
+    ti.endTime = t1
+    ti.numberOfSteps = max(1, int(round((t1 - t0) / dt)))
+    ti.verboseMode = 0
+    ti.adaptiveStep = True
+    if rho is None:
+        ti.generalizedAlpha.useNewmark = True
+        ti.generalizedAlpha.newmarkBeta = 0.25
+        ti.generalizedAlpha.newmarkGamma = 0.5
+        ti.generalizedAlpha.spectralRadius = 1.0
+    else:
+        ti.generalizedAlpha.useNewmark = False
+        ti.generalizedAlpha.spectralRadius = rho
+    ss.solution.file.write = False
+    ss.solution.file.writePeriod = 1e9
+    ss.solution.sensors.writePeriod = 1e9
+    ss.show.statistics = False
+    ss.show.computationTime = False
+    return ss
+
+
+class _Record:
+    """preStepUserFunction: the state after every step, no stop."""
+
+    def __init__(self):
+        self.t, self.q, self.v = [], [], []
+
+    def __call__(self, mbs, t):
+        self.t.append(mbs.systemData.GetTime())
+        self.q.append(mbs.systemData.GetODE2Coordinates())
+        self.v.append(mbs.systemData.GetODE2Coordinates_t())
+        return True
+
+
+def _set_initial(mbs, q, v) -> None:
+    import exudyn as exu
+
+    mbs.systemData.SetODE2Coordinates(list(q), configuration=exu.ConfigurationType.Initial)
+    mbs.systemData.SetODE2Coordinates_t(list(v), configuration=exu.ConfigurationType.Initial)
+
+
+def run_exudyn_latched(model, dt: float, n_el: int, rho: float | None, after_s: float = 2.0) -> dict:
+    """Phase 1 to the crossing, then the latch: restart from the step before the crossing,
+    one step to the located lock time, switch on the latch constraint there (its offset the
+    relative rotation reached, so that it holds the joint where it latched) and run
+    ``after_s`` more. The velocity jump is left to Exudyn's index-3 solver (the constraint
+    is enforced from the first step on; there is no momentum balance)."""
+    SC, mbs, idx, latches = build_exudyn(model, n_el, latch=True)
+    watch = _Watch(mbs, model, idx)
+    mbs.SetPreStepUserFunction(watch)
+    t_wall = time.perf_counter()
+    mbs.SolveDynamic(_settings(dt, 0.0, 3.5, rho), storeSolver=True)
+    it = mbs.sys["dynamicSolver"].it
+    watch.steps_taken, watch.newton, watch.jacobians = it.currentStepIndex, it.newtonStepsCount, it.newtonJacobiCount
+    n1 = watch.steps_taken
+    if not watch.crossed:
+        raise RuntimeError("exudyn: no lock within 3.5 s")
+    p1 = exudyn_results(model, idx, watch)
+    k = len(watch.t) - 1
+    t_prev, t_lock = watch.t[k - 1], p1["lock_t_s"]
+    # to the located crossing: one step from the state before it
+    _set_initial(mbs, watch.q[k - 1], watch.v[k - 1])
+    mbs.SetPreStepUserFunction(lambda mbs, t: True)
+    mbs.SolveDynamic(_settings(t_lock - t_prev, t_prev, t_lock, rho))
+    q = np.array(mbs.systemData.GetODE2Coordinates())
+    v = np.array(mbs.systemData.GetODE2Coordinates_t())
+    rel = q[watch.i_root2] - q[watch.i_tip1]
+    mbs.SetObjectParameter(latches[0], "offset", float(rel))
+    mbs.SetObjectParameter(latches[0], "activeConnector", True)
+    _set_initial(mbs, q, v)
+    rec = _Record()
+    mbs.SetPreStepUserFunction(rec)
+    mbs.SolveDynamic(_settings(dt, t_lock, t_lock + after_s, rho))
+    wall = time.perf_counter() - t_wall
+    T, Q = np.array(rec.t), np.array(rec.q)
+    rel_after = Q[:, watch.i_root2] - Q[:, watch.i_tip1]
+    th1 = Q[:, watch.i1] * model.joints[0].sense + math.radians(model.joints[0].initial_angle_deg)
+    w = _exudyn_tip_series(model, idx, Q)
+    vib = [analysis.vibration(T, w[i]) for i in range(len(model.links))]
+    steps = n1 + 1 + len(T)
+    return p1 | {"latch_hold_rad": float(np.max(np.abs(rel_after - rel))), "theta1_after_deg": math.degrees(th1[-1]),
+                 "t_end": float(T[-1]), "amp": [x.amplitude for x in vib], "freq": [x.frequency_hz for x in vib],
+                 "wall_s": wall, "steps": steps, "us_per_step": 1e6 * wall / steps}
+
+
 def exudyn_results(model, idx, watch) -> dict:
     T = np.array(watch.t)
     Q = np.array(watch.q)
@@ -239,10 +344,8 @@ def exudyn_results(model, idx, watch) -> dict:
     return out | {"tips": _exudyn_tips(model, idx, Q[: last + 1])}
 
 
-def _exudyn_tips(model, idx, Q) -> list[float]:
-    """max |w_i(l_i)| in the frame of link i's root section (root node position and rotation)."""
-    import exudyn  # noqa: F401  (reference coordinates come from the built system)
-
+def _exudyn_tip_series(model, idx, Q) -> list[np.ndarray]:
+    """w_i(l_i)(t) in the frame of link i's root section (root node position and rotation)."""
     out = []
     beta0 = 0.0
     for i, (lk, jt) in enumerate(zip(model.links, model.joints)):
@@ -252,9 +355,13 @@ def _exudyn_tips(model, idx, Q) -> list[float]:
         dx = lk.length_m * math.cos(beta0) + Q[:, t] - Q[:, r]
         dy = lk.length_m * math.sin(beta0) + Q[:, t + 1] - Q[:, r + 1]
         b = beta0 + Q[:, r + 2]
-        w = -np.sin(b) * dx + np.cos(b) * dy
-        out.append(float(np.max(np.abs(w))))
+        out.append(-np.sin(b) * dx + np.cos(b) * dy)
     return out
+
+
+def _exudyn_tips(model, idx, Q) -> list[float]:
+    """max |w_i(l_i)| over the rows of ``Q``."""
+    return [float(np.max(np.abs(w))) for w in _exudyn_tip_series(model, idx, Q)]
 
 
 def run_flexdeploy(dt: float, repeat: int, order: int = 3) -> dict:
@@ -273,6 +380,57 @@ def run_flexdeploy(dt: float, repeat: int, order: int = 3) -> dict:
     return {"dofs": s["n_dof"], "steps": s["steps"], "it_per_step": s["newton_iterations_per_step"],
             "lock_t_s": ev["t_s"], "theta1_lock_deg": ev["theta_1_deg"],
             "tips": [tips["link_1"], tips["link_2"]], "wall_s": wall, "us_per_step": 1e6 * wall / s["steps"]}
+
+
+def run_flexdeploy_latched(dt: float, order: int = 3, after_s: float = 2.0, rho: float | None = None) -> dict:
+    """Phase 1, the latch (momentum balance) and ``after_s`` of phase 2."""
+    ov = [f"solver.dt_s={dt}", "solver.t_end_s=3.5", f"mesh.element_order={order}"]
+    if rho is not None:
+        ov += ['solver.scheme="generalized-alpha"', f"solver.rho_inf={rho}"]
+    t_lock = fd.simulate(fd.load_model(overrides=ov + ["solver.stop_at_lock=true"])[0]).events[0]["t_s"]
+    model = fd.load_model(overrides=ov[:1] + ov[2:] + [f"solver.t_end_s={t_lock + after_s}"])[0]
+    t0 = time.perf_counter()
+    r = fd.simulate(model)
+    wall = time.perf_counter() - t0
+    ev = r.events[0]
+    win = analysis.after_lock(r, after_s)
+    vib = [analysis.vibration(r.t[win], r[f"tip_w_{i + 1}_m"][win]) for i in range(2)]
+    return {"lock_t_s": ev["t_s"], "theta1_lock_deg": ev["theta_1_deg"],
+            "theta1_after_deg": float(r["theta_1_deg"][-1]),
+            "t_end": float(r.t[-1]), "amp": [x.amplitude for x in vib], "freq": [x.frequency_hz for x in vib],
+            "lost_j": ev["energy_lost_j"], "wall_s": wall, "steps": r.summary["steps"],
+            "us_per_step": 1e6 * wall / r.summary["steps"]}
+
+
+def phase2(dt: float, n_el: int, rho_list) -> None:
+    """Print phase 2 side by side: flexdeploy's latch (momentum balance) and Exudyn's latch
+    constraint switched on at the located crossing."""
+    cols = [("flexdeploy cubic", run_flexdeploy_latched(dt, 3)), ("flexdeploy linear", run_flexdeploy_latched(dt, 1))]
+    cols += [(f"flexdeploy lin. g-a {rho:g}", run_flexdeploy_latched(dt, 1, rho=rho)) for rho in rho_list]
+    model, _ = fd.load_model(overrides=[f"solver.dt_s={dt}"])
+    for rho in [None, *rho_list]:
+        name = "exudyn Newmark" if rho is None else f"exudyn gen-a {rho:g}"
+        try:
+            cols.append((name, run_exudyn_latched(model, dt, n_el, rho)))
+        except Exception as exc:  # noqa: BLE001 - a failed peer run is reported, not fatal
+            print(f"{name}: phase 2 failed: {exc}")
+    print(f"\nphase 2 (2 s after the latch), dt = {dt:g} s")
+    print(f"{'':28s}" + "".join(f"{c:>20s}" for c, _ in cols))
+
+    def line(label, fmt, get):
+        print(f"{label:28s}" + "".join(f"{fmt.format(get(r)):>20s}" for _, r in cols))
+
+    line("lock time s", "{:.5f}", lambda r: r["lock_t_s"])
+    line("theta_1 at lock deg", "{:.3f}", lambda r: r["theta1_lock_deg"])
+    line("theta_1 at lock + 2 s deg", "{:.3f}", lambda r: r["theta1_after_deg"])
+    line("tip amplitude link 1 mm", "{:.2f}", lambda r: 1e3 * r["amp"][0])
+    line("tip amplitude link 2 mm", "{:.2f}", lambda r: 1e3 * r["amp"][1])
+    line("tip frequency link 1 Hz", "{:.3f}", lambda r: r["freq"][0])
+    line("tip frequency link 2 Hz", "{:.3f}", lambda r: r["freq"][1])
+    line("latch held to rad", "{:.1e}", lambda r: r.get("latch_hold_rad", 0.0))
+    line("steps (phase 1 + 2)", "{}", lambda r: r["steps"])
+    line("us/step (whole run)", "{:.0f}", lambda r: r["us_per_step"])
+    print(flush=True)
 
 
 def run_peer(dt: float, repeat: int, n_el: int, rho: float | None) -> dict:
@@ -302,6 +460,8 @@ def main() -> None:
     ap.add_argument("--elements", type=int, default=8, help="elements per link (both codes)")
     ap.add_argument("--rho", type=float, nargs="*", default=[0.9],
                     help="also run Exudyn's generalized-alpha with these spectral radii (besides Newmark)")
+    ap.add_argument("--phase2", action="store_true",
+                    help="also 2 s after the latch: Exudyn's latch constraint switched on at the located crossing")
     args = ap.parse_args()
     import exudyn
 
@@ -339,6 +499,8 @@ def main() -> None:
                   f"{r['us_per_step_plain'] / fx3['us_per_step']:.2f}, "
                   f"{r['us_per_step_plain'] / fx1['us_per_step']:.2f}")
         print(flush=True)
+        if args.phase2:
+            phase2(dt, args.elements, args.rho)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,13 @@ some results of a flexible chain that latches amplify round-off far beyond 1e-10
 change of the order of floating-point sums can keep them to 1e-10; see the test).
 Do not regenerate it to make that test pass; regenerate it only for an intended change
 of the results, and say so in the commit message.
+
+Regenerated once, 2026-12-14, for an intended change: the step after a lock split (and
+after any step shortened to land on the grid) lowered the step the next one started from,
+so the run left the grid for dozens of steps after every lock instead of splitting one
+step. The file now comes from a worktree of the same pre-optimization commit with the
+one-line fix of ``simulate.py`` applied (``h_ok = h_used if h_used < h else max(h_ok,
+h_used)``); ``_commit`` says so.
 """
 
 from __future__ import annotations

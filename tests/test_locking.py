@@ -155,3 +155,23 @@ def test_two_stops_within_one_step_are_taken_in_time_order():
     assert [e["joint"] for e in r.events] == [3, 2]
     assert r.events[0]["t_s"] < r.events[1]["t_s"]
     _check_lock_physics(r)
+
+
+@pytest.mark.parametrize("theory", ["rigid", "euler-bernoulli"])
+def test_steps_return_to_the_grid_after_a_lock(theory):
+    """A lock splits the step it falls in, and the run goes back onto the grid t_k = k dt:
+    without step cuts it takes exactly the grid's steps plus one per lock."""
+    import importlib
+    from unittest import mock
+
+    sim = importlib.import_module("flexdeploy.simulate")
+    model = paper(f'model.beam_theory="{theory}"', "mesh.elements_per_link=2", "solver.t_end_s=3.2")
+    for compiled in (True, False):
+        with mock.patch.object(sim, "_compiled_loop", sim._compiled_loop if compiled else (lambda *a: None)):
+            r = simulate(model)
+        s = r.summary
+        assert s["step_cuts"] == 0 and len(r.events) == 1
+        assert s["steps"] == model.solver.n_steps_nominal + 1, (compiled, s["steps"])
+        on_grid = r.t[np.isclose(r.t % model.solver.dt_s, 0.0, atol=1e-9) |
+                      np.isclose(r.t % model.solver.dt_s, model.solver.dt_s, atol=1e-9)]
+        assert len(on_grid) == len(r.t) - 2  # every row but the two at the lock instant

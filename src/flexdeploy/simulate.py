@@ -231,7 +231,9 @@ def _simulate(model: Model, progress: bool) -> Result:
                 if t_target - state.t - h < 1e-12 * max(1.0, t_target):
                     h = t_target - state.t
                 new, h_used = attempt(state, h)
-                h_ok = h_used
+                # only a cut lowers the step the next one starts from: a step shortened to
+                # land on the grid (after a lock split one) is no sign of trouble
+                h_ok = h_used if h_used < h else max(h_ok, h_used)
                 cand = _crossing(state, new, lockable(), theta_lock, direction)
                 latch_j = None
                 if cand is not None:
