@@ -5,7 +5,7 @@
     python benchmarks/run_benchmarks.py --cases "timoshenko p1 "   # names containing a substring
     python benchmarks/run_benchmarks.py --backend numpy   # the numpy reference path of Chain
     python benchmarks/run_benchmarks.py --cold     # also: JIT compile and cold-start times
-    python benchmarks/run_benchmarks.py --scaling  # chains of 4-32 links (+ --cold)
+    python benchmarks/run_benchmarks.py --scaling  # chains of 2-32 links (+ --cold)
     python benchmarks/run_benchmarks.py --memory   # memory vs t_end, in memory and streamed
 
 Every case runs in a fresh subprocess: one warm-up run of 20 steps (which pays the loading
@@ -20,7 +20,7 @@ runs it once (numba cache filled). The paper cases use 8 cubic elements per link
 same with the cache filled, ``import flexdeploy`` alone and ``flexdeploy run`` of the
 default benchmark.
 
-``--scaling`` runs accordion-folded chains of 4, 8, 16 and 32 identical Timoshenko panels
+``--scaling`` runs accordion-folded chains of 2, 4, 8, 16 and 32 identical Timoshenko panels
 (``tests/conftest.py``'s ``chain_model``: 0.5 m x 4 mm panels, 4 cubic elements each, so
 25 DOFs per link; dt 1e-3, 1 s) and fits ``us/step ~ DOFs^p`` (log-log least squares).
 
@@ -145,7 +145,7 @@ def cold_start() -> None:
     print(f"whole process, flexdeploy run (default, 5000 steps):   {t_run:6.2f} s")
 
 
-SCALING_LINKS = (4, 8, 16, 32)
+SCALING_LINKS = (2, 4, 8, 16, 32)
 TESTS = Path(__file__).resolve().parent.parent / "tests"
 
 
@@ -174,9 +174,11 @@ def scaling(repeat: int) -> None:
     x = np.log([r["dofs"] for r in rows])
     y = np.log([r["us_per_step"] for r in rows])
     p, _ = np.polyfit(x, y, 1)
+    p4, _ = np.polyfit(x[1:], y[1:], 1)
     pairs = ", ".join(f"{math.log(b['us_per_step'] / a['us_per_step']) / math.log(b['dofs'] / a['dofs']):.2f}"
                       for a, b in zip(rows, rows[1:]))
-    print(f"fitted exponent: us/step ~ DOFs^{p:.2f} (log-log least squares over {len(rows)} cases; "
+    print(f"fitted exponent: us/step ~ DOFs^{p:.2f} (log-log least squares over {len(rows)} cases, "
+          f"{SCALING_LINKS[0]} to {SCALING_LINKS[-1]} links; {p4:.2f} from {SCALING_LINKS[1]} links; "
           f"successive pairs: {pairs})")
 
 
