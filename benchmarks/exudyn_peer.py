@@ -195,42 +195,27 @@ def run_exudyn(model, dt: float, n_el: int, t_max: float, watch_state: bool = Tr
     """``rho`` None: Newmark trapezoidal rule; else generalized-alpha with that spectral radius.
     Exudyn's adaptive step is left on (its default): at dt 1e-3 the undamped trapezoidal rule
     needs step reductions to converge (reported as the number of steps taken)."""
-    import exudyn as exu
 
     SC, mbs, idx = build_exudyn(model, n_el)
     watch = _Watch(mbs, model, idx)
     if watch_state:
         mbs.SetPreStepUserFunction(watch)
-    ss = exu.SimulationSettings()
-    ti = ss.timeIntegration
-    ti.endTime = t_max
-    ti.numberOfSteps = int(round(t_max / dt))
-    ti.verboseMode = 0
-    ti.adaptiveStep = True
-    if rho is None:
-        ti.generalizedAlpha.useNewmark = True
-        ti.generalizedAlpha.newmarkBeta = 0.25
-        ti.generalizedAlpha.newmarkGamma = 0.5
-        ti.generalizedAlpha.spectralRadius = 1.0
-    else:
-        ti.generalizedAlpha.useNewmark = False
-        ti.generalizedAlpha.spectralRadius = rho
-    ss.solution.file.write = False
-    ss.solution.file.writePeriod = 1e9
-    ss.solution.sensors.writePeriod = 1e9
-    ss.show.statistics = False
-    ss.show.computationTime = False
     t0 = time.perf_counter()
-    mbs.SolveDynamic(ss, storeSolver=True)
+    mbs.SolveDynamic(_settings(dt, 0.0, t_max, rho), storeSolver=True)
     wall = time.perf_counter() - t0
-    it = mbs.sys["dynamicSolver"].it
-    watch.steps_taken = it.currentStepIndex
-    watch.newton = it.newtonStepsCount
-    watch.jacobians = it.newtonJacobiCount
+    _solver_counts(mbs, watch)
     return mbs, idx, watch, wall
 
 
+def _solver_counts(mbs, watch) -> None:
+    """Steps, Newton iterations and Jacobians of the last ``SolveDynamic(storeSolver=True)``."""
+    it = mbs.sys["dynamicSolver"].it
+    watch.steps_taken, watch.newton, watch.jacobians = it.currentStepIndex, it.newtonStepsCount, it.newtonJacobiCount
+
+
 def _settings(dt: float, t0: float, t1: float, rho: float | None):
+    """Exudyn's simulation settings from ``t0`` to ``t1`` at step ``dt``: Newmark (trapezoidal)
+    for ``rho`` None, else generalized-alpha with that spectral radius; adaptive step on."""
     import exudyn as exu
 
     ss = exu.SimulationSettings()
@@ -287,8 +272,7 @@ def run_exudyn_latched(model, dt: float, n_el: int, rho: float | None, after_s: 
     mbs.SetPreStepUserFunction(watch)
     t_wall = time.perf_counter()
     mbs.SolveDynamic(_settings(dt, 0.0, 3.5, rho), storeSolver=True)
-    it = mbs.sys["dynamicSolver"].it
-    watch.steps_taken, watch.newton, watch.jacobians = it.currentStepIndex, it.newtonStepsCount, it.newtonJacobiCount
+    _solver_counts(mbs, watch)
     n1 = watch.steps_taken
     if not watch.crossed:
         raise RuntimeError("exudyn: no lock within 3.5 s")
@@ -382,6 +366,17 @@ def run_flexdeploy(dt: float, repeat: int, order: int = 3) -> dict:
             "tips": [tips["link_1"], tips["link_2"]], "wall_s": wall, "us_per_step": 1e6 * wall / s["steps"]}
 
 
+def _table(cols):
+    """Print the header of a side-by-side table of ``cols = [(name, result), ...]`` and
+    return ``line(label, fmt, get)``, which prints one row."""
+    print(f"{'':28s}" + "".join(f"{c:>20s}" for c, _ in cols))
+
+    def line(label, fmt, get):
+        print(f"{label:28s}" + "".join(f"{fmt.format(get(r)):>20s}" for _, r in cols))
+
+    return line
+
+
 def run_flexdeploy_latched(dt: float, order: int = 3, after_s: float = 2.0, rho: float | None = None) -> dict:
     """Phase 1, the latch (momentum balance) and ``after_s`` of phase 2."""
     ov = [f"solver.dt_s={dt}", "solver.t_end_s=3.5", f"mesh.element_order={order}"]
@@ -415,11 +410,7 @@ def phase2(dt: float, n_el: int, rho_list) -> None:
         except Exception as exc:  # noqa: BLE001 - a failed peer run is reported, not fatal
             print(f"{name}: phase 2 failed: {exc}")
     print(f"\nphase 2 (2 s after the latch), dt = {dt:g} s")
-    print(f"{'':28s}" + "".join(f"{c:>20s}" for c, _ in cols))
-
-    def line(label, fmt, get):
-        print(f"{label:28s}" + "".join(f"{fmt.format(get(r)):>20s}" for _, r in cols))
-
+    line = _table(cols)
     line("lock time s", "{:.5f}", lambda r: r["lock_t_s"])
     line("theta_1 at lock deg", "{:.3f}", lambda r: r["theta1_lock_deg"])
     line("theta_1 at lock + 2 s deg", "{:.3f}", lambda r: r["theta1_after_deg"])
@@ -477,11 +468,7 @@ def main() -> None:
         for rho in args.rho:
             cols.append((f"exudyn gen-a {rho:g}", run_peer(dt, args.repeat, args.elements, rho)))
         print(f"\ndt = {dt:g} s")
-        print(f"{'':28s}" + "".join(f"{c:>20s}" for c, _ in cols))
-
-        def line(label, fmt, get):
-            print(f"{label:28s}" + "".join(f"{fmt.format(get(r)):>20s}" for _, r in cols))
-
+        line = _table(cols)
         line("coordinates", "{}", lambda r: r["dofs"])
         line("steps", "{}", lambda r: r["steps"])
         line("Newton it/step", "{:.2f}", lambda r: r["it_per_step"])

@@ -98,8 +98,8 @@ def test_kept_newton_matrix_is_close_and_factors_rarely():
 
 def test_assembly_from_inertia_invariants_is_the_point_sum():
     """R and the Newton matrix from the per-link invariants (kernels._assemble_inv, what
-    runs) equal the point-by-point sums (kernels._assemble_full) to round-off, on every
-    reference case and for the residual-only evaluation too."""
+    runs) equal the point-by-point sums (the same assembly with ``point_sums``) to
+    round-off, on every reference case and for the residual-only evaluation too."""
     from flexdeploy import kernels
 
     for name, model in make_reference.cases().items():
@@ -112,7 +112,7 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         sc = kernels.new_scratch(ch._layout)  # one workspace for every call, as in a run
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
-            kernels._assemble_full(ch._layout, q, qd, qdd, *c, R_pts, A_pts)
+            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, True)
             kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True)
             kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False)
             inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))

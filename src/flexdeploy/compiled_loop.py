@@ -53,7 +53,9 @@ from .kernels import (
     factor_free,
     new_factors,
     new_scratch,
+    tip_w,
 )
+from .locking import HERMITE_SLOPE_BOUND
 
 
 def _drop_stale_cache() -> None:
@@ -244,7 +246,7 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
             d = direction[j]
             g0 = d * (q[j] - theta_lock[j])
             g1 = d * (qn[j] - theta_lock[j])
-            if not max(g0, g1) + 0.15 * h * (abs(qd[j]) + abs(qdn[j])) < 0.0:
+            if not max(g0, g1) + HERMITE_SLOPE_BOUND * h * (abs(qd[j]) + abs(qdn[j])) < 0.0:
                 return k, t, rows, CROSSING
         # work of the joint torques and of damping over the step, trapezoidal (simulate._account)
         work = 0.0
@@ -268,12 +270,7 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
         t = t + h
         tally[4] += 1
         for i in range(n):
-            w = 0.0
-            for m in range(tc.shape[1]):
-                if tc[i, m] < 0:
-                    break
-                w += tcy[i, m] * q[tc[i, m]]
-            tally[5 + i] = max(tally[5 + i], abs(w))
+            tally[5 + i] = max(tally[5 + i], abs(tip_w(tc, tcy, i, q)))
         if k % every == 0:
             out_t[rows] = t
             out_q[rows] = q

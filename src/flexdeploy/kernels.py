@@ -77,233 +77,16 @@ def new_scratch(lay):
 
 
 @njit(cache=True)
-def _assemble_full(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A):
-    """``R`` and ``A``, summed point by point, link by link in the link's own frame: the
-    direct form of the sums that :func:`_assemble_inv` evaluates from invariants, kept
-    as its check (tests/test_compiled_loop.py).
-
-    For a point of link ``i`` with local coordinates ``c_p`` (own-DOF rows ``C_p``),
-    ``J_p = [JR + T S c_p b^T | T C_p]`` (frame columns | own columns; ``JR``: Jacobian of
-    the link root, ``b``: row ``B_i``) and ``X_p = c_q D_p + c_qd E_p + c_qdd J_p =
-    [XR + T z_p b^T | T Y C_p]`` with ``Y = (c_qdd - c_q w^2) I + (c_q al + 2 c_qd w) S``
-    the same for all points (``w, al``: frame rate and acceleration). So
-    ``sum_p m_p J_p^T X_p`` needs, besides the constant ``sum m C^T C``, ``sum m C^T S C``
-    and ``sum m C``, only the vectors ``sum m C_p^T z_p`` and ``sum m C_p^T Y^T S c_p``
-    and a few scalars: a handful of operations per point instead of a 12 x 12 block."""
-    (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
-     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
-     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link) = lay[:32]
-    n, nq = B.shape
-    P = m_p.size
-    nf = fc.shape[1]
-    nc = pc.shape[1]
-    R[:] = 0.0
-    A[:, :] = 0.0
-    beta = B @ q
-    bd = B @ qd
-    bdd = B @ qdd
-    JR = np.zeros((2, nq))
-    ER = np.zeros((2, nq))
-    DR = np.zeros((2, nq))
-    AR = np.zeros(2)
-    at = np.empty((P, 2))  # a_p - g, kept for the geometric term
-    cp = np.empty((P, 2))  # local coordinates c_p
-    v_own = np.zeros(nq)  # sum m C^T z
-    w_own = np.zeros(nq)  # sum m C^T Y^T S c
-    r_own = np.zeros(nq)  # sum m C^T T^T at
-    cols = np.empty(nf, dtype=np.int64)
-    JRl = np.empty((2, nf))
-    XRl = np.empty((2, nf))
-    ya = np.empty(n)  # Y = ya I + yb S of each link
-    yb = np.empty(n)
-    for i in range(n):
-        cb = np.cos(beta[i])
-        sb = np.sin(beta[i])
-        w = bd[i]
-        al = bdd[i]
-        a_y = c_qdd - c_q * w * w
-        b_y = c_q * al + 2.0 * c_qd * w
-        ya[i] = a_y
-        yb[i] = b_y
-        nfi = 0
-        for k in range(nf):
-            if fc[i, k] < 0:
-                break
-            f = fc[i, k]
-            cols[nfi] = f
-            nfi += 1
-            # root Jacobian and X of the root in the link frame: T^T JR, T^T XR
-            x0 = c_q * DR[0, f] + c_qd * ER[0, f] + c_qdd * JR[0, f]
-            x1 = c_q * DR[1, f] + c_qd * ER[1, f] + c_qdd * JR[1, f]
-            JRl[0, nfi - 1] = cb * JR[0, f] + sb * JR[1, f]
-            JRl[1, nfi - 1] = -sb * JR[0, f] + cb * JR[1, f]
-            XRl[0, nfi - 1] = cb * x0 + sb * x1
-            XRl[1, nfi - 1] = -sb * x0 + cb * x1
-        Mz0 = 0.0
-        Mz1 = 0.0
-        Mc0 = 0.0
-        Mc1 = 0.0
-        s_zz = 0.0
-        s_R = 0.0
-        Fat0 = 0.0
-        Fat1 = 0.0
-        for p in range(pt_lo[i], pt_hi[i]):
-            m = m_p[p]
-            c0 = x_p[p]
-            c1 = y_p[p]
-            d0 = 0.0
-            d1 = 0.0
-            dd0 = 0.0
-            dd1 = 0.0
-            for k in range(nc):
-                col = pc[p, k]
-                if col < 0:
-                    break
-                c0 += pcx[p, k] * q[col]
-                c1 += pcy[p, k] * q[col]
-                d0 += pcx[p, k] * qd[col]
-                d1 += pcy[p, k] * qd[col]
-                dd0 += pcx[p, k] * qdd[col]
-                dd1 += pcy[p, k] * qdd[col]
-            cp[p, 0] = c0
-            cp[p, 1] = c1
-            # local acceleration g = S c bdd - c bd^2 + 2 bd S cd + cdd;  a = AR + T g
-            g0 = -c1 * al - c0 * w * w - 2.0 * w * d1 + dd0
-            g1 = c0 * al - c1 * w * w + 2.0 * w * d0 + dd1
-            a0 = AR[0] + cb * g0 - sb * g1
-            a1 = AR[1] + sb * g0 + cb * g1
-            at0 = a0 - grav[0]
-            at1 = a1 - grav[1]
-            at[p, 0] = at0
-            at[p, 1] = at1
-            if m == 0.0:
-                continue
-            u0 = cb * at0 + sb * at1  # T^T at
-            u1 = -sb * at0 + cb * at1
-            sc0 = -c1  # S c
-            sc1 = c0
-            s_R += m * (sc0 * u0 + sc1 * u1)
-            Fat0 += m * at0
-            Fat1 += m * at1
-            # z = c_q S g + c_qd (-2 bd c + 2 S cd) + c_qdd S c
-            z0 = c_q * (-g1) + c_qd * (-2.0 * w * c0 - 2.0 * d1) + c_qdd * sc0
-            z1 = c_q * g0 + c_qd * (-2.0 * w * c1 + 2.0 * d0) + c_qdd * sc1
-            # y = Y^T S c = a S c + b c
-            yy0 = a_y * sc0 + b_y * c0
-            yy1 = a_y * sc1 + b_y * c1
-            Mz0 += m * z0
-            Mz1 += m * z1
-            Mc0 += m * sc0
-            Mc1 += m * sc1
-            s_zz += m * (sc0 * z0 + sc1 * z1)
-            for k in range(nc):
-                col = pc[p, k]
-                if col < 0:
-                    break
-                cx = pcx[p, k]
-                cy = pcy[p, k]
-                v_own[col] += m * (cx * z0 + cy * z1)
-                w_own[col] += m * (cx * yy0 + cy * yy1)
-                r_own[col] += m * (cx * u0 + cy * u1)
-        # residual: frame columns JR^T sum(m at) + b sum m (S c).(T^T at); own sum m C^T T^T at
-        for a in range(nfi):
-            f = cols[a]
-            R[f] += JR[0, f] * Fat0 + JR[1, f] * Fat1 + B[i, f] * s_R
-        mt = mtot[i]
-        for a in range(nfi):
-            fa = cols[a]
-            ba = B[i, fa]
-            ja0 = JRl[0, a]
-            ja1 = JRl[1, a]
-            jz = ja0 * Mz0 + ja1 * Mz1
-            # JRl^T Y (row of the frame-own block)
-            jy0 = ja0 * a_y + ja1 * b_y
-            jy1 = -ja0 * b_y + ja1 * a_y
-            for bb in range(nfi):
-                fb = cols[bb]
-                A[fa, fb] += (mt * (ja0 * XRl[0, bb] + ja1 * XRl[1, bb]) + jz * B[i, fb]
-                              + ba * (Mc0 * XRl[0, bb] + Mc1 * XRl[1, bb]) + s_zz * ba * B[i, fb])
-            for k in range(sl_lo[i], sl_hi[i]):
-                A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
-                A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
-        for k in range(sl_lo[i], sl_hi[i]):
-            R[k] += r_own[k]
-        # the tip of link i becomes the root of link i + 1
-        if i < n - 1:
-            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, True)
-
-    # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices)
-    for r in range(nq):
-        i = E_link[r]
-        if i < 0:
-            continue
-        for k in range(E_ptr[r], E_ptr[r + 1]):
-            A[r, E_idx[k]] += ya[i] * E_M[k] + yb[i] * E_G[k]
-
-    # geometric stiffness d(sum_p m_p J_p^T at_p)/dq at fixed at_p (symmetric), times c_q
-    if c_q != 0.0:
-        F0 = 0.0
-        F1 = 0.0
-        v1v = np.zeros(nq)
-        for i in range(n - 1, -1, -1):
-            cb = np.cos(beta[i])
-            sb = np.sin(beta[i])
-            s2 = 0.0
-            for k in range(sl_lo[i], sl_hi[i]):
-                v1v[k] = 0.0
-            if i < n - 1:
-                U0 = cb * F0 + sb * F1
-                U1 = -sb * F0 + cb * F1
-                ct1 = 0.0
-                for k in range(tc.shape[1]):
-                    col = tc[i, k]
-                    if col < 0:
-                        break
-                    ct1 += tcy[i, k] * q[col]
-                    v1v[col] += -U0 * tcy[i, k]
-                s2 += L[i] * U0 + ct1 * U1
-            for p in range(pt_lo[i], pt_hi[i]):
-                m = m_p[p]
-                if m == 0.0:
-                    continue
-                u0 = cb * at[p, 0] + sb * at[p, 1]
-                u1 = -sb * at[p, 0] + cb * at[p, 1]
-                for k in range(nc):
-                    col = pc[p, k]
-                    if col < 0:
-                        break
-                    v1v[col] += m * (u1 * pcx[p, k] - u0 * pcy[p, k])
-                s2 += m * (cp[p, 0] * u0 + cp[p, 1] * u1)
-                F0 += m * at[p, 0]
-                F1 += m * at[p, 1]
-            for a in range(nf):
-                f = fc[i, a]
-                if f < 0:
-                    break
-                bf = c_q * B[i, f]
-                if bf == 0.0:
-                    continue
-                for k in range(sl_lo[i], sl_hi[i]):
-                    A[f, k] += bf * v1v[k]
-                    A[k, f] += bf * v1v[k]
-                for b2 in range(nf):
-                    g2 = fc[i, b2]
-                    if g2 < 0:
-                        break
-                    A[f, g2] -= s2 * bf * B[i, g2]
-
-    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True)
-
-
-@njit(cache=True)
-def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
+def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums=False):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R``, ``A``
-    are reset; without ``tangent`` ``A`` is not touched).
+    are reset; without ``tangent`` ``A`` is not touched). ``point_sums``: the same per-link
+    sums evaluated point by point instead (:func:`_link_sums_points`), the direct form the
+    invariants are checked against (tests/test_compiled_loop.py).
 
     A point of link ``i`` has local coordinates ``c_p = d_p + C_p e`` (``d_p``: its
     undeformed place, ``e``: the link's elastic DOFs) and acceleration
     ``a_p = AR + T g_p`` with ``g_p = (al S - w^2 I) c_p + 2 w S C_p e' + C_p e''``. Every
-    point sum of :func:`_assemble_full` is linear or quadratic in ``e, e', e''`` with
+    point sum (:func:`_link_sums_points`) is linear or quadratic in ``e, e', e''`` with
     constant coefficients: ``sum m``, ``sum m d`` (md), ``sum m |d|^2`` (Id), ``sum m C``
     (MCx, MCy), ``sum m C^T d`` (Cd), ``sum m C^T S d`` (CSd), ``M_E = sum m C^T C`` and
     ``G_E = sum m C^T S C`` (antisymmetric). With ``U = T^T (AR - g)``:
@@ -315,14 +98,14 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
       ``CSd.e'' + e''.G_E e`` (and ``sum m (S c).c' = CSd.e' + e'.G_E e``,
       ``sum m c.c'' = Cd.e'' + e''.M_E e``);
     * Newton matrix: ``z_p = -b_y c + a_y S c - 2 c_q w c' + 2 c_qd S c' + c_q S c''`` (the
-      ``z`` of :func:`_assemble_full`) and ``Y^T S c``, ``-S u_p``, ``c . u_p`` are linear in
+      ``z`` of :func:`_link_sums_points`) and ``Y^T S c``, ``-S u_p``, ``c . u_p`` are linear in
       ``c, c', c''`` too, so ``sum m z``, ``sum m (S c).z``, ``sum m C^T z``,
       ``sum m C^T Y^T S c`` and the geometric term's ``sum m C^T (-S u)``, ``sum m c.u``
       follow from the same invariants and six sparse products ``M_E e, G_E e, M_E e',
       G_E e', M_E e'', G_E e''``.
 
-    The same numbers as the point-by-point sums of :func:`_assemble_full` to round-off
-    (tests/test_compiled_loop.py), at a cost independent of the number of mass points."""
+    The same numbers as the point-by-point sums to round-off, at a cost independent of
+    the number of mass points."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
      mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
@@ -403,65 +186,21 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
         r1 = AR[1] - grav[1]
         U0 = cb * r0 + sb * r1
         U1 = -sb * r0 + cb * r1
-        Ic = Id[i]  # sum m |c|^2
-        s_cd = 0.0  # sum m c . c'
-        s_sc = 0.0  # sum m (S c) . c''
-        s_scd = 0.0  # sum m (S c) . c'
-        s_ccdd = 0.0  # sum m c . c''
-        mc0 = md[i, 0]
-        mc1 = md[i, 1]
-        mv0 = 0.0
-        mv1 = 0.0
-        ma0 = 0.0
-        ma1 = 0.0
-        for k in range(sl_lo[i], sl_hi[i]):
-            e = q[k]
-            ed = qd[k]
-            edd = qdd[k]
-            Ic += 2.0 * Cd[i, k] * e + e * yM[k]
-            s_cd += Cd[i, k] * ed + ed * yM[k]
-            s_sc += CSd[i, k] * edd + edd * yG[k]
-            s_scd += CSd[i, k] * ed + ed * yG[k]
-            s_ccdd += Cd[i, k] * edd + edd * yM[k]
-            mc0 += MCx[i, k] * e
-            mc1 += MCy[i, k] * e
-            mv0 += MCx[i, k] * ed
-            mv1 += MCy[i, k] * ed
-            ma0 += MCx[i, k] * edd
-            ma1 += MCy[i, k] * edd
-            R[k] += (MCx[i, k] * U0 + MCy[i, k] * U1 + al * CSd[i, k] - w2 * Cd[i, k] + al * yG[k] - w2 * yM[k]
-                     + 2.0 * w * yGd[k] + yMdd[k])
-        # sum m g_p = (al S - w^2 I) sum m c + 2 w S sum m c' + sum m c''
-        sg0 = -al * mc1 - w2 * mc0 - 2.0 * w * mv1 + ma0
-        sg1 = al * mc0 - w2 * mc1 + 2.0 * w * mv0 + ma1
+        if point_sums:
+            F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz = _link_sums_points(
+                i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own)
+        else:
+            F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz = _link_sums_invariants(
+                i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y, U0, U1,
+                r0, r1, R, v_own, w_own, g_own, tangent)
         mt = mtot[i]
-        F0 = mt * r0 + cb * sg0 - sb * sg1
-        F1 = mt * r1 + sb * sg0 + cb * sg1
-        s_R = -mc1 * U0 + mc0 * U1 + al * Ic + 2.0 * w * s_cd + s_sc
         for a in range(nfi):
             f = cols[a]
             R[f] += JR[0, f] * F0 + JR[1, f] * F1 + B[i, f] * s_R
         if tangent:
             F_own[i, 0] = F0
             F_own[i, 1] = F1
-            s2_own[i] = mc0 * U0 + mc1 * U1 - w2 * Ic - 2.0 * w * s_scd + s_ccdd
-            # z = al1 c + al2 S c + al3 c' + al4 S c' + al5 S c''
-            al1 = -b_y
-            al2 = a_y
-            al3 = -2.0 * c_q * w
-            al4 = 2.0 * c_qd
-            al5 = c_q
-            Mz0 = al1 * mc0 - al2 * mc1 + al3 * mv0 - al4 * mv1 - al5 * ma1
-            Mz1 = al1 * mc1 + al2 * mc0 + al3 * mv1 + al4 * mv0 + al5 * ma0
-            Mc0 = -mc1  # sum m S c
-            Mc1 = mc0
-            s_zz = al2 * Ic + al3 * s_scd + al4 * s_cd + al5 * s_ccdd
-            for k in range(sl_lo[i], sl_hi[i]):
-                Cc = Cd[i, k] + yM[k]  # sum m C^T c
-                CSc = CSd[i, k] + yG[k]  # sum m C^T S c
-                v_own[k] = al1 * Cc + al2 * CSc + al3 * yMd[k] + al4 * yGd[k] + al5 * yGdd[k]
-                w_own[k] = a_y * CSc + b_y * Cc
-                g_own[k] = MCx[i, k] * U1 - MCy[i, k] * U0 + al * Cc + w2 * CSc + 2.0 * w * yMd[k] - yGdd[k]
+            s2_own[i] = s2
             for a in range(nfi):
                 fa = cols[a]
                 ba = B[i, fa]
@@ -491,6 +230,139 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
         if c_q != 0.0:
             _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A)
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+
+
+@njit(cache=True, inline="always")
+def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y,
+                          U0, U1, r0, r1, R, v_own, w_own, g_own, tangent):
+    """Link ``i``'s sums from the invariants (see :func:`_assemble_inv`): adds the own-DOF
+    residual to ``R``, sets (with ``tangent``) ``v_own = sum m C^T z``, ``w_own = sum m C^T
+    Y^T S c``, ``g_own = sum m C^T (-S u)`` on its DOFs, and returns ``(F0, F1, s_R, s2,
+    Mz0, Mz1, Mc0, Mc1, s_zz)``: ``sum m (a_p - g)``, ``sum m (S c) . u``, ``sum m c . u``,
+    ``sum m z``, ``sum m S c``, ``sum m (S c) . z`` (the last five 0 without ``tangent``)."""
+    sl_lo, sl_hi, mtot, MCx, MCy = lay[13], lay[14], lay[24], lay[25], lay[26]
+    Cd, CSd, md, Id = lay[32], lay[33], lay[34], lay[35]
+    w2 = w * w
+    Ic = Id[i]  # sum m |c|^2
+    s_cd = 0.0  # sum m c . c'
+    s_sc = 0.0  # sum m (S c) . c''
+    s_scd = 0.0  # sum m (S c) . c'
+    s_ccdd = 0.0  # sum m c . c''
+    mc0 = md[i, 0]
+    mc1 = md[i, 1]
+    mv0 = 0.0
+    mv1 = 0.0
+    ma0 = 0.0
+    ma1 = 0.0
+    for k in range(sl_lo[i], sl_hi[i]):
+        e = q[k]
+        ed = qd[k]
+        edd = qdd[k]
+        Ic += 2.0 * Cd[i, k] * e + e * yM[k]
+        s_cd += Cd[i, k] * ed + ed * yM[k]
+        s_sc += CSd[i, k] * edd + edd * yG[k]
+        s_scd += CSd[i, k] * ed + ed * yG[k]
+        s_ccdd += Cd[i, k] * edd + edd * yM[k]
+        mc0 += MCx[i, k] * e
+        mc1 += MCy[i, k] * e
+        mv0 += MCx[i, k] * ed
+        mv1 += MCy[i, k] * ed
+        ma0 += MCx[i, k] * edd
+        ma1 += MCy[i, k] * edd
+        R[k] += (MCx[i, k] * U0 + MCy[i, k] * U1 + al * CSd[i, k] - w2 * Cd[i, k] + al * yG[k] - w2 * yM[k]
+                 + 2.0 * w * yGd[k] + yMdd[k])
+    # sum m g_p = (al S - w^2 I) sum m c + 2 w S sum m c' + sum m c''
+    sg0 = -al * mc1 - w2 * mc0 - 2.0 * w * mv1 + ma0
+    sg1 = al * mc0 - w2 * mc1 + 2.0 * w * mv0 + ma1
+    mt = mtot[i]
+    F0 = mt * r0 + cb * sg0 - sb * sg1
+    F1 = mt * r1 + sb * sg0 + cb * sg1
+    s_R = -mc1 * U0 + mc0 * U1 + al * Ic + 2.0 * w * s_cd + s_sc
+    if not tangent:
+        return F0, F1, s_R, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    s2 = mc0 * U0 + mc1 * U1 - w2 * Ic - 2.0 * w * s_scd + s_ccdd
+    # z = al1 c + al2 S c + al3 c' + al4 S c' + al5 S c''
+    al1 = -b_y
+    al2 = a_y
+    al3 = -2.0 * c_q * w
+    al4 = 2.0 * c_qd
+    al5 = c_q
+    Mz0 = al1 * mc0 - al2 * mc1 + al3 * mv0 - al4 * mv1 - al5 * ma1
+    Mz1 = al1 * mc1 + al2 * mc0 + al3 * mv1 + al4 * mv0 + al5 * ma0
+    s_zz = al2 * Ic + al3 * s_scd + al4 * s_cd + al5 * s_ccdd
+    for k in range(sl_lo[i], sl_hi[i]):
+        Cc = Cd[i, k] + yM[k]  # sum m C^T c
+        CSc = CSd[i, k] + yG[k]  # sum m C^T S c
+        v_own[k] = al1 * Cc + al2 * CSc + al3 * yMd[k] + al4 * yGd[k] + al5 * yGdd[k]
+        w_own[k] = a_y * CSc + b_y * Cc
+        g_own[k] = MCx[i, k] * U1 - MCy[i, k] * U0 + al * Cc + w2 * CSc + 2.0 * w * yMd[k] - yGdd[k]
+    return F0, F1, s_R, s2, Mz0, Mz1, -mc1, mc0, s_zz
+
+
+@njit(cache=True, inline="always")
+def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own):
+    """The sums of :func:`_link_sums_invariants` (with ``tangent``), summed point by point:
+    for a point with local coordinates ``c_p = d_p + C_p e``, local acceleration
+    ``g_p = (al S - w^2 I) c_p + 2 w S c_p' + c_p''`` and ``u_p = T^T (AR + T g_p - g)``,
+    ``z_p = c_q S g_p + c_qd (-2 w c_p + 2 S c_p') + c_qdd S c_p`` and
+    ``Y^T S c_p = a_y S c_p + b_y c_p``."""
+    pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy = lay[2], lay[3], lay[4], lay[5], lay[6], lay[7], lay[8], lay[9]
+    sl_lo, sl_hi, grav = lay[13], lay[14], lay[23]
+    nc = pc.shape[1]
+    for k in range(sl_lo[i], sl_hi[i]):
+        v_own[k] = 0.0
+        w_own[k] = 0.0
+        g_own[k] = 0.0
+    F0 = F1 = s_R = s2 = Mz0 = Mz1 = Mc0 = Mc1 = s_zz = 0.0
+    for p in range(pt_lo[i], pt_hi[i]):
+        m = m_p[p]
+        if m == 0.0:
+            continue
+        c0 = x_p[p]
+        c1 = y_p[p]
+        d0 = d1 = dd0 = dd1 = 0.0
+        for k in range(nc):
+            col = pc[p, k]
+            if col < 0:
+                break
+            c0 += pcx[p, k] * q[col]
+            c1 += pcy[p, k] * q[col]
+            d0 += pcx[p, k] * qd[col]
+            d1 += pcy[p, k] * qd[col]
+            dd0 += pcx[p, k] * qdd[col]
+            dd1 += pcy[p, k] * qdd[col]
+        g0 = -c1 * al - c0 * w * w - 2.0 * w * d1 + dd0
+        g1 = c0 * al - c1 * w * w + 2.0 * w * d0 + dd1
+        at0 = AR[0] + cb * g0 - sb * g1 - grav[0]
+        at1 = AR[1] + sb * g0 + cb * g1 - grav[1]
+        u0 = cb * at0 + sb * at1  # T^T at
+        u1 = -sb * at0 + cb * at1
+        sc0 = -c1  # S c
+        sc1 = c0
+        z0 = c_q * (-g1) + c_qd * (-2.0 * w * c0 - 2.0 * d1) + c_qdd * sc0
+        z1 = c_q * g0 + c_qd * (-2.0 * w * c1 + 2.0 * d0) + c_qdd * sc1
+        yy0 = a_y * sc0 + b_y * c0
+        yy1 = a_y * sc1 + b_y * c1
+        F0 += m * at0
+        F1 += m * at1
+        s_R += m * (sc0 * u0 + sc1 * u1)
+        s2 += m * (c0 * u0 + c1 * u1)
+        Mz0 += m * z0
+        Mz1 += m * z1
+        Mc0 += m * sc0
+        Mc1 += m * sc1
+        s_zz += m * (sc0 * z0 + sc1 * z1)
+        for k in range(nc):
+            col = pc[p, k]
+            if col < 0:
+                break
+            cx = pcx[p, k]
+            cy = pcy[p, k]
+            R[col] += m * (cx * u0 + cy * u1)
+            v_own[col] += m * (cx * z0 + cy * z1)
+            w_own[col] += m * (cx * yy0 + cy * yy1)
+            g_own[col] += m * (u1 * cx - u0 * cy)
+    return F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz
 
 
 @njit(cache=True)
@@ -596,22 +468,28 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
 
 
 @njit(cache=True, inline="always")
+def tip_w(tc, tcy, i, x):
+    """``w_i(l_i)`` of link ``i`` from ``x = q`` (with ``x = qd``, ``qdd``: its rates), in
+    link ``i``'s frame (layout entries 10, 11)."""
+    w = 0.0
+    for k in range(tc.shape[1]):
+        col = tc[i, k]
+        if col < 0:
+            break
+        w += tcy[i, k] * x[col]
+    return w
+
+
+@njit(cache=True, inline="always")
 def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
     """Move the root kinematics from link ``i``'s root to its tip (the root of link
     ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the
     derivatives ``ER = d a/d qd`` and ``DR = d a/d q`` (``cols[:nfi]``: link ``i``'s frame
     columns; ``cb, sb, w, al``: its frame angle's cos, sin, rate and acceleration)."""
     c0 = L[i]
-    c1 = 0.0
-    d1 = 0.0
-    dd1 = 0.0
-    for k in range(tc.shape[1]):
-        col = tc[i, k]
-        if col < 0:
-            break
-        c1 += tcy[i, k] * q[col]
-        d1 += tcy[i, k] * qd[col]
-        dd1 += tcy[i, k] * qdd[col]
+    c1 = tip_w(tc, tcy, i, q)
+    d1 = tip_w(tc, tcy, i, qd)
+    dd1 = tip_w(tc, tcy, i, qdd)
     g0 = -c1 * al - c0 * w * w - 2.0 * w * d1
     g1 = c0 * al - c1 * w * w + dd1
     tsc0 = -sb * c0 - cb * c1
@@ -1054,14 +932,8 @@ def point_outputs(lay, q, qd):
         pot -= (mt * R0 + tm0) * grav[0] + (mt * R1 + tm1) * grav[1]
         hm += mt * (R0 * V1 - R1 * V0) + (R0 * tu1 - R1 * tu0) + (tm0 * V1 - tm1 * V0) + w * Ic + s_scd
         c0 = L[i]
-        c1 = 0.0
-        d1 = 0.0
-        for k in range(tc.shape[1]):
-            col = tc[i, k]
-            if col < 0:
-                break
-            c1 += tcy[i, k] * q[col]
-            d1 += tcy[i, k] * qd[col]
+        c1 = tip_w(tc, tcy, i, q)
+        d1 = tip_w(tc, tcy, i, qd)
         l0 = -c1 * w
         l1 = c0 * w + d1
         R0, R1 = R0 + cb * c0 - sb * c1, R1 + sb * c0 + cb * c1

@@ -23,6 +23,11 @@ import numpy as np
 
 from .integrate import NewtonStatus, StepState
 
+# On [0, 1] a cubic Hermite interpolant with end values g0, g1 and end slopes d0, d1 (per
+# unit step) stays below max(g0, g1) + 4/27 (|d0| + |d1|): a bound a bit above 4/27 lets a
+# step whose bound is negative skip the crossing search (simulate and the compiled loop).
+HERMITE_SLOPE_BOUND = 0.15
+
 
 @dataclass(frozen=True)
 class Crossing:

@@ -18,7 +18,7 @@ import numpy as np
 from . import __version__
 from .chain import Chain
 from .integrate import GeneralizedAlpha, NewtonStatus, StepState
-from .locking import find_crossing, locate, momentum_balance
+from .locking import HERMITE_SLOPE_BOUND, find_crossing, locate, momentum_balance
 from .model import Model
 from .results import Result, column_names
 
@@ -330,7 +330,7 @@ def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, dire
         d = float(direction[j])
         g0 = d * (float(s0.q[j]) - float(theta_lock[j]))
         g1 = d * (float(s1.q[j]) - float(theta_lock[j]))
-        if not max(g0, g1) + 0.15 * h * (abs(float(s0.qd[j])) + abs(float(s1.qd[j]))) < 0.0:
+        if not max(g0, g1) + HERMITE_SLOPE_BOUND * h * (abs(float(s0.qd[j])) + abs(float(s1.qd[j]))) < 0.0:
             return find_crossing(s0, s1, joints, theta_lock, direction)
     return None
 
