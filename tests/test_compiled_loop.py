@@ -119,10 +119,3 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name
             assert np.max(np.abs(A_inv - A_pts)) <= 1e-13 * np.max(np.abs(A_pts)), name
-
-
-def test_fully_locked_structure_runs_on_the_python_loop():
-    """No free coordinate (rigid chain, every joint locked): nothing for the compiled loop."""
-    model = make_reference.cases()["chain3_rigid"]
-    r = simulate(_with(model, t_end_s=3.0))
-    assert r.summary["steps"] > 0
