@@ -54,13 +54,17 @@ from flexdeploy.chain import Chain
 
 def _paper_cases() -> dict[str, list[str]]:
     """name -> overrides of the embedded paper benchmark: every beam theory at both steps,
-    phase 1 (stop at the lock) and phase 1 + 2 s after it."""
+    phase 1 (stop at the lock) and phase 1 + 2 s after it; and Timoshenko phase 1 with the
+    kept Newton matrix."""
     out = {}
     for theory in ("timoshenko", "euler-bernoulli", "rigid"):
         for dt in ("1e-3", "2.5e-4"):
             base = [f'model.beam_theory="{theory}"', f"solver.dt_s={dt}"]
             out[f"paper {theory} p1 dt={dt}"] = base + ["solver.stop_at_lock=true", "solver.t_end_s=3.5"]
             out[f"paper {theory} p1+2s dt={dt}"] = base + ["solver.t_end_s=4.92"]
+    for dt in ("1e-3", "2.5e-4"):  # the opt-in modified Newton (solver.newton_matrix = "reuse")
+        out[f"paper timoshenko p1 dt={dt} reuse"] = [f"solver.dt_s={dt}", "solver.stop_at_lock=true",
+                                                      "solver.t_end_s=3.5", 'solver.newton_matrix="reuse"']
     return out
 
 

@@ -1,0 +1,153 @@
+"""Where a step's time goes: compiled component timings, predictor errors, output cost.
+
+    python benchmarks/profile_step.py                  # the paper case (98 DOFs)
+    python benchmarks/profile_step.py --chain 32       # a 32-link chain (800 DOFs)
+    python benchmarks/profile_step.py --predictor      # predictor errors, dt 2.5e-4 and 1e-3
+    python benchmarks/profile_step.py --output         # us/step with output.every = 1, 10, 1000
+
+Component timings call each kernel ``--calls`` times from inside one compiled loop (no
+Python dispatch in the measurement) at a fixed random state near the initial one: the
+residual alone, residual and Newton matrix, gathering the free matrix into arrowhead
+order, the arrowhead factorization (with the copy of the matrix it needs, and the copy
+alone), and a solve with the stored factors. Not a test.
+
+``--predictor`` steps the paper case through its first 0.6 s with the Python stepper and
+compares predictors of ``q_(n+1)`` against the converged state (max over coordinates,
+median / max over the steps): keep the acceleration (``GeneralizedAlpha.step``), constant
+velocity, ``aux_(n-1)`` and ``2 aux_(n-1) - aux_(n-3)`` (the compiled loop's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from flexdeploy import kernels as K
+from flexdeploy import load_model, simulate
+from flexdeploy.chain import Chain
+
+
+@njit
+def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
+    for _ in range(n):
+        K._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent)
+
+
+@njit
+def _loop_gather(n, A, Af, perm):
+    for _ in range(n):
+        for a in range(perm.size):
+            pa = perm[a]
+            for b in range(perm.size):
+                Af[a, b] = A[pa, perm[b]]
+
+
+@njit
+def _loop_factor(n, Af0, Af, A, perm, arrow, fac, factor):
+    for _ in range(n):
+        Af[:, :] = Af0
+        if factor:
+            K.factor_free(Af, A, perm, arrow, fac)
+
+
+@njit
+def _loop_apply(n, Af, arrow, fac, x):
+    for _ in range(n):
+        K.apply_free_inplace(Af, arrow, fac, x)
+
+
+def components(model, calls: int) -> None:
+    ch = Chain(model)
+    lay = ch._layout
+    perm, arrow = ch.arrow_order(np.arange(ch.n_q))
+    nq, nf = ch.n_q, perm.size
+    rng = np.random.default_rng(0)
+    q = ch.initial_state()[0] + rng.normal(0, 1e-4, nq)
+    qd, qdd = rng.normal(0, 1e-2, nq), rng.normal(0, 1e-1, nq)
+    sc = K.new_scratch(lay)
+    R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((nf, nf))
+    fac = K.new_factors(nf, arrow[4])
+    print(f"{nq} DOFs, {arrow[4]} interior, border {nq - arrow[4]}; {calls} calls each, compiled loop")
+
+    def timed(name, f, *args):
+        f(1, *args)
+        t0 = time.perf_counter()
+        f(calls, *args)
+        print(f"  {name:34s} {1e6 * (time.perf_counter() - t0) / calls:9.2f} us")
+
+    timed("residual only", _loop_assemble, lay, sc, q, qd, qdd, R, A, False)
+    timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True)
+    timed("gather the free matrix", _loop_gather, A, Af, perm)
+    Af0 = Af.copy()
+    timed("copy of the matrix", _loop_factor, Af0, Af, A, perm, arrow, fac, False)
+    timed("copy + arrowhead factorization", _loop_factor, Af0, Af, A, perm, arrow, fac, True)
+    timed("solve with stored factors", _loop_apply, Af, arrow, fac, np.ones(nf))
+
+
+def predictor_errors() -> None:
+    from flexdeploy.simulate import _stepper
+
+    for dt in (2.5e-4, 1e-3):
+        model, _ = load_model(overrides=[f"solver.dt_s={dt}"])
+        ch, st = Chain(model), _stepper(model)
+        free = np.arange(ch.n_q)
+        s = st.start(ch, 0.0, *ch.initial_state(), free)
+        b, h = st.beta, dt
+        hist: list[np.ndarray] = []
+        errs: dict[str, list[float]] = {k: [] for k in ("keep", "constant velocity", "aux(n-1)", "2aux(n-1)-aux(n-3)")}
+        for _ in range(int(0.6 / dt)):
+            new, _status = st.step(ch, s, h, free)
+            base = s.q + h * s.qd + h * h * (0.5 - b) * s.aux
+            if len(hist) >= 3:
+                guesses = {"keep": base + h * h * b * s.qdd, "constant velocity": s.q + h * s.qd,
+                           "aux(n-1)": base + h * h * b * hist[-1],
+                           "2aux(n-1)-aux(n-3)": base + h * h * b * (2 * hist[-1] - hist[-3])}
+                for k, x in guesses.items():
+                    errs[k].append(float(np.max(np.abs(x - new.q))))
+            hist.append(s.aux.copy())
+            s = new
+        print(f"dt {dt:g}: " + "; ".join(f"{k} {np.median(v):.1e} / {np.max(v):.1e}" for k, v in errs.items()))
+
+
+def output_cost() -> None:
+    for dt in ("1e-3", "2.5e-4"):
+        for every in (1, 10, 1000):
+            model, _ = load_model(overrides=[f"solver.dt_s={dt}", "solver.stop_at_lock=true", "solver.t_end_s=3.5",
+                                             f"output.every={every}"])
+            simulate(model)
+            walls = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                r = simulate(model)
+                walls.append(time.perf_counter() - t0)
+            print(f"dt {dt}, output.every = {every:4d}: {1e6 * sorted(walls)[1] / r.summary['steps']:.1f} us/step")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--chain", type=int, help="a chain of this many links instead of the paper case")
+    ap.add_argument("--calls", type=int, default=None)
+    ap.add_argument("--predictor", action="store_true")
+    ap.add_argument("--output", action="store_true")
+    args = ap.parse_args()
+    if args.predictor:
+        return predictor_errors()
+    if args.output:
+        return output_cost()
+    if args.chain:
+        sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+        from conftest import chain_model
+
+        model = chain_model(args.chain, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
+    else:
+        model, _ = load_model()
+    components(model, args.calls or (200 if args.chain and args.chain >= 16 else 20000))
+
+
+if __name__ == "__main__":
+    main()
