@@ -51,6 +51,7 @@ from .kernels import (
     _x_tol,
     apply_free_inplace,
     factor_free,
+    max_abs,
     new_factors,
     new_scratch,
     tip_w,
@@ -85,8 +86,8 @@ OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
 @njit(cache=True, inline="always")
 def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored; False if singular."""
-    R, A, Rf, Af, fac, jst, sc = ws
-    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
+    R, A, Rf, Af, fac, jst, sc = ws[:7]
+    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, True)
     ok = factor_free(Af, A, perm, arrow, fac)
     jst[0] = 1.0 if ok else 0.0
     jst[1] = h
@@ -97,7 +98,8 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
 def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
-    method on the factored matrix in ``ws = (R, A, Rf, Af, factors, [valid, h], scratch)``; writes
+    method on the factored matrix in ``ws = (R, A, Rf, Af, factors, [valid, h], scratch, x, q_base, v_base, dx)`` (the
+    last four: work vectors, so that a step allocates nothing); writes
     the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
     on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
@@ -119,10 +121,10 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
-    R, A, Rf, Af, fac, jst, sc = ws
+    R, A, Rf, Af, fac, jst, sc, x, q_base, v_base, dx = ws
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
-    x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
+    _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base)
     nf = perm.size
     if aux_guess.size:
         for a in range(nf):
@@ -135,24 +137,25 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
             return 1, 0, n_fact
         fresh = True  # the matrix is that of the current iterate
     else:
-        _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+        _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
         fresh = False
     prev = np.inf
     its = 0
-    dx = np.empty(nf)
     while its < max_iter:
         for a in range(nf):
             dx[a] = -Rf[a]
         apply_free_inplace(Af, arrow, fac, dx)
         its += 1
-        dxn = np.max(np.abs(dx))
+        dxn = max_abs(dx) if nf else 0.0
         if not np.isfinite(dxn):
             return 1, its, n_fact
         # contraction of this iteration; unknown (taken as 1: never accepted) for a first
         # increment from a kept matrix
         theta = dxn / prev if prev < np.inf else (0.0 if fresh else 1.0)
         if dxn <= x_tol and (fresh or theta * dxn <= kappa * (1.0 - theta) * x_tol):
-            _unpack(x + dx, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+            for a in range(nf):
+                x[a] += dx[a]
+            _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             return 0, its, n_fact
         if dxn >= prev:
             if fresh:
@@ -164,14 +167,15 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
             fresh = True
             prev = np.inf
             continue
-        x = x + dx
+        for a in range(nf):
+            x[a] += dx[a]
         _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
         if reuse:
             keep = theta <= theta_max or (prev == np.inf and not fresh)  # a first increment: measure it first
         else:
             keep = fresh and prev < np.inf and theta <= theta_chord
         if keep:
-            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, False)
+            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
             fresh = False
         else:
             n_fact += 1
@@ -210,7 +214,7 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
     n, nq = B.shape
     nf = perm.size
     ws = (np.empty(nq), np.empty((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, arrow[4]),
-          np.zeros(2), new_scratch(lay))
+          np.zeros(2), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
     damped = False
     for v in C_val:
         if v != 0.0:

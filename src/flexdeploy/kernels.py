@@ -122,7 +122,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
         A[:, :] = 0.0
         ER[:, :] = 0.0
         DR[:, :] = 0.0
-    for r in range(nq):
+    for r in range(nq if tangent else 0):
         if E_link[r] < 0:
             continue
         a0 = 0.0
@@ -147,6 +147,26 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
         yGd[r] = a3
         yMdd[r] = a4
         yGdd[r] = a5
+    # the residual alone needs four of the six (M_E e' and G_E e'' enter only the matrix)
+    for r in range(0 if tangent else nq):
+        if E_link[r] < 0:
+            continue
+        a0 = 0.0
+        a1 = 0.0
+        a3 = 0.0
+        a4 = 0.0
+        for k in range(E_ptr[r], E_ptr[r + 1]):
+            c = E_idx[k]
+            em = E_M[k]
+            eg = E_G[k]
+            a0 += em * q[c]
+            a1 += eg * q[c]
+            a3 += eg * qd[c]
+            a4 += em * qdd[c]
+        yM[r] = a0
+        yG[r] = a1
+        yGd[r] = a3
+        yMdd[r] = a4
     # ya, yb: Y = ya I + yb S of each link; v_own = sum m C^T z, w_own = sum m C^T Y^T S c,
     # g_own = sum m C^T (-S u); F_own = sum m (a_p - g), s2_own = sum m c . u of each link
     for i in range(n):
@@ -157,7 +177,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
         for k in range(nf):
             f = fc[i, k]
             if f < 0:
-                break
+                continue
             cols[nfi] = f
             nfi += 1
             b = B[i, f]
@@ -324,7 +344,7 @@ def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, 
         for k in range(nc):
             col = pc[p, k]
             if col < 0:
-                break
+                continue
             c0 += pcx[p, k] * q[col]
             c1 += pcy[p, k] * q[col]
             d0 += pcx[p, k] * qd[col]
@@ -355,7 +375,7 @@ def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, 
         for k in range(nc):
             col = pc[p, k]
             if col < 0:
-                break
+                continue
             cx = pcx[p, k]
             cy = pcy[p, k]
             R[col] += m * (cx * u0 + cy * u1)
@@ -365,7 +385,7 @@ def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, 
     return F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A):
     """Add ``c_q`` times the geometric stiffness ``d(sum_p m_p J_p^T at_p)/dq`` at fixed
     point accelerations to ``A`` (symmetric), from each link's own sums ``g_own``
@@ -388,7 +408,7 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
             for k in range(tc.shape[1]):
                 col = tc[i, k]
                 if col < 0:
-                    break
+                    continue
                 ct1 += tcy[i, k] * q[col]
                 v1v[col] += -U0 * tcy[i, k]
             s2 += L[i] * U0 + ct1 * U1
@@ -397,7 +417,7 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
         for a in range(nf):
             f = fc[i, a]
             if f < 0:
-                break
+                continue
             bf = c_q * B[i, f]
             if bf == 0.0:
                 continue
@@ -407,11 +427,11 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
             for b2 in range(nf):
                 g2 = fc[i, b2]
                 if g2 < 0:
-                    break
+                    continue
                 A[f, g2] -= s2 * bf * B[i, g2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
     """Add the joint and tip rotary inertias, the elastic and damping forces, the springs
     and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``)."""
@@ -423,18 +443,18 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
         ang = 0.0
         for k in range(rc.shape[1]):
             if rc[r, k] < 0:
-                break
+                continue
             ang += rv[r, k] * qdd[rc[r, k]]
         for a in range(rc.shape[1]):
             ca = rc[r, a]
             if ca < 0:
-                break
+                continue
             ja = rJ[r] * rv[r, a]
             R[ca] += ja * ang
             for b in range(rc.shape[1] if tangent else 0):
                 cb2 = rc[r, b]
                 if cb2 < 0:
-                    break
+                    continue
                 A[ca, cb2] += c_qdd * ja * rv[r, b]
 
     # elastic and damping forces, springs and joint torques
@@ -475,7 +495,7 @@ def tip_w(tc, tcy, i, x):
     for k in range(tc.shape[1]):
         col = tc[i, k]
         if col < 0:
-            break
+            continue
         w += tcy[i, k] * x[col]
     return w
 
@@ -516,7 +536,7 @@ def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER
     for k in range(tc.shape[1]):
         col = tc[i, k]
         if col < 0:
-            break
+            continue
         cy = tcy[i, k]
         JR[0, col] = -sb * cy
         JR[1, col] = cb * cy
@@ -682,19 +702,47 @@ def arrow_solve(W, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     return arrow_apply(W, S, piv, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int), True
 
 
-@njit(cache=True)
-def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, Rf, Af, tangent):
+@njit(cache=True, inline="always")
+def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, arrow, Rf, Af, tangent):
     """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
-    ``perm``, gathered in that order into ``Rf`` (``Af``); ``sc``: :func:`new_scratch`."""
+    ``perm``, gathered in that order into ``Rf`` (``Af``: only the arrowhead pattern of
+    ``arrow``, see :func:`gather_arrow`); ``sc``: :func:`new_scratch`."""
     _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
     nf = perm.size
     for a in range(nf):
         Rf[a] = R[perm[a]]
     if tangent:
-        for a in range(nf):
-            pa = perm[a]
-            for b in range(nf):
-                Af[a, b] = A[pa, perm[b]]
+        gather_arrow(A, perm, arrow, Af)
+
+
+@njit(cache=True, inline="always")
+def gather_arrow(A, perm, arrow, Af):
+    """``Af[a, b] = A[perm[a], perm[b]]`` on the arrowhead pattern only: each interior block
+    within its band and against its border prefix (both ways), and the border block.
+    :func:`arrow_factor` and :func:`arrow_apply` read nothing else; the other entries of
+    ``Af`` are left as they are (the dense fallback of :func:`factor_free` gathers from
+    ``A`` itself). Costs ``O(n_int (b + p))`` instead of the ``O(n_f^2)`` of a full gather."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    nf = perm.size
+    for b in range(blk_lo.size):
+        lo = blk_lo[b]
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        bend = n_int + blk_nb[b]
+        for k in range(lo, hi):
+            pk = perm[k]
+            for c in range(max(lo, k - hb), min(hi, k + hb + 1)):
+                Af[k, c] = A[pk, perm[c]]
+            for c in range(n_int, bend):
+                Af[k, c] = A[pk, perm[c]]
+        for r in range(n_int, bend):
+            pr = perm[r]
+            for c in range(lo, hi):
+                Af[r, c] = A[pr, perm[c]]
+    for r in range(n_int, nf):
+        pr = perm[r]
+        for c in range(n_int, nf):
+            Af[r, c] = A[pr, perm[c]]
 
 
 @njit(cache=True)
@@ -771,12 +819,13 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
     aux = np.zeros(nq)
     if nf == 0:
         return q, qd, qdd, aux, 0, 0.0, 0.0, 0
-    x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm)
+    x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, np.empty(nf),
+                                   np.empty(nq), np.empty(nq))
     fac = new_factors(nf, arrow[4])
     sc = new_scratch(lay)
     dx_norm = np.inf
     _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rf, Af, True)
+    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, True)
     r2 = np.sqrt(np.sum(Rf * Rf))
     first = -1.0
     Rn = np.empty(nf)
@@ -800,7 +849,7 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
         for _ in range(max_backtracks + 1):
             x_new = x + step * dx
             _unpack(x_new, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, Rn, An, True)
+            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rn, An, True)
             r2_new = np.sqrt(np.sum(Rn * Rn))
             if np.isfinite(r2_new) and r2_new <= r2:
                 break
@@ -820,9 +869,23 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
 @njit(cache=True, inline="always")
 def _x_tol(sq, sqd, h, x_rtol, x_atol):
     """Newton's increment tolerance: ``x_rtol (max|q| + h max|qd|) + x_atol``."""
-    scale = np.max(np.abs(sq)) if sq.size else 1.0
-    vmax = np.max(np.abs(sqd)) if sq.size else 0.0
-    return x_rtol * (scale + h * vmax) + x_atol
+    if sq.size == 0:
+        return x_rtol + x_atol
+    return x_rtol * (max_abs(sq) + h * max_abs(sqd)) + x_atol
+
+
+@njit(cache=True, inline="always")
+def max_abs(x):
+    """``max |x|`` of a non-empty vector, without the temporary of ``np.max(np.abs(x))``
+    (the compiled step allocates nothing); NaN if ``x`` holds a NaN, as ``np.max``."""
+    m = 0.0
+    for a in range(x.size):
+        v = abs(x[a])
+        if v > m:
+            m = v
+        elif v != v:
+            return np.nan
+    return m
 
 
 @njit(cache=True, inline="always")
@@ -832,12 +895,15 @@ def _newton_coefficients(h, beta, gamma, alpha_m, alpha_f):
 
 
 @njit(cache=True, inline="always")
-def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm):
-    """``(x0, q_base, v_base)``: the predictor of the free coordinates (keep the
-    acceleration) and the known parts of ``q_{n+1}``, ``qd_{n+1}``."""
-    q_base = sq + h * sqd + h * h * (0.5 - beta) * saux
-    v_base = sqd + h * (1.0 - gamma) * saux
-    x = np.empty(perm.size)
+def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base):
+    """Fill ``x`` (free coordinates) with the predictor (keep the acceleration) and
+    ``q_base``, ``v_base`` (all coordinates) with the known parts of ``q_{n+1}``,
+    ``qd_{n+1}``; returns them."""
+    c_q = h * h * (0.5 - beta)
+    c_v = h * (1.0 - gamma)
+    for k in range(sq.size):
+        q_base[k] = sq[k] + h * sqd[k] + c_q * saux[k]
+        v_base[k] = sqd[k] + c_v * saux[k]
     for a in range(perm.size):
         k = perm[a]
         aux_pred = (sqdd[k] - alpha_m * saux[k]) / (1.0 - alpha_m)
@@ -858,7 +924,7 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
         qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def point_outputs(lay, q, qd):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
     energy)`` (the output row of every step), from the inertia invariants of
@@ -890,7 +956,7 @@ def point_outputs(lay, q, qd):
         for k in range(nf):
             f = fc[i, k]
             if f < 0:
-                break
+                continue
             beta += B[i, f] * q[f]
             w += B[i, f] * qd[f]
         cb = np.cos(beta)
@@ -944,7 +1010,7 @@ def point_outputs(lay, q, qd):
         om = 0.0
         for k in range(rc.shape[1]):
             if rc[r, k] < 0:
-                break
+                continue
             om += rv[r, k] * qd[rc[r, k]]
         ke += 0.5 * rJ[r] * om * om
         hm += rJ[r] * om
