@@ -39,12 +39,9 @@ def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
 
 
 @njit
-def _loop_gather(n, A, Af, perm):
+def _loop_gather(n, A, Af, perm, arrow):
     for _ in range(n):
-        for a in range(perm.size):
-            pa = perm[a]
-            for b in range(perm.size):
-                Af[a, b] = A[pa, perm[b]]
+        K.gather_arrow(A, perm, arrow, Af)
 
 
 @njit
@@ -57,7 +54,11 @@ def _loop_factor(n, Af0, Af, A, perm, arrow, fac, factor):
 
 @njit
 def _loop_apply(n, Af, arrow, fac, x):
+    # a fresh right-hand side each time: repeated solves in place shrink x into denormals
+    # (c_qdd M dominates the matrix), which made this figure 3-5x too high at 32 links
+    x0 = x.copy()
     for _ in range(n):
+        x[:] = x0
         K.apply_free_inplace(Af, arrow, fac, x)
 
 
@@ -82,8 +83,8 @@ def components(model, calls: int) -> None:
 
     timed("residual only", _loop_assemble, lay, sc, q, qd, qdd, R, A, False)
     timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True)
-    timed("gather the free matrix", _loop_gather, A, Af, perm)
-    Af0 = Af.copy()
+    timed("gather the free matrix", _loop_gather, A, Af, perm, arrow)
+    Af0 = A[np.ix_(perm, perm)].copy()  # the whole matrix: the copy below restores every entry
     timed("copy of the matrix", _loop_factor, Af0, Af, A, perm, arrow, fac, False)
     timed("copy + arrowhead factorization", _loop_factor, Af0, Af, A, perm, arrow, fac, True)
     timed("solve with stored factors", _loop_apply, Af, arrow, fac, np.ones(nf))

@@ -107,8 +107,8 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         rng = np.random.default_rng(3)
         q, qd, qdd = (rng.normal(0, 0.3, ch.n_q) for _ in range(3))
         nq = ch.n_q
-        R_pts, A_pts = np.empty(nq), np.empty((nq, nq))
-        R_inv, A_inv, R_res = np.empty(nq), np.empty((nq, nq)), np.empty(nq)
+        R_pts, A_pts = np.empty(nq), np.zeros((nq, nq))
+        R_inv, A_inv, R_res = np.empty(nq), np.zeros((nq, nq)), np.empty(nq)
         sc = kernels.new_scratch(ch._layout)  # one workspace for every call, as in a run
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
@@ -119,3 +119,37 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name
             assert np.max(np.abs(A_inv - A_pts)) <= 1e-13 * np.max(np.abs(A_pts)), name
+
+
+def test_newton_matrix_pattern_holds_every_entry_written():
+    """The assembly resets only its pattern (layout entries 36-37) of the Newton matrix: on
+    every reference case, at a random state, nothing is written outside it (those entries
+    stay zero, and a second assembly into the same array gives the same matrix instead of
+    adding to them), and the pattern is much smaller than the dense matrix for a chain."""
+    from flexdeploy import kernels
+
+    for name, model in make_reference.cases().items():
+        ch = Chain(model)
+        nq = ch.n_q
+        Z_ptr, Z_idx = ch._layout[36], ch._layout[37]
+        inside = np.zeros((nq, nq), dtype=bool)
+        inside[np.repeat(np.arange(nq), np.diff(Z_ptr)), Z_idx] = True
+        rng = np.random.default_rng(5)
+        q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
+        sc = kernels.new_scratch(ch._layout)
+        R, A = np.empty(nq), np.zeros((nq, nq))
+        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True)
+        first = A.copy()
+        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True)
+        assert np.array_equal(A, first), name
+        assert not np.any(first[~inside]), name
+        assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
+
+
+def test_matrix_pattern_of_a_long_chain_is_sparse():
+    """For 16 links the pattern holds a fraction of the n_q^2 entries (the frame-own blocks
+    grow as N^2, the dense matrix as (25 N)^2)."""
+    from conftest import chain_model
+
+    ch = Chain(chain_model(16, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0))
+    assert ch._layout[37].size < 0.25 * ch.n_q ** 2

@@ -348,7 +348,7 @@ class Chain:
         (numpy backend; the numba backend computes the same sums point by point over the
         nonzero entries of ``J_p``)."""
         if self._layout is not None:
-            R, A, M = np.empty(self.n_q), np.empty((self.n_q, self.n_q)), np.empty((self.n_q, self.n_q))
+            R, A, M = np.empty(self.n_q), np.zeros((self.n_q, self.n_q)), np.zeros((self.n_q, self.n_q))
             self._kernels.assemble(self._layout, np.ascontiguousarray(q, dtype=float),
                                    np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
                                    float(c_q), float(c_qd), float(c_qdd), True, R, A, M)

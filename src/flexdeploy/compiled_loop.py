@@ -213,7 +213,7 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
     K_ptr, K_idx, C_val, joint = lay[18], lay[19], lay[21], lay[22]
     n, nq = B.shape
     nf = perm.size
-    ws = (np.empty(nq), np.empty((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, arrow[4]),
+    ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, arrow[4]),
           np.zeros(2), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
     damped = False
     for v in C_val:

@@ -45,6 +45,8 @@ from numba import njit
 # 27 E_ptr, 28 E_idx, 29 E_M, 30 E_G, 31 E_link       CSR of sum m C^T C, sum m C^T S C
 # 32 Cd, 33 CSd (n, nq)    sum m C^T d, sum m C^T S d of each link (d_p = [x_p, y_p])
 # 34 md (n, 2), 35 Id (n,) sum m d, sum m |d|^2 of each link
+# 36 Z_ptr, 37 Z_idx       CSR pattern of the Newton matrix: every entry the assembly adds
+#                          to (the rest of A stays zero; A must start zeroed, see _assemble_inv)
 
 
 @njit(cache=True)
@@ -78,8 +80,9 @@ def new_scratch(lay):
 
 @njit(cache=True)
 def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums=False):
-    """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R``, ``A``
-    are reset; without ``tangent`` ``A`` is not touched). ``point_sums``: the same per-link
+    """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
+    pattern of ``A``, layout 36-37, are reset: ``A`` must be zero elsewhere, as from
+    ``np.zeros``; without ``tangent`` ``A`` is not touched). ``point_sums``: the same per-link
     sums evaluated point by point instead (:func:`_link_sums_points`), the direct form the
     invariants are checked against (tests/test_compiled_loop.py).
 
@@ -108,7 +111,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     the number of mass points."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
-     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id, Z_ptr, Z_idx) = lay
     n, nq = B.shape
     nf = fc.shape[1]
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
@@ -119,7 +122,14 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     JR[:, :] = 0.0
     AR[:] = 0.0
     if tangent:
-        A[:, :] = 0.0
+        # reset only the entries the assembly adds to (layout 36, 37); the others of A are
+        # zero from its allocation and never written (a dense reset is n_q^2: 5 MB at 32 links)
+        if 2 * Z_idx.size > nq * nq:  # a small chain: the pattern is most of A
+            A[:, :] = 0.0
+        else:
+            for r in range(nq):
+                for k in range(Z_ptr[r], Z_ptr[r + 1]):
+                    A[r, Z_idx[k]] = 0.0
         ER[:, :] = 0.0
         DR[:, :] = 0.0
     for r in range(nq if tangent else 0):
@@ -230,10 +240,13 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                 # JRl^T Y (row of the frame-own block)
                 jy0 = ja0 * a_y + ja1 * b_y
                 jy1 = -ja0 * b_y + ja1 * a_y
+                # the frame-frame block is rank 3, u_a . (XRl_b, B_b): three products per
+                # entry (this block grows as the square of the frame columns, N^3 in all)
+                u0 = mt * ja0 + ba * Mc0
+                u1 = mt * ja1 + ba * Mc1
+                u2 = jz + s_zz * ba
                 for bb in range(nfi):
-                    fb = cols[bb]
-                    A[fa, fb] += (mt * (ja0 * XRl[0, bb] + ja1 * XRl[1, bb]) + jz * B[i, fb]
-                                  + ba * (Mc0 * XRl[0, bb] + Mc1 * XRl[1, bb]) + s_zz * ba * B[i, fb])
+                    A[fa, cols[bb]] += u0 * XRl[0, bb] + u1 * XRl[1, bb] + u2 * B[i, cols[bb]]
                 for k in range(sl_lo[i], sl_hi[i]):
                     A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
                     A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
@@ -599,6 +612,9 @@ def lu_solve(S, piv, x):
         x[r] = s / S[r, r]
 
 
+SCHUR_GEMM_MIN_BORDER = 8  # border prefixes at least this wide get the deferred (BLAS) Schur update
+
+
 @njit(cache=True)
 def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     """Factor the arrowhead matrix ``W`` (already in arrowhead order) in place: banded
@@ -615,6 +631,9 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
         hi = blk_hi[b]
         hb = blk_hb[b]
         bend = n_int + blk_nb[b]
+        # a wide border prefix: its Schur update as one matrix product after the block
+        # (BLAS) instead of a rank-1 update per pivot (same sums, another order)
+        deferred = blk_nb[b] >= SCHUR_GEMM_MIN_BORDER
         for k in range(lo, hi):
             pk = W[k, k]
             kend = min(k + hb + 1, hi)
@@ -641,8 +660,15 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
                 if lr != 0.0:
                     for c in range(k + 1, kend):
                         W[r, c] -= lr * W[k, c]
-                    for c in range(n_int, bend):
-                        W[r, c] -= lr * W[k, c]
+                    if not deferred:
+                        for c in range(n_int, bend):
+                            W[r, c] -= lr * W[k, c]
+        if deferred:
+            # border block -= (multipliers L_bi) (rows U_ib of the eliminated block)
+            P = np.ascontiguousarray(W[n_int:bend, lo:hi]) @ np.ascontiguousarray(W[lo:hi, n_int:bend])
+            for r in range(bend - n_int):
+                for c in range(bend - n_int):
+                    W[n_int + r, n_int + c] -= P[r, c]
     nb = nf - n_int
     for r in range(nb):
         for c in range(nb):
@@ -810,7 +836,7 @@ def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, p
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
     R = np.empty(nq)
-    A = np.empty((nq, nq))
+    A = np.zeros((nq, nq))
     Rf = np.empty(nf)
     Af = np.empty((nf, nf))
     q = sq.copy()
@@ -939,7 +965,7 @@ def point_outputs(lay, q, qd):
     plus the joint and tip rotary inertias, and ``q^T K q / 2`` from ``K``."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
-     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay[:36]
     n, nq = B.shape
     nf = fc.shape[1]
     R0 = 0.0
@@ -1106,7 +1132,26 @@ def build_layout(chain) -> tuple:
             np.array([sl.stop for sl in chain.slices], dtype=np.int64),
             _pad(rc, -1, np.int64), _pad(rv, 0.0, float), np.ascontiguousarray(chain.rot_J, dtype=float),
             K_ptr, K_idx, K_val, C_val, joint, np.ascontiguousarray(chain.gravity, dtype=float),
-            *_own_blocks(chain))
+            *_own_blocks(chain), *_matrix_pattern(chain, fcols, rc))
+
+
+def _matrix_pattern(chain, fcols: list[list], rc: list[list]) -> tuple:
+    """``(Z_ptr, Z_idx)``: CSR of the entries of the Newton matrix the assembly can add to.
+    Every term couples coordinates that move one link: its frame columns (``fcols``) and
+    its own DOFs, so the pattern is the union over links of those sets squared, with the
+    rotary-inertia groups ``rc`` and the diagonal (joint springs and torques).
+    ``tests/test_compiled_loop.py`` checks that nothing is written outside it."""
+    nq = chain.n_q
+    mask = np.eye(nq, dtype=bool)
+    for i, sl in enumerate(chain.slices):
+        cols = np.array(sorted(set(fcols[i]) | set(range(sl.start, sl.stop))), dtype=np.int64)
+        mask[np.ix_(cols, cols)] = True
+    for cols in rc:
+        cols = np.array(cols, dtype=np.int64)
+        mask[np.ix_(cols, cols)] = True
+    Z_ptr = np.concatenate([[0], np.cumsum(mask.sum(axis=1))]).astype(np.int64)
+    Z_idx = np.flatnonzero(mask.ravel()) % nq
+    return Z_ptr, Z_idx.astype(np.int64)
 
 
 def _own_blocks(chain) -> tuple:
