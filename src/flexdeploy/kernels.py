@@ -265,7 +265,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y,
                           U0, U1, r0, r1, R, v_own, w_own, g_own, tangent):
     """Link ``i``'s sums from the invariants (see :func:`_assemble_inv`): adds the own-DOF
@@ -513,7 +513,7 @@ def tip_w(tc, tcy, i, x):
     return w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
     """Move the root kinematics from link ``i``'s root to its tip (the root of link
     ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the

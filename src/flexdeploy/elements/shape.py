@@ -2,20 +2,37 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
+def _read_only(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
+
+
+@functools.lru_cache(maxsize=64)
 def gauss(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Legendre points and weights on [-1, 1] (exact for degree 2n - 1)."""
-    return np.polynomial.legendre.leggauss(n)
+    """Gauss-Legendre points and weights on [-1, 1] (exact for degree 2n - 1); cached (every
+    element of every link asks for the same few rules), so read-only."""
+    return _read_only(*np.polynomial.legendre.leggauss(n))
 
 
 def lagrange(order: int, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lagrange shape functions of ``order`` on equally spaced nodes of [-1, 1].
 
-    Returns ``N[k, j]`` and ``dN/dxi[k, j]`` for evaluation points ``xi[k]`` and nodes ``j``.
+    Returns ``N[k, j]`` and ``dN/dxi[k, j]`` for evaluation points ``xi[k]`` and nodes ``j``
+    (cached on ``(order, xi)``, read-only).
     """
     xi = np.atleast_1d(np.asarray(xi, dtype=float))
+    return _lagrange(int(order), tuple(xi.tolist()))
+
+
+@functools.lru_cache(maxsize=256)
+def _lagrange(order: int, xi_t: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    xi = np.array(xi_t, dtype=float)
     nodes = np.linspace(-1.0, 1.0, order + 1)
     n = order + 1
     N = np.ones((xi.size, n))
@@ -33,7 +50,7 @@ def lagrange(order: int, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             dN[:, j] += term
         N[:, j] /= denom
         dN[:, j] /= denom
-    return N, dN
+    return _read_only(N, dN)
 
 
 def hermite(xi: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
