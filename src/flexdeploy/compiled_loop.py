@@ -108,9 +108,9 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
 
     * ``reuse = False`` (``solver.newton_matrix = "fresh"``): the first increment of a step
       comes from the previous step's factors (a corrector of the predictor, never
-      accepted as the last one), then at every iterate, except that after a Newton
-      iteration that contracted the increment by ``theta <= theta_chord`` (Newton's
-      quadratic regime) the confirming solve uses the same factors;
+      accepted as the last one), then at every iterate, except that after an iteration
+      that contracted the increment by ``theta <= theta_chord`` (Newton's quadratic
+      regime, or a chord step from it) the next solve uses the same factors;
     * ``reuse = True`` (``"reuse"``): only when the step length changed or an iteration
       contracted by more than ``theta_max`` (modified Newton).
 
@@ -173,7 +173,9 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
         if reuse:
             keep = theta <= theta_max or (prev == np.inf and not fresh)  # a first increment: measure it first
         else:
-            keep = fresh and prev < np.inf and theta <= theta_chord
+            # Newton's quadratic regime (a fresh matrix that contracted by theta_chord), or a
+            # chord step from it that contracted as well: the next solve keeps the factors
+            keep = prev < np.inf and theta <= theta_chord
         if keep:
             _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
             fresh = False
