@@ -4,6 +4,8 @@
     python benchmarks/profile_step.py --chain 32       # a 32-link chain (800 DOFs)
     python benchmarks/profile_step.py --predictor      # predictor errors, dt 2.5e-4 and 1e-3
     python benchmarks/profile_step.py --output         # us/step with output.every = 1, 10, 1000
+    python benchmarks/profile_step.py --refcount       # break vs continue in a numba-inlined padded loop
+    NUMBA_NRT_STATS=1 python benchmarks/profile_step.py --allocations   # NRT allocations per step
 
 Component timings call each kernel ``--calls`` times from inside one compiled loop (no
 Python dispatch in the measurement) at a fixed random state near the initial one: the
@@ -129,13 +131,82 @@ def output_cost() -> None:
             print(f"dt {dt}, output.every = {every:4d}: {1e6 * sorted(walls)[1] / r.summary['steps']:.1f} us/step")
 
 
+def refcount_demo() -> None:
+    """The padded-index loop of ``kernels.tip_w``, numba-inlined into a loop, with ``break``
+    at the first padding entry and with ``continue`` (what the kernels use now): the
+    ``break`` form keeps an NRT incref/decref pair per array argument in every call."""
+    import re
+
+    tc = np.zeros((2, 1), dtype=np.int64)
+    tcy = np.ones((2, 1))
+    x = np.ones(2)
+
+    def make(stop):
+        if stop:
+            @njit(inline="always")
+            def tw(tc, tcy, i, x):
+                w = 0.0
+                for k in range(tc.shape[1]):
+                    col = tc[i, k]
+                    if col < 0:
+                        break
+                    w += tcy[i, k] * x[col]
+                return w
+        else:
+            @njit(inline="always")
+            def tw(tc, tcy, i, x):
+                w = 0.0
+                for k in range(tc.shape[1]):
+                    col = tc[i, k]
+                    if col < 0:
+                        continue
+                    w += tcy[i, k] * x[col]
+                return w
+
+        @njit
+        def loop(n, tc, tcy, x):
+            s = 0.0
+            for _ in range(n):
+                s += tw(tc, tcy, 0, x)
+            return s
+        return loop
+
+    n = 1_000_000
+    for name, stop in (("break", True), ("continue", False)):
+        f = make(stop)
+        f(10, tc, tcy, x)
+        t0 = time.perf_counter()
+        f(n, tc, tcy, x)
+        ns = 1e9 * (time.perf_counter() - t0) / n
+        nrt = len(re.findall("NRT_(?:inc|dec)ref", f.inspect_asm(f.signatures[0])))
+        print(f"  padded-index loop with {name:8s}: {ns:6.1f} ns per call, {nrt} NRT refcount sites in the loop's code")
+
+
+def allocations() -> None:
+    """NRT allocations per step of the paper case (run with NUMBA_NRT_STATS=1)."""
+    from numba.core.runtime import rtsys
+
+    model, _ = load_model(overrides=["solver.t_end_s=0.5"])
+    simulate(model)
+    a0 = rtsys.get_allocation_stats()
+    r = simulate(model)
+    a1 = rtsys.get_allocation_stats()
+    print(f"  {(a1.alloc - a0.alloc) / r.summary['steps']:.2f} NRT allocations per step ({r.summary['steps']} steps)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chain", type=int, help="a chain of this many links instead of the paper case")
     ap.add_argument("--calls", type=int, default=None)
     ap.add_argument("--predictor", action="store_true")
     ap.add_argument("--output", action="store_true")
+    ap.add_argument("--refcount", action="store_true", help="break against continue in a padded-index loop")
+    ap.add_argument("--allocations", action="store_true", help="needs NUMBA_NRT_STATS=1 in the environment")
     args = ap.parse_args()
+    if args.refcount:
+        return refcount_demo()
+    if args.allocations:
+        return allocations()
     if args.predictor:
         return predictor_errors()
     if args.output:

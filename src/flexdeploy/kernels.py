@@ -950,8 +950,17 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
         qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def point_outputs(lay, q, qd):
+    """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
+    energy)`` of the state ``(q, qd)``: :func:`_point_outputs_into` with a new ``tips``."""
+    tips = np.empty((lay[0].shape[0], 2))
+    ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips)
+    return ke, pot, hm, tips, strain
+
+
+@njit(cache=True, inline="always")
+def _point_outputs_into(lay, q, qd, tips):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
     energy)`` (the output row of every step), from the inertia invariants of
     :func:`_assemble_inv`: with ``R, V`` the root position and velocity of link ``i``,
@@ -962,7 +971,8 @@ def point_outputs(lay, q, qd):
     * ``-sum m r . g = -(m R + T mc) . g``,
     * ``sum m r x v = m R x V + R x T (w S mc + mv) + (T mc) x V + w Ic + s``;
 
-    plus the joint and tip rotary inertias, and ``q^T K q / 2`` from ``K``."""
+    plus the joint and tip rotary inertias, and ``q^T K q / 2`` from ``K``; the tip positions
+    go to ``tips`` (n, 2), the rest is returned as ``(ke, pot, hm, strain)``."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
      mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay[:36]
@@ -975,7 +985,6 @@ def point_outputs(lay, q, qd):
     ke = 0.0
     pot = 0.0
     hm = 0.0
-    tips = np.empty((n, 2))
     for i in range(n):
         beta = 0.0
         w = 0.0
@@ -1046,7 +1055,7 @@ def point_outputs(lay, q, qd):
         for k in range(K_ptr[r], K_ptr[r + 1]):
             kq += K_val[k] * q[K_idx[k]]
         strain += q[r] * kq
-    return ke, pot, hm, tips, 0.5 * strain
+    return ke, pot, hm, 0.5 * strain
 
 
 @njit(cache=True)
@@ -1060,7 +1069,7 @@ def point_outputs_many(lay, Q, QD):
     strain = np.empty(m)
     tips = np.empty((m, n, 2))
     for r in range(m):
-        ke[r], pot[r], hm[r], tips[r], strain[r] = point_outputs(lay, Q[r], QD[r])
+        ke[r], pot[r], hm[r], strain[r] = _point_outputs_into(lay, Q[r], QD[r], tips[r])
     return ke, pot, hm, tips, strain
 
 
