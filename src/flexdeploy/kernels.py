@@ -132,7 +132,8 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                     A[r, Z_idx[k]] = 0.0
         ER[:, :] = 0.0
         DR[:, :] = 0.0
-    for r in range(nq if tangent else 0):
+    # (the residual alone needs four of the six: M_E e' and G_E e'' enter only the matrix)
+    for r in range(nq):
         if E_link[r] < 0:
             continue
         a0 = 0.0
@@ -147,36 +148,17 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
             eg = E_G[k]
             a0 += em * q[c]
             a1 += eg * q[c]
-            a2 += em * qd[c]
             a3 += eg * qd[c]
             a4 += em * qdd[c]
-            a5 += eg * qdd[c]
+            if tangent:
+                a2 += em * qd[c]
+                a5 += eg * qdd[c]
         yM[r] = a0
         yG[r] = a1
         yMd[r] = a2
         yGd[r] = a3
         yMdd[r] = a4
         yGdd[r] = a5
-    # the residual alone needs four of the six (M_E e' and G_E e'' enter only the matrix)
-    for r in range(0 if tangent else nq):
-        if E_link[r] < 0:
-            continue
-        a0 = 0.0
-        a1 = 0.0
-        a3 = 0.0
-        a4 = 0.0
-        for k in range(E_ptr[r], E_ptr[r + 1]):
-            c = E_idx[k]
-            em = E_M[k]
-            eg = E_G[k]
-            a0 += em * q[c]
-            a1 += eg * q[c]
-            a3 += eg * qd[c]
-            a4 += em * qdd[c]
-        yM[r] = a0
-        yG[r] = a1
-        yGd[r] = a3
-        yMdd[r] = a4
     # ya, yb: Y = ya I + yb S of each link; v_own = sum m C^T z, w_own = sum m C^T Y^T S c,
     # g_own = sum m C^T (-S u); F_own = sum m (a_p - g), s2_own = sum m c . u of each link
     for i in range(n):
