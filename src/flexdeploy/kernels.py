@@ -20,6 +20,12 @@ used instead of dense products:
 
 Everything the kernels need is a tuple of constant arrays, the *layout*, built once per
 chain by :func:`build_layout`; see there for the meaning of each entry.
+
+Padded index rows (``-1`` = unused, always at the end of a row) are skipped with
+``continue``, never left with ``break``: a ``break`` in a loop of a numba-inlined helper
+keeps an NRT incref/decref pair per array argument in every call (35 ns against 1 ns per
+call, ``python benchmarks/profile_step.py --refcount``), which was most of the fixed cost
+of an evaluation (docs/performance.md, session 3).
 """
 
 from __future__ import annotations
