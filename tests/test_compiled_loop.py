@@ -125,14 +125,21 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
 
 def test_newton_matrix_pattern_holds_every_entry_written():
     """The assembly resets only its pattern (layout entries 36-37) of the Newton matrix: on
-    every reference case, at a random state, nothing is written outside it (those entries
-    stay zero, and a second assembly into the same array gives the same matrix instead of
-    adding to them), and the pattern is much smaller than the dense matrix for a chain."""
-    from flexdeploy import kernels
+    every reference case, an 8-link chain and a mode-reduced model, at a random state,
+    nothing is written outside it (those entries stay zero, and a second assembly into the
+    same array gives the same matrix instead of adding to them). The reference cases are
+    small enough for the dense reset; the 8-link chain takes the pattern reset."""
+    from conftest import chain_model
+    from flexdeploy import kernels, load_model
 
-    for name, model in make_reference.cases().items():
+    models = dict(make_reference.cases())
+    models["chain8_timoshenko"] = chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
+    models["paper_reduced"] = load_model(overrides=['model.reduction="modes"', "model.modes_per_link=4"])[0]
+    sparse_reset = []
+    for name, model in models.items():
         ch = Chain(model)
         nq = ch.n_q
+        sparse_reset.append(2 * ch._layout[37].size <= nq * nq)
         Z_ptr, Z_idx = ch._layout[36], ch._layout[37]
         inside = np.zeros((nq, nq), dtype=bool)
         inside[np.repeat(np.arange(nq), np.diff(Z_ptr)), Z_idx] = True
@@ -146,6 +153,7 @@ def test_newton_matrix_pattern_holds_every_entry_written():
         assert np.array_equal(A, first), name
         assert not np.any(first[~inside]), name
         assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
+    assert sparse_reset[-2] and not any(sparse_reset[:-2])
 
 
 def test_matrix_pattern_of_a_long_chain_is_sparse():
