@@ -32,6 +32,14 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.core.cpu import CPUTargetOptions
+
+# Kernels that allocate nothing are compiled without numba's reference counting (its
+# private but long-standing ``_nrt`` option): every array they touch belongs to a caller
+# that holds it, and the incref/decref pairs numba's pruner leaves in a large function cost
+# about 0.9 us per call of the assembly (docs/performance.md, session 3). A kernel compiled
+# so cannot allocate (numba refuses to compile it). Without the option, plain njit.
+NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 
 # layout tuple (built by build_layout), in this order:
 #  0 B (n, nq)           frame-angle rows beta = B q
@@ -84,7 +92,7 @@ def new_scratch(lay):
             np.zeros((n, 2)), np.zeros(n), np.zeros(nq))
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums=False):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
     pattern of ``A``, layout 36-37, are reset: ``A`` must be zero elsewhere, as from
@@ -253,7 +261,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y,
                           U0, U1, r0, r1, R, v_own, w_own, g_own, tangent):
     """Link ``i``'s sums from the invariants (see :func:`_assemble_inv`): adds the own-DOF
@@ -501,7 +509,7 @@ def tip_w(tc, tcy, i, x):
     return w
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
     """Move the root kinematics from link ``i``'s root to its tip (the root of link
     ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the
@@ -551,7 +559,7 @@ def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER
         DR[1, col] = sb * v0 + cb * v1
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def lu_factor(S, piv):
     """In place LU with partial pivoting of the square ``S`` (LAPACK's getrf convention:
     at column ``k`` rows ``k`` and ``piv[k]`` were swapped). False if a pivot is zero or
