@@ -76,7 +76,7 @@ def _drop_stale_cache() -> None:
 _drop_stale_cache()
 
 THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
-THETA_CHORD = 1e-2  # fresh: confirm with the same factors after a contraction this strong
+THETA_CHORD = 1e-2  # fresh: keep the factors after an iteration that contracted this strongly
 KAPPA = 1e-3  # an increment from an older matrix: the error left must be below KAPPA tol
 ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
 
@@ -116,8 +116,9 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
 
     Stopping rule: ``|dx| <= tol`` (the increment is applied) and, for an increment from
     a matrix not evaluated at that iterate, ``theta |dx| <= kappa (1 - theta) tol``: the
-    error left, estimated from the observed contraction ``theta`` (for a first increment
-    from a kept matrix ``theta_max`` is assumed), is below ``kappa tol``.
+    error left, estimated from the observed contraction ``theta``, is below ``kappa tol``
+    (a first increment from a kept matrix has no observed contraction: taken as 1, it is
+    never accepted).
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""

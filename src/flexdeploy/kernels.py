@@ -67,17 +67,12 @@ NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
     """Fill ``R`` (nq), ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` (nq, nq) and, with
     ``want_M``, the mass matrix ``M`` (= ``A`` at ``c = (0, 0, 1)``). The terms of
-    ``Chain.residual_and_tangent``; see :func:`_assemble`."""
+    ``Chain.residual_and_tangent``, by :func:`_assemble_inv` (one scratch workspace for
+    both)."""
+    sc = new_scratch(lay)
     if want_M:
-        _assemble(lay, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True)
-    _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True)
-
-
-@njit(cache=True)
-def _assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
-    """``R`` and, with ``tangent``, ``A`` (else ``A`` is not touched), by
-    :func:`_assemble_inv` with a scratch workspace of its own."""
-    _assemble_inv(lay, new_scratch(lay), q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+        _assemble_inv(lay, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True)
+    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True)
 
 
 @njit(cache=True)
