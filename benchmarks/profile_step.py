@@ -2,6 +2,7 @@
 
     python benchmarks/profile_step.py                  # the paper case (98 DOFs)
     python benchmarks/profile_step.py --chain 32       # a 32-link chain (800 DOFs)
+    python benchmarks/profile_step.py --theory rigid   # the paper case, rigid links (2 DOFs)
     python benchmarks/profile_step.py --predictor      # predictor errors, dt 2.5e-4 and 1e-3
     python benchmarks/profile_step.py --output         # us/step with output.every = 1, 10, 1000
     python benchmarks/profile_step.py --refcount       # break vs continue in a numba-inlined padded loop
@@ -197,6 +198,8 @@ def allocations() -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chain", type=int, help="a chain of this many links instead of the paper case")
+    ap.add_argument("--theory", choices=["timoshenko", "euler-bernoulli", "rigid"], default=None,
+                    help="the paper case with this beam theory")
     ap.add_argument("--calls", type=int, default=None)
     ap.add_argument("--predictor", action="store_true")
     ap.add_argument("--output", action="store_true")
@@ -217,7 +220,7 @@ def main() -> None:
 
         model = chain_model(args.chain, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
     else:
-        model, _ = load_model()
+        model, _ = load_model(overrides=[f'model.beam_theory="{args.theory}"'] if args.theory else None)
     components(model, args.calls or (200 if args.chain and args.chain >= 16 else 20000))
 
 
