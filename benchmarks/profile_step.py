@@ -7,6 +7,8 @@
     python benchmarks/profile_step.py --output         # us/step with output.every = 1, 10, 1000
     python benchmarks/profile_step.py --refcount       # break vs continue in a numba-inlined padded loop
     NUMBA_NRT_STATS=1 python benchmarks/profile_step.py --allocations   # NRT allocations per step
+    python benchmarks/profile_step.py --split          # us/step inside the compiled loop and outside it
+    python benchmarks/profile_step.py --set 'model.reduction="modes"' --set model.modes_per_link=6   # overrides
 
 Component timings call each kernel ``--calls`` times from inside one compiled loop (no
 Python dispatch in the measurement) at a fixed random state near the initial one: the
@@ -18,6 +20,10 @@ alone), and a solve with the stored factors. Not a test.
 compares predictors of ``q_(n+1)`` against the converged state (max over coordinates,
 median / max over the steps): keep the acceleration (``GeneralizedAlpha.step``), constant
 velocity, ``aux_(n-1)`` and ``2 aux_(n-1) - aux_(n-3)`` (the compiled loop's).
+
+``--split`` runs the case (default ``t_end_s``, every step recorded) five times after a
+warm-up and prints the wall time per step, the part spent inside ``compiled_loop.advance``
+and what is left (set-up, lock events on the Python loop, the output rows, the result).
 """
 
 from __future__ import annotations
@@ -195,6 +201,34 @@ def allocations() -> None:
     print(f"  {(a1.alloc - a0.alloc) / r.summary['steps']:.2f} NRT allocations per step ({r.summary['steps']} steps)")
 
 
+def split(model) -> None:
+    """Wall time per step against the time inside the compiled loop (``advance``)."""
+    from flexdeploy import compiled_loop
+
+    inner = compiled_loop.advance
+    spent = [0.0]
+
+    def timed_advance(*args):
+        t0 = time.perf_counter()
+        out = inner(*args)
+        spent[0] += time.perf_counter() - t0
+        return out
+
+    simulate(model)
+    compiled_loop.advance = timed_advance
+    try:
+        for _ in range(5):
+            spent[0] = 0.0
+            t0 = time.perf_counter()
+            r = simulate(model)
+            wall = time.perf_counter() - t0
+            s = r.summary["steps"]
+            print(f"  {s} steps: {1e6 * wall / s:7.2f} us/step, inside advance {1e6 * spent[0] / s:7.2f}, "
+                  f"outside {1e6 * (wall - spent[0]) / s:6.2f} ({1e3 * (wall - spent[0]):.1f} ms)")
+    finally:
+        compiled_loop.advance = inner
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chain", type=int, help="a chain of this many links instead of the paper case")
@@ -205,6 +239,9 @@ def main() -> None:
     ap.add_argument("--output", action="store_true")
     ap.add_argument("--refcount", action="store_true", help="break against continue in a padded-index loop")
     ap.add_argument("--allocations", action="store_true", help="needs NUMBA_NRT_STATS=1 in the environment")
+    ap.add_argument("--split", action="store_true", help="us/step inside the compiled loop and outside it")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override of the paper case (repeatable), as for flexdeploy run --set")
     args = ap.parse_args()
     if args.refcount:
         return refcount_demo()
@@ -220,7 +257,10 @@ def main() -> None:
 
         model = chain_model(args.chain, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
     else:
-        model, _ = load_model(overrides=[f'model.beam_theory="{args.theory}"'] if args.theory else None)
+        over = [f'model.beam_theory="{args.theory}"'] if args.theory else []
+        model, _ = load_model(overrides=over + args.set or None)
+    if args.split:
+        return split(model)
     components(model, args.calls or (200 if args.chain and args.chain >= 16 else 20000))
 
 

@@ -44,6 +44,7 @@ from numba import njit
 
 from .integrate import StepState
 from .kernels import (
+    NO_REFCOUNT,
     _free_system,
     _newton_coefficients,
     _predictor,
@@ -94,7 +95,7 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
@@ -197,8 +198,18 @@ def _joint_torque(joint, j, w):
     return joint[2, j]
 
 
-@njit(cache=True)
-def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
+def new_workspace(lay, nf: int, n_int: int) -> tuple:
+    """Work arrays of :func:`advance` for ``nf`` free coordinates, ``n_int`` of them interior:
+    ``(ws, hist, guess, no_guess, qn, qdn, qddn, auxn)`` with ``ws`` that of
+    :func:`newton_step` (``A`` zeroed, factors marked invalid)."""
+    nq = lay[0].shape[1]
+    ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, n_int),
+          np.zeros(2), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
+    return ws, np.zeros((3, nq)), np.empty(nq), np.empty(0), np.empty(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
             max_iter, reuse, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally):
     """Take steps ``k0 .. k1`` (to ``t_k = k dt``) from the state ``(q, qd, qdd, aux)`` at
     time ``t`` (after step ``k0 - 1``), updating that state in place.
@@ -209,36 +220,33 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
     ``tally``: ``[work, dissipation, iterations, factorizations, steps, max |w_tip| of each
     link ...]``, accumulated.
 
+    ``wk``: :func:`new_workspace` (fresh: the first step evaluates the Newton matrix).
+
     Returns ``(k, t, rows, code)``: the next step to take, the time reached, the rows
     recorded and why it stopped (``OK``: after ``k1``; ``CROSSING``: step ``k`` may cross a
-    lock angle; ``NEWTON``: step ``k`` did not converge here; ``BUFFER_FULL``)."""
+    lock angle; ``NEWTON``: step ``k`` did not converge here; ``BUFFER_FULL``).
+
+    Compiled without reference counting (``kernels.NO_REFCOUNT``), as is everything it
+    calls: it allocates nothing, every array belongs to the caller."""
     B, tc, tcy = lay[0], lay[10], lay[11]
     K_ptr, K_idx, C_val, joint = lay[18], lay[19], lay[21], lay[22]
     n, nq = B.shape
-    nf = perm.size
-    ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, arrow[4]),
-          np.zeros(2), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
+    ws, hist, guess, no_guess, qn, qdn, qddn, auxn = wk
     damped = False
     for v in C_val:
         if v != 0.0:
             damped = True
     # aux of the last steps: the predictor extrapolates every other step, 2 aux_(n-1) - aux_(n-3)
     # (the unresolved high modes of a flexible chain alternate from one step to the next)
-    hist = np.zeros((3, nq))
     n_hist = 0
-    guess = np.empty(nq)
-    no_guess = np.empty(0)
-    qn = np.empty(nq)
-    qdn = np.zeros(nq)
-    qddn = np.zeros(nq)
-    auxn = np.zeros(nq)
     rows = 0
     cap = out_t.size
     for k in range(k0, k1 + 1):
         if k % every == 0 and rows == cap:
             return k, t, rows, BUFFER_FULL
         h = k * dt - t
-        qn[:] = q
+        for r in range(nq):
+            qn[r] = q[r]
         if n_hist >= 3:
             for r in range(nq):
                 guess[r] = 2.0 * hist[(k - 1) % 3, r] - hist[(k - 3) % 3, r]
@@ -268,20 +276,24 @@ def advance(lay, perm, arrow, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha
                     f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
                 dis += 0.5 * f * (qn[r] - q[r])
             tally[1] += dis
-        hist[k % 3] = aux  # aux_(k-1), the state before step k
+        # (element loops: a slice assignment may allocate a copy of its source, which a
+        # kernel without reference counting cannot)
+        for r in range(nq):
+            hist[k % 3, r] = aux[r]  # aux_(k-1), the state before step k
+            q[r] = qn[r]
+            qd[r] = qdn[r]
+            qdd[r] = qddn[r]
+            aux[r] = auxn[r]
         n_hist += 1
-        q[:] = qn
-        qd[:] = qdn
-        qdd[:] = qddn
-        aux[:] = auxn
         t = t + h
         tally[4] += 1
         for i in range(n):
             tally[5 + i] = max(tally[5 + i], abs(tip_w(tc, tcy, i, q)))
         if k % every == 0:
             out_t[rows] = t
-            out_q[rows] = q
-            out_qd[rows] = qd
+            for r in range(nq):
+                out_q[rows, r] = q[r]
+                out_qd[rows, r] = qd[r]
             out_w[rows, 0] = tally[0]
             out_w[rows, 1] = tally[1]
             rows += 1
@@ -318,7 +330,8 @@ class CompiledLoop:
         tally = np.zeros(5 + ch.n_links)
         tally[0] = work
         tally[1] = dissipation
-        k, t, nr, code = advance(ch._layout, perm, arrow, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
+        wk = new_workspace(ch._layout, perm.size, arrow[4])
+        k, t, nr, code = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
                                  float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
                                  float(st.x_rtol), float(st.x_atol), int(st.max_iter),
                                  self.solver.newton_matrix == "reuse",

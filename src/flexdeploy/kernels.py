@@ -31,8 +31,12 @@ of an evaluation (docs/performance.md, session 3).
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir
 from numba import njit
+from numba.core import cgutils, types
 from numba.core.cpu import CPUTargetOptions
+from numba.core.errors import TypingError
+from numba.extending import intrinsic
 
 # Kernels that allocate nothing are compiled without numba's reference counting (its
 # private but long-standing ``_nrt`` option): every array they touch belongs to a caller
@@ -606,7 +610,56 @@ def lu_solve(S, piv, x):
 SCHUR_GEMM_MIN_BORDER = 8  # border prefixes at least this wide get the deferred (BLAS) Schur update
 
 
-@njit(cache=True)
+@intrinsic
+def _schur_gemm(typingctx, W, lo, hi, r0, r1):
+    """``W[r0:r1, r0:r1] -= W[r0:r1, lo:hi] @ W[lo:hi, r0:r1]`` in place, by BLAS ``dgemm``
+    on the storage of the C-contiguous float64 matrix ``W`` (the blocks must not overlap;
+    ``hi > lo`` and ``r1 > r0``). Returns dgemm's status (0).
+
+    numba's own ``np.dot`` allocates (its result, and copies of non-contiguous operands),
+    which a kernel compiled without reference counting cannot; this calls the same BLAS
+    entry point ``numba_xxgemm`` of numba's helper library directly, on pointers into ``W``.
+    In column-major terms the row-major block ``W[a:b, c:d]`` at ``&W[a, c]`` with leading
+    dimension ``ld`` is its transpose, so ``C^T -= U^T L^T`` is ``dgemm("n", "n")`` with
+    ``A = &W[lo, r0]`` and ``B = &W[r0, lo]``."""
+    if not (isinstance(W, types.Array) and W.ndim == 2 and W.layout == "C" and W.dtype == types.float64):
+        raise TypingError("_schur_gemm needs a C-contiguous 2-D float64 array")
+    sig = types.int32(W, lo, hi, r0, r1)
+
+    def codegen(context, builder, signature, args):
+        from numba.np.linalg import ensure_blas
+
+        ensure_blas()
+        w_val, lo_v, hi_v, r0_v, r1_v = (
+            context.cast(builder, a, t, types.intp) if i else a
+            for i, (a, t) in enumerate(zip(args, signature.args)))
+        arr = context.make_array(signature.args[0])(context, builder, w_val)
+        ld = cgutils.unpack_tuple(builder, arr.shape, 2)[1]
+        data = arr.data
+
+        def at(r, c):
+            return builder.bitcast(builder.gep(data, [builder.add(builder.mul(r, ld), c)]), cgutils.voidptr_t)
+
+        nb = builder.sub(r1_v, r0_v)
+        kk = builder.sub(hi_v, lo_v)
+        dbl = context.get_value_type(types.float64)
+        alpha = cgutils.alloca_once_value(builder, ir.Constant(dbl, -1.0))
+        beta = cgutils.alloca_once_value(builder, ir.Constant(dbl, 1.0))
+        intp_t = context.get_value_type(types.intp)
+        char = ir.IntType(8)
+        vp = cgutils.voidptr_t
+        fnty = ir.FunctionType(ir.IntType(32), [char, char, char, intp_t, intp_t, intp_t, vp, vp, intp_t,
+                                                vp, intp_t, vp, vp, intp_t])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "numba_xxgemm")
+        notrans = ir.Constant(char, ord("n"))
+        return builder.call(fn, (ir.Constant(char, ord("d")), notrans, notrans, nb, nb, kk,
+                                 builder.bitcast(alpha, vp), at(lo_v, r0_v), ld, at(r0_v, lo_v), ld,
+                                 builder.bitcast(beta, vp), at(r0_v, r0_v), ld))
+
+    return sig, codegen
+
+
+@njit(cache=True, **NO_REFCOUNT)
 def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     """Factor the arrowhead matrix ``W`` (already in arrowhead order) in place: banded
     diagonal blocks ``[blk_lo[b], blk_hi[b])`` of half-bandwidth ``blk_hb[b]`` covering
@@ -656,10 +709,8 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
                             W[r, c] -= lr * W[k, c]
         if deferred:
             # border block -= (multipliers L_bi) (rows U_ib of the eliminated block)
-            P = np.ascontiguousarray(W[n_int:bend, lo:hi]) @ np.ascontiguousarray(W[lo:hi, n_int:bend])
-            for r in range(bend - n_int):
-                for c in range(bend - n_int):
-                    W[n_int + r, n_int + c] -= P[r, c]
+            if hi > lo:
+                _schur_gemm(W, lo, hi, n_int, bend)
     nb = nf - n_int
     for r in range(nb):
         for c in range(nb):
@@ -762,7 +813,7 @@ def gather_arrow(A, perm, arrow, Af):
             Af[r, c] = A[pr, perm[c]]
 
 
-@njit(cache=True)
+@njit(cache=True, **NO_REFCOUNT)
 def factor_free(Af, A, perm, arrow, fac):
     """Factor the free Newton matrix ``Af`` (gathered from ``A``) in place: by the
     arrowhead elimination, or when that meets a small pivot, by a dense LU with partial
