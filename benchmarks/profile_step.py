@@ -109,14 +109,16 @@ def predictor_errors() -> None:
         s = st.start(ch, 0.0, *ch.initial_state(), free)
         b, h = st.beta, dt
         hist: list[np.ndarray] = []
-        errs: dict[str, list[float]] = {k: [] for k in ("keep", "constant velocity", "aux(n-1)", "2aux(n-1)-aux(n-3)")}
+        errs: dict[str, list[float]] = {k: [] for k in ("keep", "constant velocity", "aux(n-1)", "2aux(n-1)-aux(n-3)",
+                                                         "3aux(n-1)-3aux(n-3)+aux(n-5)")}
         for _ in range(int(0.6 / dt)):
             new, _status = st.step(ch, s, h, free)
             base = s.q + h * s.qd + h * h * (0.5 - b) * s.aux
-            if len(hist) >= 3:
+            if len(hist) >= 5:
                 guesses = {"keep": base + h * h * b * s.qdd, "constant velocity": s.q + h * s.qd,
                            "aux(n-1)": base + h * h * b * hist[-1],
-                           "2aux(n-1)-aux(n-3)": base + h * h * b * (2 * hist[-1] - hist[-3])}
+                           "2aux(n-1)-aux(n-3)": base + h * h * b * (2 * hist[-1] - hist[-3]),
+                           "3aux(n-1)-3aux(n-3)+aux(n-5)": base + h * h * b * (3 * hist[-1] - 3 * hist[-3] + hist[-5])}
                 for k, x in guesses.items():
                     errs[k].append(float(np.max(np.abs(x - new.q))))
             hist.append(s.aux.copy())

@@ -163,3 +163,30 @@ def test_matrix_pattern_of_a_long_chain_is_sparse():
 
     ch = Chain(chain_model(16, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0))
     assert ch._layout[37].size < 0.25 * ch.n_q ** 2
+
+
+def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
+    """``simulate`` limits BLAS to one thread (the Schur update's product is small) with a
+    thread-pool controller made once; the limit holds inside the run, on every run, and
+    is lifted after it."""
+    import threadpoolctl
+
+    def blas_threads():
+        return [p["num_threads"] for p in threadpoolctl.threadpool_info() if p["user_api"] == "blas"]
+
+    seen = []
+    real = SIM._simulate
+
+    def spy(model, progress):
+        seen.append(blas_threads())
+        return real(model, progress)
+
+    monkeypatch.setattr(SIM, "_simulate", spy)
+    model = dataclasses.replace(make_reference.cases()["paper_rigid"], solver=dataclasses.replace(
+        make_reference.cases()["paper_rigid"].solver, t_end_s=0.05))
+    with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        simulate(model)
+        simulate(model)
+        assert blas_threads() == before
+    assert len(seen) == 2 and all(n == 1 for run in seen for n in run) and seen[0]
