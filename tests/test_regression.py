@@ -138,16 +138,20 @@ def test_arrowhead_solve_and_its_dense_fallback():
     assert np.allclose(kernels.apply_free(Af, arrow, fac, rhs), np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
 
 
-def test_arrowhead_solve_with_a_wide_border():
+@pytest.mark.parametrize("nb", [14, 20])
+def test_arrowhead_solve_with_a_wide_border(nb):
     """Border prefixes of at least ``SCHUR_GEMM_MIN_BORDER`` take the deferred Schur update
     (one BLAS product per block, on pointers into the matrix): three blocks touching 9, 11
-    and 14 of a 14-wide border, one block narrower than the threshold, match a dense solve."""
+    and all of the border, one block narrower than the threshold, match a dense solve; with
+    a border of 20 the Schur complement is factored by LAPACK (``LAPACK_LU_MIN_BORDER``).
+    The border block is dominated by a permutation: the LU must swap rows."""
     from flexdeploy import kernels
 
+    assert (nb >= kernels.LAPACK_LU_MIN_BORDER) == (nb == 20)
     rng = np.random.default_rng(3)
     lo, hi, hb = np.array([0, 6, 13, 20]), np.array([6, 13, 20, 24]), np.array([1, 3, 2, 1])
-    bnb = np.array([kernels.SCHUR_GEMM_MIN_BORDER - 1, 9, 11, 14])
-    n_int, nb = 24, 14
+    bnb = np.array([kernels.SCHUR_GEMM_MIN_BORDER - 1, 9, 11, nb])
+    n_int = 24
     nf = n_int + nb
     A = np.zeros((nf, nf))
     for a, b, w, k in zip(lo, hi, hb, bnb):
@@ -157,7 +161,7 @@ def test_arrowhead_solve_with_a_wide_border():
             A[r, r] += 10.0
         A[n_int:n_int + k, a:b] = rng.normal(size=(k, b - a))
         A[a:b, n_int:n_int + k] = rng.normal(size=(b - a, k))
-    A[n_int:, n_int:] = rng.normal(size=(nb, nb)) + 10.0 * np.eye(nb)
+    A[n_int:, n_int:] = rng.normal(size=(nb, nb)) + 10.0 * np.eye(nb)[rng.permutation(nb)]
     rhs = rng.normal(size=nf)
     x, ok = kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)
     assert ok and np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)

@@ -37,6 +37,7 @@ from numba.core import cgutils, types
 from numba.core.cpu import CPUTargetOptions
 from numba.core.errors import TypingError
 from numba.extending import intrinsic
+from numba.np.linalg import F_INT_nbtype, F_INT_nptype
 
 # Kernels that allocate nothing are compiled without numba's reference counting (its
 # private but long-standing ``_nrt`` option): every array they touch belongs to a caller
@@ -608,6 +609,77 @@ def lu_solve(S, piv, x):
 
 
 SCHUR_GEMM_MIN_BORDER = 8  # border prefixes at least this wide get the deferred (BLAS) Schur update
+LAPACK_LU_MIN_BORDER = 16  # a border at least this wide is LU-factored by LAPACK (getrf)
+
+
+@intrinsic
+def _getrf_transposed(typingctx, S, ipiv):
+    """LAPACK ``getrf`` (numba's ``numba_xxgetrf`` entry point) of the square C-contiguous
+    float64 ``S`` read as the column-major matrix ``S^T``: ``S^T = P L U`` in place, pivots
+    1-based into ``ipiv`` (Fortran integers). Returns LAPACK's ``info`` (0: factored; k > 0:
+    ``U[k-1, k-1]`` is exactly zero)."""
+    if not (isinstance(S, types.Array) and S.ndim == 2 and S.layout == "C" and S.dtype == types.float64):
+        raise TypingError("_getrf_transposed needs a C-contiguous 2-D float64 array")
+    if not (isinstance(ipiv, types.Array) and ipiv.ndim == 1 and ipiv.dtype == F_INT_nbtype):
+        raise TypingError(f"_getrf_transposed needs a 1-D {F_INT_nbtype} pivot array")
+    sig = types.int32(S, ipiv)
+
+    def codegen(context, builder, signature, args):
+        from numba.np.linalg import ensure_lapack
+
+        ensure_lapack()
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        p = context.make_array(signature.args[1])(context, builder, args[1])
+        n, ld = cgutils.unpack_tuple(builder, a.shape, 2)
+        intp_t = context.get_value_type(types.intp)
+        vp = cgutils.voidptr_t
+        fnty = ir.FunctionType(ir.IntType(32), [ir.IntType(8), intp_t, intp_t, vp, intp_t, vp])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "numba_xxgetrf")
+        return builder.call(fn, (ir.Constant(ir.IntType(8), ord("d")), n, n, builder.bitcast(a.data, vp), ld,
+                                 builder.bitcast(p.data, vp)))
+
+    return sig, codegen
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def lu_factor_lapack(S, piv):
+    """:func:`lu_factor` by LAPACK, for wide borders: ``S^T = P L U`` (``getrf`` on the
+    row-major storage), pivots 0-based into the int64 ``piv`` (their Fortran integers are
+    written into its own storage first: no work array). Solve with :func:`lu_solve_lapack`.
+    False if a pivot is zero or non-finite."""
+    n = S.shape[0]
+    ip = piv.view(F_INT_nptype)
+    if _getrf_transposed(S, ip) != 0:
+        return False
+    # descending: writing piv[k] overwrites Fortran slots >= k, all read already
+    for k in range(n - 1, -1, -1):
+        piv[k] = ip[k] - 1
+    for k in range(n):
+        if not np.isfinite(S[k, k]) or S[k, k] == 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def lu_solve_lapack(S, piv, x):
+    """Overwrite ``x`` with ``S^-1 x`` from :func:`lu_factor_lapack`: ``S = U^T L^T P^T``
+    with ``U^T`` the lower triangle of the row-major storage (diagonal included) and
+    ``L^T`` its strict upper triangle (unit diagonal)."""
+    n = S.shape[0]
+    for r in range(n):
+        s = x[r]
+        for c in range(r):
+            s -= S[r, c] * x[c]
+        x[r] = s / S[r, r]
+    for r in range(n - 1, -1, -1):
+        s = x[r]
+        for c in range(r + 1, n):
+            s -= S[r, c] * x[c]
+        x[r] = s
+    for k in range(n - 1, -1, -1):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
 
 
 @intrinsic
@@ -666,7 +738,8 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     ``[0, n_int)``, each coupled only with the first ``blk_nb[b]`` border coordinates,
     then a dense border. The interior is eliminated without pivoting (multipliers kept in
     ``W``); the Schur complement on the border is copied to ``S`` and LU-factored with
-    partial pivoting (``piv``). Returns 0 on success, 1 if a pivot of the banded part is
+    partial pivoting (``piv``; by LAPACK from ``LAPACK_LU_MIN_BORDER`` coordinates on,
+    :func:`lu_factor_lapack`). Returns 0 on success, 1 if a pivot of the banded part is
     zero, non-finite or small against its row (no pivoting is done there), 2 if the
     Schur complement is singular."""
     nf = W.shape[0]
@@ -715,6 +788,8 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     for r in range(nb):
         for c in range(nb):
             S[r, c] = W[n_int + r, n_int + c]
+    if nb >= LAPACK_LU_MIN_BORDER:
+        return 0 if lu_factor_lapack(S, piv) else 2
     return 0 if lu_factor(S, piv) else 2
 
 
@@ -742,7 +817,9 @@ def arrow_apply_inplace(W, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
                 x[r] -= W[r, k] * xk
             for r in range(n_int, bend):
                 x[r] -= W[r, k] * xk
-    if nf > n_int:
+    if nf - n_int >= LAPACK_LU_MIN_BORDER:
+        lu_solve_lapack(S, piv, x[n_int:])
+    elif nf > n_int:
         lu_solve(S, piv, x[n_int:])
     for b in range(blk_lo.size - 1, -1, -1):
         lo = blk_lo[b]
