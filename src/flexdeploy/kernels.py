@@ -41,9 +41,12 @@ from numba.np.linalg import F_INT_nbtype, F_INT_nptype
 
 # Kernels that allocate nothing are compiled without numba's reference counting (its
 # private but long-standing ``_nrt`` option): every array they touch belongs to a caller
-# that holds it, and the incref/decref pairs numba's pruner leaves in a large function cost
-# about 0.9 us per call of the assembly (docs/performance.md, session 3). A kernel compiled
-# so cannot allocate (numba refuses to compile it). Without the option, plain njit.
+# that holds it, and the incref/decref pairs numba's pruner leaves cost about 0.9 us per
+# call of the assembly (session 3) and half of a rigid step (session 4, docs/performance.md).
+# The whole compiled step runs so (compiled_loop.advance and everything it calls; BLAS and
+# LAPACK through numba's entry points on pointers, _schur_gemm and _getrf_transposed). A
+# kernel compiled so cannot allocate (numba refuses to compile it). Without the option,
+# plain njit.
 NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 
 # layout tuple (built by build_layout), in this order:
