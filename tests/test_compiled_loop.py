@@ -190,3 +190,27 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
         simulate(model)
         assert blas_threads() == before
     assert len(seen) == 2 and all(n == 1 for run in seen for n in run) and seen[0]
+
+
+def test_long_chain_compiled_step_matches_the_numpy_reference():
+    """An 8-link chain (border of 22 coordinates: the deferred BLAS Schur update and the
+    LAPACK border LU inside the compiled Newton step) against the numpy reference backend
+    (dense numpy linear algebra, the Python loop): the same states over 30 steps, to the
+    Newton tolerance (1e-10 of the largest coordinate; the rates to 1e-7, Newmark's
+    ``2 / h`` times that), and Newton contracting as fast as it should (a wrong border
+    solve that still contracts would need many more iterations)."""
+    from conftest import chain_model
+    from flexdeploy import kernels
+
+    model = chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03)
+    ch = Chain(model)
+    _, arrow = ch.arrow_order(np.arange(ch.n_q))
+    blk_nb, n_border = arrow[3], ch.n_q - arrow[4]
+    assert n_border >= kernels.LAPACK_LU_MIN_BORDER and blk_nb.max() >= kernels.SCHUR_GEMM_MIN_BORDER
+    fast = simulate(model)
+    with mock.patch.object(SIM, "Chain", lambda m: Chain(m, backend="numpy")):
+        ref = simulate(model)
+    assert fast.summary["steps"] == ref.summary["steps"] == 30
+    assert fast.summary["step_cuts"] == 0 and fast.summary["newton_iterations_per_step"] < 4.0
+    assert np.max(np.abs(fast.q - ref.q)) < 1e-10 * np.max(np.abs(ref.q))
+    assert np.max(np.abs(fast.qd - ref.qd)) < 1e-7 * np.max(np.abs(ref.qd))

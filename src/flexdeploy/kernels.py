@@ -651,6 +651,8 @@ def lu_factor_lapack(S, piv):
     written into its own storage first: no work array). Solve with :func:`lu_solve_lapack`.
     False if a pivot is zero or non-finite."""
     n = S.shape[0]
+    if n == 0:
+        return True  # getrf rejects lda = 0 (and would leave a Python error set)
     ip = piv.view(F_INT_nptype)
     if _getrf_transposed(S, ip) != 0:
         return False
