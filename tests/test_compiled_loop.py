@@ -214,3 +214,18 @@ def test_long_chain_compiled_step_matches_the_numpy_reference():
     assert fast.summary["step_cuts"] == 0 and fast.summary["newton_iterations_per_step"] < 4.0
     assert np.max(np.abs(fast.q - ref.q)) < 1e-10 * np.max(np.abs(ref.q))
     assert np.max(np.abs(fast.qd - ref.qd)) < 1e-7 * np.max(np.abs(ref.qd))
+
+
+@pytest.mark.parametrize("dt, max_solves", [(2.5e-4, 2.7), (1e-3, 3.3)])
+def test_newton_starts_at_the_predictor_where_it_serves(dt, max_solves):
+    """The default Newton start (``compiled_loop.newton_step``): at dt 2.5e-4 the
+    predictor is good and the matrix is evaluated at it, so a step takes one factorization
+    and fewer solves than the corrector start's three (2.4 over this second); at dt 1e-3
+    it is poorer, a start at the predictor alone would take 3.8 solves and 1.2
+    factorizations per step, and the pauses keep it at the corrector start's count."""
+    from flexdeploy import load_model
+
+    model = load_model(overrides=[f"solver.dt_s={dt}", "solver.t_end_s=1.0"])[0]
+    s = simulate(model).summary
+    assert s["newton_iterations_per_step"] < max_solves
+    assert s["newton_matrix_factorizations"] < 1.02 * s["steps"]

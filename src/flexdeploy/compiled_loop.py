@@ -24,10 +24,13 @@ neither in the converged state beyond far below the Newton tolerance
   the acceleration is the worst guess; this one follows the smooth and the alternating
   part (10-24 times smaller predictor errors on the paper case);
 * **Newton matrix** (``solver.newton_matrix``, see :func:`newton_step`): with ``"fresh"``
-  (default) the first increment of a step comes from the previous step's factors and is
-  never the accepted one; then the matrix is evaluated at every iterate, except that the
-  confirming solve after a contraction ``theta <= THETA_CHORD`` (Newton's quadratic regime)
-  reuses the factors: about one factorization per step instead of three. ``"reuse"`` keeps
+  (default) the matrix is evaluated at the predictor and then at every iterate, except that
+  the solve after a contraction ``theta <= THETA_CHORD`` (Newton's quadratic regime)
+  reuses the factors: one factorization per step and 2-3 solves where the predictor is
+  good (dt 2.5e-4 on the paper case: 2.5 solves). Where it is not (a step that needed more
+  than three solves or a second factorization), the next ``B_PAUSE`` steps start instead
+  from the previous step's factors, whose first increment is never the accepted one (dt
+  1e-3: about 3 solves, as with that start alone). ``"reuse"`` keeps
   the factors across steps while they contract by ``THETA_MAX`` (modified Newton): fewer
   factorizations, but it leaves errors of up to ``KAPPA`` times the tolerance in q per step,
   which Newmark's ``qd = v_base + gamma / (beta h) (q - q_base)`` turns into ``2 / h``
@@ -79,6 +82,7 @@ _drop_stale_cache()
 THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
 THETA_CHORD = 1e-2  # fresh: keep the factors after an iteration that contracted this strongly
 KAPPA = 1e-3  # an increment from an older matrix: the error left must be below KAPPA tol
+B_PAUSE = 32.0  # fresh: steps to start from the previous factors after one the predictor served badly
 ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
 
 OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
@@ -99,19 +103,24 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
 def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
-    method on the factored matrix in ``ws = (R, A, Rf, Af, factors, [valid, h], scratch, x, q_base, v_base, dx)`` (the
-    last four: work vectors, so that a step allocates nothing); writes
+    method on the factored matrix in
+    ``ws = (R, A, Rf, Af, factors, [valid, h, pause], scratch, x, q_base, v_base, dx)``
+    (the last four: work vectors, so that a step allocates nothing); writes
     the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
     on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
 
     When the matrix is evaluated (see the module notes):
 
-    * ``reuse = False`` (``solver.newton_matrix = "fresh"``): the first increment of a step
-      comes from the previous step's factors (a corrector of the predictor, never
-      accepted as the last one), then at every iterate, except that after an iteration
-      that contracted the increment by ``theta <= theta_chord`` (Newton's quadratic
-      regime, or a chord step from it) the next solve uses the same factors;
+    * ``reuse = False`` (``solver.newton_matrix = "fresh"``): at the predictor, then at
+      every iterate, except that after an iteration that contracted the increment by
+      ``theta <= theta_chord`` (Newton's quadratic regime, or a chord step from it; the
+      first increment from the predictor's own matrix counts as contracted) the next
+      solve uses the same factors. A step done so that needed more than three solves or
+      a second factorization starts a pause of ``B_PAUSE`` steps (``ws[5][2]`` counts
+      them down) in which the first increment comes from the previous step's factors
+      instead (a corrector of the predictor, never accepted as the last one), and the
+      matrix is then evaluated at the corrected iterate;
     * ``reuse = True`` (``"reuse"``): only when the step length changed or an iteration
       contracted by more than ``theta_max`` (modified Newton).
 
@@ -133,7 +142,14 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
             x[a] = q_base[perm[a]] + h * h * beta * aux_guess[perm[a]]
     _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
     n_fact = 0
-    if jst[0] == 0.0 or abs(h - jst[1]) > 1e-3 * h:
+    # fresh mode: the matrix at the predictor while that converges within one
+    # factorization and three solves (it saves the corrector's residual and solve when the
+    # predictor is good); after a step that did not, B_PAUSE steps from the previous
+    # factors (jst[2]: steps left)
+    at_predictor = not reuse and jst[2] <= 0.0
+    if jst[2] > 0.0:
+        jst[2] -= 1.0
+    if at_predictor or jst[0] == 0.0 or abs(h - jst[1]) > 1e-3 * h:
         n_fact += 1
         if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
             return 1, 0, n_fact
@@ -158,6 +174,8 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
             for a in range(nf):
                 x[a] += dx[a]
             _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+            if at_predictor and (its > 3 or n_fact > 1):
+                jst[2] = B_PAUSE
             return 0, its, n_fact
         if dxn >= prev:
             if fresh:
@@ -177,7 +195,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
         else:
             # Newton's quadratic regime (a fresh matrix that contracted by theta_chord), or a
             # chord step from it that contracted as well: the next solve keeps the factors
-            keep = prev < np.inf and theta <= theta_chord
+            keep = (prev < np.inf or at_predictor) and theta <= theta_chord
         if keep:
             _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
             fresh = False
@@ -204,7 +222,7 @@ def new_workspace(lay, nf: int, n_int: int) -> tuple:
     :func:`newton_step` (``A`` zeroed, factors marked invalid)."""
     nq = lay[0].shape[1]
     ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, n_int),
-          np.zeros(2), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
+          np.zeros(3), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
     return ws, np.zeros((3, nq)), np.empty(nq), np.empty(0), np.empty(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
 
 
