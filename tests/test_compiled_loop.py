@@ -190,6 +190,7 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
         simulate(model)
         assert blas_threads() == before
     assert len(seen) == 2 and all(n == 1 for run in seen for n in run) and seen[0]
+    assert len(SIM._THREADPOOLS) == 1  # one controller, made once
 
 
 def test_long_chain_compiled_step_matches_the_numpy_reference():

@@ -300,10 +300,11 @@ class Solver:
     (beta = 1/4, gamma = 1/2, no numerical damping); ``"generalized-alpha"`` (Chung-Hulbert,
     in the Arnold-Bruls form that enforces the equations of motion at t_{n+1}) damps the
     high-frequency ringing with spectral radius ``rho_inf`` at infinite frequency.
-    ``newton_matrix = "fresh"``: Newton's matrix is evaluated and factored at the iterates
-    of every step (its first increment uses the previous step's factors as a corrector of
-    the predictor and is never the accepted one), so the accepted increments are Newton
-    steps and the results are those of full Newton to far below the tolerance;
+    ``newton_matrix = "fresh"``: Newton's matrix is evaluated and factored in every step,
+    at the predictor (or, where the predictor is poor, after a first increment from the
+    previous step's factors that is never the accepted one), so the accepted increments
+    are Newton or chord steps of the step's own matrix and the results are those of full
+    Newton to far below the tolerance;
     ``"reuse"`` keeps a factored matrix across steps while it contracts fast (modified
     Newton: fewer factorizations, but it leaves errors of up to 1e-3 of the Newton
     tolerance in q per step, which the step turns into ~2/dt larger errors in the rates;
