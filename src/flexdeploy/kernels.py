@@ -615,14 +615,20 @@ SCHUR_GEMM_MIN_BORDER = 8  # border prefixes at least this wide get the deferred
 LAPACK_LU_MIN_BORDER = 16  # a border at least this wide is LU-factored by LAPACK (getrf)
 
 
+def _require_c_matrix(ty, name: str) -> None:
+    """Typing check of the BLAS/LAPACK intrinsics: they work on raw pointers into the
+    storage of a C-contiguous 2-D float64 array."""
+    if not (isinstance(ty, types.Array) and ty.ndim == 2 and ty.layout == "C" and ty.dtype == types.float64):
+        raise TypingError(f"{name} needs a C-contiguous 2-D float64 array, not {ty}")
+
+
 @intrinsic
 def _getrf_transposed(typingctx, S, ipiv):
     """LAPACK ``getrf`` (numba's ``numba_xxgetrf`` entry point) of the square C-contiguous
     float64 ``S`` read as the column-major matrix ``S^T``: ``S^T = P L U`` in place, pivots
     1-based into ``ipiv`` (Fortran integers). Returns LAPACK's ``info`` (0: factored; k > 0:
     ``U[k-1, k-1]`` is exactly zero)."""
-    if not (isinstance(S, types.Array) and S.ndim == 2 and S.layout == "C" and S.dtype == types.float64):
-        raise TypingError("_getrf_transposed needs a C-contiguous 2-D float64 array")
+    _require_c_matrix(S, "_getrf_transposed")
     if not (isinstance(ipiv, types.Array) and ipiv.ndim == 1 and ipiv.dtype == F_INT_nbtype):
         raise TypingError(f"_getrf_transposed needs a 1-D {F_INT_nbtype} pivot array")
     sig = types.int32(S, ipiv)
@@ -687,6 +693,25 @@ def lu_solve_lapack(S, piv, x):
             x[k], x[p] = x[p], x[k]
 
 
+@njit(cache=True, **NO_REFCOUNT)
+def border_lu_factor(S, piv):
+    """LU of the border's Schur complement ``S``: :func:`lu_factor_lapack` from
+    ``LAPACK_LU_MIN_BORDER`` coordinates on, :func:`lu_factor` below (solve with
+    :func:`border_lu_solve`, which makes the same choice)."""
+    if S.shape[0] >= LAPACK_LU_MIN_BORDER:
+        return lu_factor_lapack(S, piv)
+    return lu_factor(S, piv)
+
+
+@njit(cache=True, inline="always")
+def border_lu_solve(S, piv, x):
+    """Overwrite ``x`` with ``S^-1 x`` from :func:`border_lu_factor`."""
+    if S.shape[0] >= LAPACK_LU_MIN_BORDER:
+        lu_solve_lapack(S, piv, x)
+    else:
+        lu_solve(S, piv, x)
+
+
 @intrinsic
 def _schur_gemm(typingctx, W, lo, hi, r0, r1):
     """``W[r0:r1, r0:r1] -= W[r0:r1, lo:hi] @ W[lo:hi, r0:r1]`` in place, by BLAS ``dgemm``
@@ -699,8 +724,7 @@ def _schur_gemm(typingctx, W, lo, hi, r0, r1):
     In column-major terms the row-major block ``W[a:b, c:d]`` at ``&W[a, c]`` with leading
     dimension ``ld`` is its transpose, so ``C^T -= U^T L^T`` is ``dgemm("n", "n")`` with
     ``A = &W[lo, r0]`` and ``B = &W[r0, lo]``."""
-    if not (isinstance(W, types.Array) and W.ndim == 2 and W.layout == "C" and W.dtype == types.float64):
-        raise TypingError("_schur_gemm needs a C-contiguous 2-D float64 array")
+    _require_c_matrix(W, "_schur_gemm")
     sig = types.int32(W, lo, hi, r0, r1)
 
     def codegen(context, builder, signature, args):
@@ -743,8 +767,8 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     ``[0, n_int)``, each coupled only with the first ``blk_nb[b]`` border coordinates,
     then a dense border. The interior is eliminated without pivoting (multipliers kept in
     ``W``); the Schur complement on the border is copied to ``S`` and LU-factored with
-    partial pivoting (``piv``; by LAPACK from ``LAPACK_LU_MIN_BORDER`` coordinates on,
-    :func:`lu_factor_lapack`). Returns 0 on success, 1 if a pivot of the banded part is
+    partial pivoting (``piv``; :func:`border_lu_factor`: by LAPACK from
+    ``LAPACK_LU_MIN_BORDER`` coordinates on). Returns 0 on success, 1 if a pivot of the banded part is
     zero, non-finite or small against its row (no pivoting is done there), 2 if the
     Schur complement is singular."""
     nf = W.shape[0]
@@ -793,9 +817,7 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     for r in range(nb):
         for c in range(nb):
             S[r, c] = W[n_int + r, n_int + c]
-    if nb >= LAPACK_LU_MIN_BORDER:
-        return 0 if lu_factor_lapack(S, piv) else 2
-    return 0 if lu_factor(S, piv) else 2
+    return 0 if border_lu_factor(S, piv) else 2
 
 
 @njit(cache=True)
@@ -822,10 +844,8 @@ def arrow_apply_inplace(W, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
                 x[r] -= W[r, k] * xk
             for r in range(n_int, bend):
                 x[r] -= W[r, k] * xk
-    if nf - n_int >= LAPACK_LU_MIN_BORDER:
-        lu_solve_lapack(S, piv, x[n_int:])
-    elif nf > n_int:
-        lu_solve(S, piv, x[n_int:])
+    if nf > n_int:
+        border_lu_solve(S, piv, x[n_int:])
     for b in range(blk_lo.size - 1, -1, -1):
         lo = blk_lo[b]
         hi = blk_hi[b]
