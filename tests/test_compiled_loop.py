@@ -230,3 +230,38 @@ def test_newton_starts_at_the_predictor_where_it_serves(dt, max_solves):
     s = simulate(model).summary
     assert s["newton_iterations_per_step"] < max_solves
     assert s["newton_matrix_factorizations"] < 1.02 * s["steps"]
+
+
+def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
+    """The products by diagonals (layout 38-39, kernels._band_products, used from
+    DIA_MIN_ROWS coordinates on) give the same residual, Newton matrix and output-row
+    quantities as the CSR rows they replace, bit for bit (same order of the sums, exact
+    zeros for the padding), with damping, gravity and tip rotary inertia active; and the
+    cases really take the two paths."""
+    from conftest import chain_model
+    from flexdeploy import kernels
+
+    kitchen = make_reference.cases()["chain3_eb_kitchen_sink"]
+    base = chain_model(4, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
+    damped = dataclasses.replace(base, links=tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=1e-4)
+                                                   for lk in base.links),
+                                 gravity_m_s2=(0.3, -0.5), rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
+    for model in (damped, dataclasses.replace(kitchen, links=kitchen.links * 5, joints=kitchen.joints * 5)):
+        ch = Chain(model)
+        lay = ch._layout
+        assert ch.n_q >= kernels.DIA_MIN_ROWS and lay[38].size > 0 and np.any(lay[39][3])
+        csr = lay[:38] + (lay[38][:0], lay[39][:, :0])
+        nq = ch.n_q
+        rng = np.random.default_rng(7)
+        q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
+        for tangent in (True, False):
+            out = []
+            for L in (lay, csr):
+                R, A = np.empty(nq), np.zeros((nq, nq))
+                kernels._assemble_inv(L, kernels.new_scratch(L), q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent)
+                out.append((R, A))
+            assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+        Q, QD = np.stack([q, 0.5 * q]), np.stack([qd, -qd])
+        po = [kernels.point_outputs_many(L, Q, QD) for L in (lay, csr)]
+        assert all(np.array_equal(a, b) for a, b in zip(*po))
+    assert Chain(kitchen)._layout[38].size == 0  # 3 links x 2 elements: too small, the CSR rows

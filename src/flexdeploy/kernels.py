@@ -61,6 +61,7 @@ NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 # 13 sl_lo, 14 sl_hi (n,) elastic DOF range of each link
 # 15 rc (nr, nrc) int, 16 rv (nr, nrc), 17 rJ (nr,)   rotary inertias: angle = rv . q[rc], inertia rJ
 # 18 K_ptr, 19 K_idx, 20 K_val, 21 C_val             CSR of K and of the Rayleigh damping C
+#                          (the pattern 18-19 is shared with 27-28: the union of the four)
 # 22 joint (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
 # 23 gravity (2,)
 # 24 mtot (n,), 25 MCx, 26 MCy (n, nq)                sum m, sum m C of each link
@@ -69,6 +70,9 @@ NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 # 34 md (n, 2), 35 Id (n,) sum m d, sum m |d|^2 of each link
 # 36 Z_ptr, 37 Z_idx       CSR pattern of the Newton matrix: every entry the assembly adds
 #                          to (the rest of A stays zero; A must start zeroed, see _assemble_inv)
+# 38 D_off (nd,) int, 39 D_val (4, nd, nq)   M_E, G_E, K, C by diagonals (DIA):
+#                          D_val[s, d, r] = X_s[r, r + D_off[d]]; empty (nd = 0) where the
+#                          chain is too small for it to pay (DIA_MIN_ROWS), see _band_products
 
 
 @njit(cache=True)
@@ -92,7 +96,7 @@ def new_scratch(lay):
             np.zeros((2, nq)), np.zeros((2, nq)), np.zeros((2, nq)), np.zeros(2),
             np.zeros(nf, dtype=np.int64), np.zeros((2, nf)), np.zeros((2, nf)),
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
-            np.zeros((n, 2)), np.zeros(n), np.zeros(nq))
+            np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq))
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -128,13 +132,13 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     the number of mass points."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
-     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id, Z_ptr, Z_idx) = lay
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id, Z_ptr, Z_idx, D_off, D_val) = lay
     n, nq = B.shape
     nf = fc.shape[1]
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
     # the root kinematics; per-link frame data; the own-DOF sums of the Newton matrix
     (yM, yG, yMd, yGd, yMdd, yGdd, JR, ER, DR, AR, cols, JRl, XRl, ya, yb, betas,
-     v_own, w_own, g_own, F_own, s2_own, v1v) = sc
+     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC) = sc
     R[:] = 0.0
     JR[:, :] = 0.0
     AR[:] = 0.0
@@ -149,33 +153,49 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                     A[r, Z_idx[k]] = 0.0
         ER[:, :] = 0.0
         DR[:, :] = 0.0
-    # (the residual alone needs four of the six: M_E e' and G_E e'' enter only the matrix)
-    for r in range(nq):
-        if E_link[r] < 0:
-            continue
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        a3 = 0.0
-        a4 = 0.0
-        a5 = 0.0
-        for k in range(E_ptr[r], E_ptr[r + 1]):
-            c = E_idx[k]
-            em = E_M[k]
-            eg = E_G[k]
-            a0 += em * q[c]
-            a1 += eg * q[c]
-            a3 += eg * qd[c]
-            a4 += em * qdd[c]
-            if tangent:
-                a2 += em * qd[c]
-                a5 += eg * qdd[c]
-        yM[r] = a0
-        yG[r] = a1
-        yMd[r] = a2
-        yGd[r] = a3
-        yMdd[r] = a4
-        yGdd[r] = a5
+    # (the residual alone needs four of the six: M_E e' and G_E e'' enter only the matrix);
+    # in the same pass over the shared pattern (layout 27-28 = 18-19), the elastic and
+    # damping forces f_int = K q + C q' (added to R by _joints_and_internal, in its place)
+    damped = joint[5, 0] != 0.0
+    if D_off.size:
+        _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, f_int, fC, tangent, damped)
+    else:
+        for r in range(nq):
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            a3 = 0.0
+            a4 = 0.0
+            a5 = 0.0
+            fk = 0.0
+            fcd = 0.0
+            for k in range(E_ptr[r], E_ptr[r + 1]):
+                c = E_idx[k]
+                em = E_M[k]
+                eg = E_G[k]
+                qc = q[c]
+                qdc = qd[c]
+                a0 += em * qc
+                a1 += eg * qc
+                a3 += eg * qdc
+                a4 += em * qdd[c]
+                fk += K_val[k] * qc
+                if damped:
+                    fcd += C_val[k] * qdc
+                if tangent:
+                    a2 += em * qdc
+                    a5 += eg * qdd[c]
+            f_int[r] = fk
+            fC[r] = fcd
+            yM[r] = a0
+            yG[r] = a1
+            yMd[r] = a2
+            yGd[r] = a3
+            yMdd[r] = a4
+            yGdd[r] = a5
+    if damped:
+        for r in range(nq):
+            f_int[r] += fC[r]
     # ya, yb: Y = ya I + yb S of each link; v_own = sum m C^T z, w_own = sum m C^T Y^T S c,
     # g_own = sum m C^T (-S u); F_own = sum m (a_p - g), s2_own = sum m c . u of each link
     for i in range(n):
@@ -252,16 +272,72 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
         if i < n - 1:
             _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent)
     if tangent:
-        # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices)
+        # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices),
+        # with the stiffness and damping c_q K + c_qd C on the same pattern
         for r in range(nq):
             i = E_link[r]
             if i < 0:
                 continue
+            a = ya[i]
+            b = yb[i]
             for k in range(E_ptr[r], E_ptr[r + 1]):
-                A[r, E_idx[k]] += ya[i] * E_M[k] + yb[i] * E_G[k]
+                A[r, E_idx[k]] += a * E_M[k] + b * E_G[k] + c_q * K_val[k] + c_qd * C_val[k]
         if c_q != 0.0:
             _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A)
-    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent)
+
+
+DIA_MIN_ROWS = 64  # the diagonal (DIA) products from this many coordinates on (layout 38-39)
+
+
+@njit(cache=True, inline="always")
+def _diag_axpy(y, v, x, r0, r1, o):
+    """``y[r] += v[r] x[r + o]`` for ``r`` in ``[r0, r1)``: written on slices, so that the
+    loop has no index arithmetic that may be negative (which numba wraps around, and
+    which keeps LLVM from vectorizing it)."""
+    yv = y[r0:r1]
+    vv = v[r0:r1]
+    xv = x[r0 + o:r1 + o]
+    for j in range(r1 - r0):
+        yv[j] += vv[j] * xv[j]
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, yK, yC, tangent, damped):
+    """``M_E q, G_E q, G_E q', M_E q'', K q`` (and with ``tangent`` ``M_E q', G_E q''``, with
+    ``damped`` ``C q'``) from the diagonal storage (layout 38-39), each a loop over one
+    diagonal at a time that LLVM vectorizes: 1.5 us for the five of the paper case against
+    2.5 us row by row on the CSR (whose accumulators chain one addition per entry). Each
+    ``y[r]`` sums its terms in ascending column order, as the CSR rows do, and the padding
+    adds exact zeros: the same numbers to the last bit."""
+    nq = q.size
+    for r in range(nq):
+        yM[r] = 0.0
+        yG[r] = 0.0
+        yMd[r] = 0.0
+        yGd[r] = 0.0
+        yMdd[r] = 0.0
+        yGdd[r] = 0.0
+        yK[r] = 0.0
+        yC[r] = 0.0
+    for d in range(D_off.size):
+        o = D_off[d]
+        r0 = max(0, -o)
+        r1 = min(nq, nq - o)
+        if r1 <= r0:
+            continue
+        M = D_val[0, d]
+        G = D_val[1, d]
+        _diag_axpy(yM, M, q, r0, r1, o)
+        _diag_axpy(yG, G, q, r0, r1, o)
+        _diag_axpy(yGd, G, qd, r0, r1, o)
+        _diag_axpy(yMdd, M, qdd, r0, r1, o)
+        _diag_axpy(yK, D_val[2, d], q, r0, r1, o)
+        if tangent:
+            _diag_axpy(yMd, M, qd, r0, r1, o)
+            _diag_axpy(yGdd, G, qdd, r0, r1, o)
+        if damped:
+            _diag_axpy(yC, D_val[3, d], qd, r0, r1, o)
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -444,11 +520,11 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
 
 
 @njit(cache=True, inline="always")
-def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
-    """Add the joint and tip rotary inertias, the elastic and damping forces, the springs
-    and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``)."""
-    (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
-     rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav) = lay[:24]
+def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent):
+    """Add the joint and tip rotary inertias, the elastic and damping forces ``f_int = K q
+    + C q'`` (their derivatives are in the own-own blocks of :func:`_assemble_inv`), the
+    springs and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``)."""
+    B, rc, rv, rJ, joint = lay[0], lay[15], lay[16], lay[17], lay[22]
     n, nq = B.shape
     # rotary inertias of joints and tips (angles linear in q)
     for r in range(rJ.size):
@@ -470,18 +546,8 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent):
                 A[ca, cb2] += c_qdd * ja * rv[r, b]
 
     # elastic and damping forces, springs and joint torques
-    damped = joint[5, 0] != 0.0
     for r in range(nq):
-        f = 0.0
-        for k in range(K_ptr[r], K_ptr[r + 1]):
-            f += K_val[k] * q[K_idx[k]]
-        if damped:
-            for k in range(K_ptr[r], K_ptr[r + 1]):
-                f += C_val[k] * qd[K_idx[k]]
-        R[r] += f
-        if tangent:
-            for k in range(K_ptr[r], K_ptr[r + 1]):
-                A[r, K_idx[k]] += c_q * K_val[k] + c_qd * C_val[k]
+        R[r] += f_int[r]
     for j in range(n):
         k_s = joint[0, j]
         tau = joint[2, j]
@@ -1099,12 +1165,12 @@ def point_outputs(lay, q, qd):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
     energy)`` of the state ``(q, qd)``: :func:`_point_outputs_into` with a new ``tips``."""
     tips = np.empty((lay[0].shape[0], 2))
-    ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips)
+    ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips, np.empty((4, q.size)))
     return ke, pot, hm, tips, strain
 
 
 @njit(cache=True, inline="always")
-def _point_outputs_into(lay, q, qd, tips):
+def _point_outputs_into(lay, q, qd, tips, y):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
     energy)`` (the output row of every step), from the inertia invariants of
     :func:`_assemble_inv`: with ``R, V`` the root position and velocity of link ``i``,
@@ -1116,7 +1182,9 @@ def _point_outputs_into(lay, q, qd, tips):
     * ``sum m r x v = m R x V + R x T (w S mc + mv) + (T mc) x V + w Ic + s``;
 
     plus the joint and tip rotary inertias, and ``q^T K q / 2`` from ``K``; the tip positions
-    go to ``tips`` (n, 2), the rest is returned as ``(ke, pot, hm, strain)``."""
+    go to ``tips`` (n, 2), the rest is returned as ``(ke, pot, hm, strain)``. ``y`` (4, nq):
+    work array for the products ``M_E e, G_E e, M_E e', K q`` (by diagonals where the layout
+    has them, as in :func:`_band_products`)."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
      mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay[:36]
@@ -1129,6 +1197,25 @@ def _point_outputs_into(lay, q, qd, tips):
     ke = 0.0
     pot = 0.0
     hm = 0.0
+    strain = 0.0  # 0.5 q^T K q, on the pattern K shares with M_E, G_E (joint rows: none)
+    D_off, D_val = lay[38], lay[39]
+    dia = D_off.size > 0
+    if dia:
+        for r in range(nq):
+            y[0, r] = 0.0
+            y[1, r] = 0.0
+            y[2, r] = 0.0
+            y[3, r] = 0.0
+        for d in range(D_off.size):
+            o = D_off[d]
+            r0 = max(0, -o)
+            r1 = min(nq, nq - o)
+            if r1 <= r0:
+                continue
+            _diag_axpy(y[0], D_val[0, d], q, r0, r1, o)
+            _diag_axpy(y[1], D_val[1, d], q, r0, r1, o)
+            _diag_axpy(y[2], D_val[0, d], qd, r0, r1, o)
+            _diag_axpy(y[3], D_val[2, d], q, r0, r1, o)
     for i in range(n):
         beta = 0.0
         w = 0.0
@@ -1151,11 +1238,21 @@ def _point_outputs_into(lay, q, qd, tips):
             yM = 0.0  # (M_E e)_r
             yG = 0.0  # (G_E e)_r
             yMd = 0.0  # (M_E e')_r
-            for k in range(E_ptr[r], E_ptr[r + 1]):
-                c = E_idx[k]
-                yM += E_M[k] * q[c]
-                yG += E_G[k] * q[c]
-                yMd += E_M[k] * qd[c]
+            kq = 0.0  # (K q)_r
+            if dia:
+                yM = y[0, r]
+                yG = y[1, r]
+                yMd = y[2, r]
+                kq = y[3, r]
+            else:
+                for k in range(E_ptr[r], E_ptr[r + 1]):
+                    c = E_idx[k]
+                    qc = q[c]
+                    yM += E_M[k] * qc
+                    yG += E_G[k] * qc
+                    yMd += E_M[k] * qd[c]
+                    kq += K_val[k] * qc
+            strain += q[r] * kq
             e = q[r]
             ed = qd[r]
             Ic += 2.0 * Cd[i, r] * e + e * yM
@@ -1193,12 +1290,6 @@ def _point_outputs_into(lay, q, qd, tips):
             om += rv[r, k] * qd[rc[r, k]]
         ke += 0.5 * rJ[r] * om * om
         hm += rJ[r] * om
-    strain = 0.0  # 0.5 q^T K q
-    for r in range(K_ptr.size - 1):
-        kq = 0.0
-        for k in range(K_ptr[r], K_ptr[r + 1]):
-            kq += K_val[k] * q[K_idx[k]]
-        strain += q[r] * kq
     return ke, pot, hm, 0.5 * strain
 
 
@@ -1212,8 +1303,9 @@ def point_outputs_many(lay, Q, QD):
     hm = np.empty(m)
     strain = np.empty(m)
     tips = np.empty((m, n, 2))
+    y = np.empty((4, Q.shape[1]))
     for r in range(m):
-        ke[r], pot[r], hm[r], strain[r] = _point_outputs_into(lay, Q[r], QD[r], tips[r])
+        ke[r], pot[r], hm[r], strain[r] = _point_outputs_into(lay, Q[r], QD[r], tips[r], y)
     return ke, pot, hm, tips, strain
 
 
@@ -1263,12 +1355,19 @@ def build_layout(chain) -> tuple:
         nz = np.flatnonzero(row)
         rc.append(list(nz))
         rv.append(list(row[nz]))
-    pat = (chain.K != 0) | (chain.C_damp != 0)
-    K_ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
-    K_idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
+    mtot, MCx, MCy, EM, EG, E_link, Cd, CSd, md, Id = _own_blocks(chain)
+    # one CSR pattern for K, C, M_E and G_E (the union; each is zero where it has no entry):
+    # one pass over it gives all their products (the assembly, the output rows)
+    pat = (chain.K != 0) | (chain.C_damp != 0) | (EM != 0) | (EG != 0)
+    if pat[:n].any() or pat[:, :n].any():
+        raise AssertionError("internal: K, C or the link inertia couple a joint angle")
+    ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
+    idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
     rows = np.repeat(np.arange(nq), pat.sum(axis=1))
-    K_val = np.ascontiguousarray(chain.K[rows, K_idx], dtype=float)
-    C_val = np.ascontiguousarray(chain.C_damp[rows, K_idx], dtype=float)
+
+    def values(X):
+        return np.ascontiguousarray(X[rows, idx], dtype=float)
+
     joint = np.zeros((6, n))
     joint[0] = chain.k_s
     joint[1] = chain.theta0
@@ -1284,8 +1383,27 @@ def build_layout(chain) -> tuple:
             np.array([sl.start for sl in chain.slices], dtype=np.int64),
             np.array([sl.stop for sl in chain.slices], dtype=np.int64),
             _pad(rc, -1, np.int64), _pad(rv, 0.0, float), np.ascontiguousarray(chain.rot_J, dtype=float),
-            K_ptr, K_idx, K_val, C_val, joint, np.ascontiguousarray(chain.gravity, dtype=float),
-            *_own_blocks(chain), *_matrix_pattern(chain, fcols, rc))
+            ptr, idx, values(chain.K), values(chain.C_damp), joint, np.ascontiguousarray(chain.gravity, dtype=float),
+            mtot, MCx, MCy, ptr, idx, values(EM), values(EG), E_link, Cd, CSd, md, Id,
+            *_matrix_pattern(chain, fcols, rc), *_diagonals(pat, (EM, EG, chain.K, chain.C_damp)))
+
+
+def _diagonals(pat: np.ndarray, mats: tuple) -> tuple:
+    """``(D_off, D_val)``: the diagonals ``c - r`` the pattern ``pat`` occupies and the values
+    of ``mats`` on them (layout 38-39); empty below ``DIA_MIN_ROWS`` coordinates, where the
+    loops are too short for their vectorization to pay and the CSR rows are used."""
+    nq = pat.shape[0]
+    r, c = np.nonzero(pat)
+    off = np.unique(c - r).astype(np.int64)
+    if nq < DIA_MIN_ROWS:
+        off = off[:0]
+    val = np.zeros((len(mats), off.size, nq))
+    rows = np.arange(nq)
+    for d, o in enumerate(off):
+        ok = (rows + o >= 0) & (rows + o < nq)
+        for s_, X in enumerate(mats):
+            val[s_, d, rows[ok]] = X[rows[ok], rows[ok] + o]
+    return off, val
 
 
 def _matrix_pattern(chain, fcols: list[list], rc: list[list]) -> tuple:
@@ -1309,8 +1427,9 @@ def _matrix_pattern(chain, fcols: list[list], rc: list[list]) -> tuple:
 
 def _own_blocks(chain) -> tuple:
     """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q),
-    ``sum m C^T C``, ``sum m C^T S C`` as one CSR over q (values E_M, E_G; E_link: the link
-    of each row, -1 for the joint angles) and the invariants of :func:`_assemble_inv`."""
+    ``sum m C^T C``, ``sum m C^T S C`` (dense (nq, nq), block diagonal over the links; the
+    layout keeps them as CSR), the link of each coordinate (-1 for the joint angles) and
+    the invariants of :func:`_assemble_inv`."""
     n, nq = chain.n_links, chain.n_q
     mtot = np.array([float(np.sum(fe.m_p)) for fe in chain.fe])
     MCx = np.zeros((n, nq))
@@ -1343,12 +1462,7 @@ def _own_blocks(chain) -> tuple:
             Cd[i, sl] = np.einsum("p,pak,pa->k", m, C, d)
             Sd = np.stack([-d[:, 1], d[:, 0]], axis=1)
             CSd[i, sl] = np.einsum("p,pak,pa->k", m, C, Sd)
-    pat = (EM != 0) | (EG != 0)
-    ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
-    idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
-    rows = np.repeat(np.arange(nq), pat.sum(axis=1))
-    return (mtot, MCx, MCy, ptr, idx, np.ascontiguousarray(EM[rows, idx]), np.ascontiguousarray(EG[rows, idx]),
-            link, Cd, CSd, md, Id)
+    return mtot, MCx, MCy, EM, EG, link, Cd, CSd, md, Id
 
 
 def arrow_order(chain, lay, free: np.ndarray) -> tuple:
