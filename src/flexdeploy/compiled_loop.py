@@ -332,17 +332,32 @@ class CompiledLoop:
         self.theta_lock = np.ascontiguousarray(np.nan_to_num(theta_lock), dtype=float)
         self.direction = np.ascontiguousarray(direction, dtype=float)
         nq = chain.n_q
+        self.rows_per_call = rows_per_call
         self.out_t = np.empty(rows_per_call)
-        self.out_q = np.empty((rows_per_call, nq))
-        self.out_qd = np.empty((rows_per_call, nq))
         self.out_w = np.empty((rows_per_call, 2))
+        self._out_q = self._out_qd = None  # made at the first run that needs them
+        self._nq = nq
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
-            work: float, dissipation: float, every: int):
+            work: float, dissipation: float, every: int, out: tuple | None = None):
         """Steps ``k0 .. k1`` from ``state``; returns ``(state, k_next, code, rows, tally)``
         with ``rows = (t, q, qd, work, dissipation)`` (views into the buffers: copy or use
-        them before the next call) and ``tally`` the accumulator of :func:`advance`."""
+        them before the next call) and ``tally`` the accumulator of :func:`advance`.
+
+        ``out = (q, qd)``: C-contiguous arrays of at most ``rows_per_call`` rows to record
+        the states into (the recorder's own storage); else buffers of this object. The
+        call stops with ``BUFFER_FULL`` when they are full."""
         ch, st = self.chain, self.stepper
+        if out is None:
+            if self._out_q is None:
+                self._out_q = np.empty((self.rows_per_call, self._nq))
+                self._out_qd = np.empty((self.rows_per_call, self._nq))
+            out = (self._out_q, self._out_qd)
+        out_q, out_qd = out
+        m = out_q.shape[0]
+        if not (m <= self.rows_per_call and out_qd.shape[0] == m and out_q.flags.c_contiguous
+                and out_qd.flags.c_contiguous):
+            raise ValueError(f"out: two C-contiguous arrays of the same 1..{self.rows_per_call} rows expected")
         perm, arrow = ch.arrow_order(free)
         q, qd, qdd, aux = (np.array(a, dtype=float) for a in (state.q, state.qd, state.qdd, state.aux))
         tally = np.zeros(5 + ch.n_links)
@@ -354,6 +369,6 @@ class CompiledLoop:
                                  float(st.x_rtol), float(st.x_atol), int(st.max_iter),
                                  self.solver.newton_matrix == "reuse",
                                  np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock, self.direction,
-                                 int(every), self.out_t, self.out_q, self.out_qd, self.out_w, tally)
-        rows = (self.out_t[:nr], self.out_q[:nr], self.out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])
+                                 int(every), self.out_t[:m], out_q, out_qd, self.out_w[:m], tally)
+        rows = (self.out_t[:nr], out_q[:nr], out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])
         return StepState(t, q, qd, qdd, aux), int(k), int(code), rows, tally

@@ -46,14 +46,16 @@ class _Tally:
 class _Recorder:
     """Builds the output rows (SPEC §4) from states, a batch at a time, and keeps them in
     memory or (``stream``) appends them to raw float64 files in a temporary directory,
-    memory-mapped at the end."""
+    memory-mapped at the end.
 
-    def __init__(self, chain: Chain, stream: bool = False):
+    In memory, rows and states go into arrays of ``capacity`` rows (grown by half when a
+    batch does not fit), and the compiled loop writes its states straight into them
+    (:meth:`reserve`, :meth:`commit`): no copy per batch and no concatenation at the end
+    (about 1 us per row of the paper case, docs/performance.md)."""
+
+    def __init__(self, chain: Chain, stream: bool = False, capacity: int = 1024):
         self.chain = chain
         self.names = column_names(chain.n_links)
-        self._rows: list[np.ndarray] = []
-        self._q: list[np.ndarray] = []
-        self._qd: list[np.ndarray] = []
         self.storage = None
         self._files = None
         self._n = 0
@@ -62,41 +64,86 @@ class _Recorder:
 
             self.storage = tempfile.TemporaryDirectory(prefix="flexdeploy-stream-")
             self._files = [open(os.path.join(self.storage.name, f), "wb") for f in ("rows.f64", "q.f64", "qd.f64")]
+            return
+        cap = max(int(capacity), 1)
+        self._rows = np.empty((cap, len(self.names)))
+        self._q = np.empty((cap, chain.n_q))
+        self._qd = np.empty((cap, chain.n_q))
 
-    def rows_of(self, t, Q, QD, work, damped, tally: _Tally) -> np.ndarray:
+    def rows_of(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray | None = None) -> np.ndarray:
         """Output rows (m, columns) of the states ``(t[k], Q[k], QD[k])`` with the joint-torque
         work and damping dissipation ``work[k]``, ``damped[k]``; the phase and the latch
-        losses are the tally's (constant within a batch)."""
+        losses are the tally's (constant within a batch). Written into ``out`` if given."""
         ch = self.chain
         n = ch.n_links
         m = len(t)
         ke, grav, hmom, tips, strain = ch.point_outputs_many(Q, QD)
         spring = ((ch.theta0 - Q[:, :n]) ** 2) @ (0.5 * ch.k_s)
-        lost = np.full(m, tally.lost)
-        total = ke + strain + spring + grav - work + damped + lost
+        total = ke + strain + spring + grav - work + damped + tally.lost
         if math.isnan(tally.e0):
             tally.e0 = float(total[0])
         resid = total - tally.e0
         tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
         W = ch._W_tip
         root = np.where(ch._rigid, np.nan, Q @ ch._kappa_EI.T)
-        return np.column_stack([
-            t, np.full(m, float(tally.phase)), np.degrees(Q[:, :n]), np.degrees(QD[:, :n]), Q @ W.T, QD @ W.T,
-            tips[:, :, 0], tips[:, :, 1], root,
-            ke, strain, spring, work, lost, grav, damped, resid, hmom])
+        cols = [t, float(tally.phase), np.degrees(Q[:, :n]), np.degrees(QD[:, :n]), Q @ W.T, QD @ W.T,
+                tips[:, :, 0], tips[:, :, 1], root,
+                ke, strain, spring, work, tally.lost, grav, damped, resid, hmom]
+        if out is None:
+            out = np.empty((m, len(self.names)))
+        c = 0
+        for v in cols:
+            if np.ndim(v) == 2:
+                out[:, c:c + v.shape[1]] = v
+                c += v.shape[1]
+            else:
+                out[:, c] = v
+                c += 1
+        return out
+
+    def _grow(self, m: int) -> None:
+        need = self._n + m
+        if need <= self._q.shape[0]:
+            return
+        cap = max(need, self._q.shape[0] + self._q.shape[0] // 2)
+        for name in ("_rows", "_q", "_qd"):
+            old = getattr(self, name)
+            new = np.empty((cap, old.shape[1]))
+            new[:self._n] = old[:self._n]
+            setattr(self, name, new)
+
+    def reserve(self, m: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Room for ``m`` more states: views ``(q, qd)`` of the next ``m`` rows, which the
+        compiled loop fills and :meth:`commit` then records (None when streaming)."""
+        if self._files is not None:
+            return None
+        self._grow(m)
+        return self._q[self._n:self._n + m], self._qd[self._n:self._n + m]
+
+    def commit(self, t, work, damped, tally: _Tally) -> None:
+        """Record the ``len(t)`` states written into the rows :meth:`reserve` gave."""
+        m = len(t)
+        if not m:
+            return
+        a, b = self._n, self._n + m
+        self.rows_of(t, self._q[a:b], self._qd[a:b], work, damped, tally, out=self._rows[a:b])
+        self._n = b
 
     def record_batch(self, t, Q, QD, work, damped, tally: _Tally) -> None:
-        if not len(t):
+        m = len(t)
+        if not m:
             return
-        rows = self.rows_of(t, Q, QD, work, damped, tally)
         if self._files is not None:
+            rows = self.rows_of(t, Q, QD, work, damped, tally)
             for f, a in zip(self._files, (rows, Q, QD)):
                 np.ascontiguousarray(a, dtype=np.float64).tofile(f)
-            self._n += len(t)
+            self._n += m
             return
-        self._rows.append(rows)
-        self._q.append(np.array(Q, dtype=float))
-        self._qd.append(np.array(QD, dtype=float))
+        self._grow(m)
+        a, b = self._n, self._n + m
+        self._q[a:b] = Q
+        self._qd[a:b] = QD
+        self.commit(t, work, damped, tally)
 
     def record(self, s: StepState, tally: _Tally) -> None:
         self.record_batch(np.array([s.t]), s.q[None, :], s.qd[None, :], np.array([tally.work_torque]),
@@ -105,7 +152,8 @@ class _Recorder:
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(rows, q, qd)`` of everything recorded (memory-mapped, read-only, if streamed)."""
         if self._files is None:
-            return np.concatenate(self._rows), np.concatenate(self._q), np.concatenate(self._qd)
+            n = self._n
+            return self._rows[:n], self._q[:n], self._qd[:n]
         for f in self._files:
             f.close()
         widths = (len(self.names), self.chain.n_q, self.chain.n_q)
@@ -176,7 +224,10 @@ def _simulate(model: Model, progress: bool) -> Result:
     free = np.arange(chain.n_q)
     state = stepper.start(chain, 0.0, q0, v0, free)
     tally = _Tally()
-    rec = _Recorder(chain, stream=model.output.stream)
+    every = model.output.every
+    # the rows of a run on the grid, and a few for the lock instants (np.empty: the pages
+    # of rows never written, as when a run stops at a lock, are never touched)
+    rec = _Recorder(chain, stream=model.output.stream, capacity=sv.n_steps_nominal // every + 8 + 4 * n)
     events: list[dict] = []
     rec.record(state, tally)
     _track_tips(chain, state, tally)
@@ -211,7 +262,6 @@ def _simulate(model: Model, progress: bool) -> Result:
 
         bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
     h_ok = sv.dt_s
-    every = model.output.every
     fast = _compiled_loop(chain, stepper, sv, theta_lock, direction)
     k = 1
     try:
@@ -220,9 +270,13 @@ def _simulate(model: Model, progress: bool) -> Result:
                     and abs(state.t - (k - 1) * sv.dt_s) <= 1e-12 * max(1.0, state.t):
                 # a run of ordinary steps, compiled; it stops before any step that needs more
                 k1 = min(n_steps - 1, k + (n_steps // 50 + 1 if bar is not None else n_steps))
+                dest = rec.reserve(min(fast.rows_per_call, (k1 - k) // every + 1))
                 state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
-                                                          tally.damped, every)
-                rec.record_batch(*rows, tally)
+                                                          tally.damped, every, out=dest)
+                if dest is None:
+                    rec.record_batch(*rows, tally)
+                else:
+                    rec.commit(rows[0], rows[3], rows[4], tally)
                 tally.work_torque, tally.damped = float(acc[0]), float(acc[1])
                 tally.newton_iterations += int(acc[2])
                 tally.factorizations += int(acc[3])
