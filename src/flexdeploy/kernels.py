@@ -287,7 +287,12 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent)
 
 
-DIA_MIN_ROWS = 64  # the diagonal (DIA) products from this many coordinates on (layout 38-39)
+# the diagonal (DIA) products from this many coordinates on (layout 38-39). Measured
+# (docs/performance.md, session 5), us per residual / residual and Newton matrix, CSR
+# against DIA: 18 DOFs (6 modes per link) 0.91 / 2.15 against 1.07 / 2.52; 34 (the paper
+# case, Euler-Bernoulli) 1.15 / 2.30 against 0.97 / 2.31; 98 (Timoshenko) 3.75 / 8.79
+# against 2.60 / 8.45
+DIA_MIN_ROWS = 32
 
 
 @njit(cache=True, inline="always")
