@@ -127,7 +127,7 @@ def test_newton_matrix_pattern_holds_every_entry_written():
     """The assembly resets only its pattern (layout entries 36-37) of the Newton matrix: on
     every reference case, an 8-link chain and a mode-reduced model, at a random state,
     nothing is written outside it (those entries stay zero, and a second assembly into the
-    same array gives the same matrix instead of adding to them). The reference cases are
+    same array gives the same matrix instead of adding to them). Some reference cases are
     small enough for the dense reset; the 8-link chain takes the pattern reset."""
     from conftest import chain_model
     from flexdeploy import kernels, load_model
@@ -153,7 +153,7 @@ def test_newton_matrix_pattern_holds_every_entry_written():
         assert np.array_equal(A, first), name
         assert not np.any(first[~inside]), name
         assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
-    assert sparse_reset[-2] and not any(sparse_reset[:-2])
+    assert sparse_reset[-2] and not all(sparse_reset)  # both resets are exercised
 
 
 def test_matrix_pattern_of_a_long_chain_is_sparse():
@@ -265,3 +265,36 @@ def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
         po = [kernels.point_outputs_many(L, Q, QD) for L in (lay, csr)]
         assert all(np.array_equal(a, b) for a, b in zip(*po))
     assert Chain(kitchen)._layout[38].size == 0  # 3 links x 2 elements: too small, the CSR rows
+
+
+def test_gather_with_clear_leaves_the_newton_matrix_zero():
+    """Where the compiled step skips the assembly's reset (``_refactor``, a sparse pattern):
+    gathering with ``clear`` and zeroing ``arrow_leftover`` leaves ``A`` all zero, with every
+    coordinate free and with a joint locked (whose pattern entries the gather does not
+    read), and the next assembly into it (``zeroed``) is bit for bit a fresh one."""
+    from conftest import chain_model
+    from flexdeploy import kernels
+
+    ch = Chain(chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03))
+    lay, nq = ch._layout, ch.n_q
+    assert 2 * lay[37].size <= nq * nq  # the compiled step clears here
+    rng = np.random.default_rng(11)
+    for free in (np.arange(nq), np.array([k for k in range(nq) if k != 3])):
+        perm, arrow = ch.arrow_order(free)
+        left = kernels.arrow_leftover(lay, perm, arrow)
+        assert (left.shape[0] > 0) == (free.size < nq)
+        sc = kernels.new_scratch(lay)
+        A, R, Af = np.zeros((nq, nq)), np.empty(nq), np.zeros((perm.size, perm.size))
+        for _ in range(2):
+            q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
+            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False, True)
+            fresh = np.zeros((nq, nq))
+            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True)
+            assert np.array_equal(A, fresh)
+            want = np.zeros_like(Af)
+            kernels.gather_arrow(fresh, perm, arrow, want)
+            kernels.gather_arrow(A, perm, arrow, Af, True)
+            assert np.array_equal(Af, want)
+            assert np.any(A) == (free.size < nq)  # what the gather leaves: the locked joint's entries
+            A[left[:, 0], left[:, 1]] = 0.0
+            assert not np.any(A)

@@ -48,13 +48,17 @@ from numba import njit
 from .integrate import StepState
 from .kernels import (
     NO_REFCOUNT,
+    _assemble_inv,
     _free_system,
     _newton_coefficients,
     _predictor,
     _unpack,
     _x_tol,
     apply_free_inplace,
-    factor_free,
+    arrow_leftover,
+    factor_arrow,
+    factor_dense,
+    gather_arrow,
     max_abs,
     new_factors,
     new_scratch,
@@ -90,10 +94,34 @@ OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
 
 @njit(cache=True, inline="always")
 def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
-    """Residual and Newton matrix at the current iterate, matrix factored; False if singular."""
+    """Residual and Newton matrix at the current iterate, matrix factored; False if singular.
+
+    The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
+    read, ``ws[11]``, zeroed): ``A`` is then all zero, which ``jst[3]`` records, and the next
+    assembly skips its reset. If the arrowhead elimination meets a small pivot, ``A`` is
+    assembled again for the dense fallback (and left as it is: ``jst[3] = 0``)."""
     R, A, Rf, Af, fac, jst, sc = ws[:7]
-    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, True)
-    ok = factor_free(Af, A, perm, arrow, fac)
+    left = ws[11]
+    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False, jst[3] != 0.0)
+    for a in range(perm.size):
+        Rf[a] = R[perm[a]]
+    # where the pattern is most of A (the smallest models) the assembly's dense reset, a
+    # memset, is cheaper than clearing entry by entry: with a pattern of half of A the
+    # paper case was 1.5 us per step slower cleared; with its pattern now 15 % of A it is
+    # 0.5 us faster, 32 links 80-100 us (docs/performance.md, session 5)
+    clear = 2 * lay[37].size <= A.size
+    gather_arrow(A, perm, arrow, Af, clear)
+    if clear:
+        for e in range(left.shape[0]):
+            A[left[e, 0], left[e, 1]] = 0.0
+    jst[3] = 1.0 if clear else 0.0
+    st = factor_arrow(Af, arrow, fac)
+    if st == 1:
+        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False, True)
+        jst[3] = 0.0
+        ok = factor_dense(A, perm, fac)
+    else:
+        ok = st == 0
     jst[0] = 1.0 if ok else 0.0
     jst[1] = h
     return ok
@@ -104,8 +132,9 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
     method on the factored matrix in
-    ``ws = (R, A, Rf, Af, factors, [valid, h, pause], scratch, x, q_base, v_base, dx)``
-    (the last four: work vectors, so that a step allocates nothing); writes
+    ``ws = (R, A, Rf, Af, factors, [valid, h, pause, A zero], scratch, x, q_base, v_base, dx,
+    leftover)`` (x .. dx: work vectors, so that a step allocates nothing; leftover: the
+    pattern entries of ``A`` the gather does not read, see :func:`_refactor`); writes
     the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
     on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
@@ -132,7 +161,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
-    R, A, Rf, Af, fac, jst, sc, x, q_base, v_base, dx = ws
+    R, A, Rf, Af, fac, jst, sc, x, q_base, v_base, dx, _ = ws
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
     _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base)
@@ -216,13 +245,16 @@ def _joint_torque(joint, j, w):
     return joint[2, j]
 
 
-def new_workspace(lay, nf: int, n_int: int) -> tuple:
-    """Work arrays of :func:`advance` for ``nf`` free coordinates, ``n_int`` of them interior:
-    ``(ws, hist, guess, no_guess, qn, qdn, qddn, auxn)`` with ``ws`` that of
-    :func:`newton_step` (``A`` zeroed, factors marked invalid)."""
+def new_workspace(lay, perm: np.ndarray, arrow: tuple, leftover: np.ndarray | None = None) -> tuple:
+    """Work arrays of :func:`advance` for the free coordinates ``perm`` in arrowhead order
+    (structure ``arrow``): ``(ws, hist, guess, no_guess, qn, qdn, qddn, auxn)`` with ``ws``
+    that of :func:`newton_step` (``A`` zeroed and marked so, factors marked invalid).
+    ``leftover``: :func:`kernels.arrow_leftover` of ``perm`` if known."""
     nq = lay[0].shape[1]
+    nf, n_int = perm.size, arrow[4]
     ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, n_int),
-          np.zeros(3), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf))
+          np.array([0.0, 0.0, 0.0, 1.0]), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf),
+          arrow_leftover(lay, perm, arrow) if leftover is None else leftover)
     return ws, np.zeros((3, nq)), np.empty(nq), np.empty(0), np.empty(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
 
 
@@ -336,6 +368,7 @@ class CompiledLoop:
         self.out_t = np.empty(rows_per_call)
         self.out_w = np.empty((rows_per_call, 2))
         self._out_q = self._out_qd = None  # made at the first run that needs them
+        self._leftover: dict[bytes, np.ndarray] = {}  # per set of free coordinates
         self._nq = nq
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
@@ -363,7 +396,10 @@ class CompiledLoop:
         tally = np.zeros(5 + ch.n_links)
         tally[0] = work
         tally[1] = dissipation
-        wk = new_workspace(ch._layout, perm.size, arrow[4])
+        key = perm.tobytes()
+        if key not in self._leftover:
+            self._leftover[key] = arrow_leftover(ch._layout, perm, arrow)
+        wk = new_workspace(ch._layout, perm, arrow, self._leftover[key])
         k, t, nr, code = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
                                  float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
                                  float(st.x_rtol), float(st.x_atol), int(st.max_iter),

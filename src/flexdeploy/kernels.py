@@ -100,10 +100,12 @@ def new_scratch(lay):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums=False):
+def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums=False, zeroed=False):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
     pattern of ``A``, layout 36-37, are reset: ``A`` must be zero elsewhere, as from
-    ``np.zeros``; without ``tangent`` ``A`` is not touched). ``point_sums``: the same per-link
+    ``np.zeros``; without ``tangent`` ``A`` is not touched; ``zeroed``: the caller knows
+    ``A`` is all zero, as after :func:`gather_arrow` with ``clear``, and the reset is
+    skipped). ``point_sums``: the same per-link
     sums evaluated point by point instead (:func:`_link_sums_points`), the direct form the
     invariants are checked against (tests/test_compiled_loop.py).
 
@@ -142,7 +144,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     R[:] = 0.0
     JR[:, :] = 0.0
     AR[:] = 0.0
-    if tangent:
+    if tangent and not zeroed:
         # reset only the entries the assembly adds to (layout 36, 37); the others of A are
         # zero from its allocation and never written (a dense reset is n_q^2: 5 MB at 32 links)
         if 2 * Z_idx.size > nq * nq:  # a small chain: the pattern is most of A
@@ -151,6 +153,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
             for r in range(nq):
                 for k in range(Z_ptr[r], Z_ptr[r + 1]):
                     A[r, Z_idx[k]] = 0.0
+    if tangent:
         ER[:, :] = 0.0
         DR[:, :] = 0.0
     # (the residual alone needs four of the six: M_E e' and G_E e'' enter only the matrix);
@@ -957,12 +960,26 @@ def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, arrow, Rf, A
 
 
 @njit(cache=True, inline="always")
-def gather_arrow(A, perm, arrow, Af):
+def _take(A, i, j, clear):
+    v = A[i, j]
+    if clear:
+        A[i, j] = 0.0
+    return v
+
+
+@njit(cache=True, inline="always")
+def gather_arrow(A, perm, arrow, Af, clear=False):
     """``Af[a, b] = A[perm[a], perm[b]]`` on the arrowhead pattern only: each interior block
     within its band and against its border prefix (both ways), and the border block.
     :func:`arrow_factor` and :func:`arrow_apply` read nothing else; the other entries of
     ``Af`` are left as they are (the dense fallback of :func:`factor_free` gathers from
-    ``A`` itself). Costs ``O(n_int (b + p))`` instead of the ``O(n_f^2)`` of a full gather."""
+    ``A`` itself). Costs ``O(n_int (b + p))`` instead of the ``O(n_f^2)`` of a full gather.
+
+    ``clear``: zero each entry of ``A`` as it is read. The pattern holds every entry the
+    assembly writes (layout 36-37), so with those of :func:`arrow_leftover` zeroed as well
+    ``A`` is all zero after it, and the next assembly can skip its reset (``zeroed``): the
+    reset costs a pass over ``A`` (1.4 us at 98 DOFs, 120 us at 800), clearing what is
+    read anyway next to nothing."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
     nf = perm.size
     for b in range(blk_lo.size):
@@ -973,17 +990,17 @@ def gather_arrow(A, perm, arrow, Af):
         for k in range(lo, hi):
             pk = perm[k]
             for c in range(max(lo, k - hb), min(hi, k + hb + 1)):
-                Af[k, c] = A[pk, perm[c]]
+                Af[k, c] = _take(A, pk, perm[c], clear)
             for c in range(n_int, bend):
-                Af[k, c] = A[pk, perm[c]]
+                Af[k, c] = _take(A, pk, perm[c], clear)
         for r in range(n_int, bend):
             pr = perm[r]
             for c in range(lo, hi):
-                Af[r, c] = A[pr, perm[c]]
+                Af[r, c] = _take(A, pr, perm[c], clear)
     for r in range(n_int, nf):
         pr = perm[r]
         for c in range(n_int, nf):
-            Af[r, c] = A[pr, perm[c]]
+            Af[r, c] = _take(A, pr, perm[c], clear)
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -992,14 +1009,29 @@ def factor_free(Af, A, perm, arrow, fac):
     arrowhead elimination, or when that meets a small pivot, by a dense LU with partial
     pivoting of ``Af`` gathered again. ``fac = (S, piv, mode)`` receives the factors;
     ``mode[0]`` 0 = arrowhead, 1 = dense. Returns False if the matrix is singular."""
+    st = factor_arrow(Af, arrow, fac)
+    if st == 1:
+        return factor_dense(A, perm, fac)
+    return st == 0
+
+
+@njit(cache=True, inline="always")
+def factor_arrow(Af, arrow, fac):
+    """The arrowhead part of :func:`factor_free`: :func:`arrow_factor`'s status (0 done,
+    1 a small pivot: the dense fallback :func:`factor_dense` is needed, 2 singular)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
     S, piv, Sd, pivd, mode = fac
     st = arrow_factor(Af, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
     if st == 0:
         mode[0] = 0
-        return True
-    if st == 2:
-        return False
+    return st
+
+
+@njit(cache=True, inline="always")
+def factor_dense(A, perm, fac):
+    """The fallback of :func:`factor_free`: ``A[perm, perm]`` by a dense LU with partial
+    pivoting into ``fac``; False if singular."""
+    S, piv, Sd, pivd, mode = fac
     nf = perm.size
     for a in range(nf):
         for b in range(nf):
@@ -1390,7 +1422,7 @@ def build_layout(chain) -> tuple:
             _pad(rc, -1, np.int64), _pad(rv, 0.0, float), np.ascontiguousarray(chain.rot_J, dtype=float),
             ptr, idx, values(chain.K), values(chain.C_damp), joint, np.ascontiguousarray(chain.gravity, dtype=float),
             mtot, MCx, MCy, ptr, idx, values(EM), values(EG), E_link, Cd, CSd, md, Id,
-            *_matrix_pattern(chain, fcols, rc), *_diagonals(pat, (EM, EG, chain.K, chain.C_damp)))
+            *_matrix_pattern(chain, fcols, rc, pat), *_diagonals(pat, (EM, EG, chain.K, chain.C_damp)))
 
 
 def _diagonals(pat: np.ndarray, mats: tuple) -> tuple:
@@ -1411,17 +1443,21 @@ def _diagonals(pat: np.ndarray, mats: tuple) -> tuple:
     return off, val
 
 
-def _matrix_pattern(chain, fcols: list[list], rc: list[list]) -> tuple:
+def _matrix_pattern(chain, fcols: list[list], rc: list[list], own: np.ndarray) -> tuple:
     """``(Z_ptr, Z_idx)``: CSR of the entries of the Newton matrix the assembly can add to.
     Every term couples coordinates that move one link: its frame columns (``fcols``) and
-    its own DOFs, so the pattern is the union over links of those sets squared, with the
-    rotary-inertia groups ``rc`` and the diagonal (joint springs and torques).
-    ``tests/test_compiled_loop.py`` checks that nothing is written outside it."""
+    its own DOFs; among its own DOFs only within the pattern ``own`` of ``M_E, G_E, K, C``
+    (the element band). So the pattern is the union over links of the frame columns times
+    both sets (both ways) and ``own``, with the rotary-inertia groups ``rc`` and the
+    diagonal (joint springs and torques). ``tests/test_compiled_loop.py`` checks that
+    nothing is written outside it."""
     nq = chain.n_q
-    mask = np.eye(nq, dtype=bool)
+    mask = np.eye(nq, dtype=bool) | own
     for i, sl in enumerate(chain.slices):
+        f = np.array(fcols[i], dtype=np.int64)
         cols = np.array(sorted(set(fcols[i]) | set(range(sl.start, sl.stop))), dtype=np.int64)
-        mask[np.ix_(cols, cols)] = True
+        mask[np.ix_(f, cols)] = True
+        mask[np.ix_(cols, f)] = True
     for cols in rc:
         cols = np.array(cols, dtype=np.int64)
         mask[np.ix_(cols, cols)] = True
@@ -1522,6 +1558,27 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     arrow = (np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64), np.array(hb, dtype=np.int64),
              np.array(nb, dtype=np.int64), n_int)
     return np.array(perm, dtype=np.int64), arrow
+
+
+def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
+    """``(m, 2)`` the entries ``(row, column)`` of the Newton matrix's pattern (layout 36-37)
+    that :func:`gather_arrow` does not read for the free coordinates ``perm`` (those of
+    locked coordinates; none when every coordinate is free): what it must zero besides, with
+    ``clear``, for ``A`` to be all zero after it."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    Z_ptr, Z_idx = lay[36], lay[37]
+    nq = lay[0].shape[1]
+    read = np.zeros((nq, nq), dtype=bool)
+    nf = perm.size
+    for lo, hi, hb, nb in zip(blk_lo, blk_hi, blk_hb, blk_nb):
+        for k in range(lo, hi):
+            read[perm[k], perm[max(lo, k - hb):min(hi, k + hb + 1)]] = True
+            read[perm[k], perm[n_int:n_int + nb]] = True
+        read[np.ix_(perm[n_int:n_int + nb], perm[lo:hi])] = True
+    read[np.ix_(perm[n_int:nf], perm[n_int:nf])] = True
+    rows = np.repeat(np.arange(nq), np.diff(Z_ptr))
+    left = ~read[rows, Z_idx]
+    return np.ascontiguousarray(np.stack([rows[left], Z_idx[left]], axis=1), dtype=np.int64)
 
 
 def cache_is_warm() -> bool:
