@@ -1365,15 +1365,7 @@ def build_layout(chain) -> tuple:
     L = np.array([fe.length for fe in chain.fe], dtype=float)
     pt_lo = np.array([rg.start for rg in chain._ranges], dtype=np.int64)
     pt_hi = np.array([rg.stop for rg in chain._ranges], dtype=np.int64)
-    pcols, pcx, pcy = [], [], []
-    for i, fe in enumerate(chain.fe):
-        off = chain.slices[i].start
-        Cl = chain._Cloc[i]
-        for p in range(fe.m_p.size):
-            nz = np.flatnonzero((Cl[p, 0] != 0) | (Cl[p, 1] != 0)) if fe.n_dof else np.zeros(0, int)
-            pcols.append(list(nz + off))
-            pcx.append(list(Cl[p, 0, nz]))
-            pcy.append(list(Cl[p, 1, nz]))
+    pc, pcx, pcy = _point_columns(chain)
     tcols, tcy = [], []
     for i, fe in enumerate(chain.fe):
         nz = np.flatnonzero(fe.Nw_tip) if fe.n_dof else np.zeros(0, int)
@@ -1399,8 +1391,8 @@ def build_layout(chain) -> tuple:
     if pat[:n].any() or pat[:, :n].any():
         raise AssertionError("internal: K, C or the link inertia couple a joint angle")
     ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
-    idx = np.concatenate([np.flatnonzero(pat[r]) for r in range(nq)] + [np.zeros(0, int)]).astype(np.int64)
-    rows = np.repeat(np.arange(nq), pat.sum(axis=1))
+    rows, idx = np.nonzero(pat)  # row by row, columns ascending
+    idx = idx.astype(np.int64)
 
     def values(X):
         return np.ascontiguousarray(X[rows, idx], dtype=float)
@@ -1415,7 +1407,7 @@ def build_layout(chain) -> tuple:
     return (B, L, pt_lo, pt_hi,
             np.concatenate([fe.x_p for fe in chain.fe]), np.concatenate([fe.y_p for fe in chain.fe]),
             np.ascontiguousarray(chain.m_p),
-            _pad(pcols, -1, np.int64), _pad(pcx, 0.0, float), _pad(pcy, 0.0, float),
+            pc, pcx, pcy,
             _pad(tcols, -1, np.int64), _pad(tcy, 0.0, float), _pad(fcols, -1, np.int64),
             np.array([sl.start for sl in chain.slices], dtype=np.int64),
             np.array([sl.stop for sl in chain.slices], dtype=np.int64),
@@ -1441,6 +1433,34 @@ def _diagonals(pat: np.ndarray, mats: tuple) -> tuple:
         for s_, X in enumerate(mats):
             val[s_, d, rows[ok]] = X[rows[ok], rows[ok] + o]
     return off, val
+
+
+def _point_columns(chain) -> tuple:
+    """Layout 7-9: the own columns of each mass point (global, -1 padded at the end of a
+    row) and its ``C_p`` rows on them, for all points of all links."""
+    cols, cx, cy = [], [], []
+    for i, fe in enumerate(chain.fe):
+        P = fe.m_p.size
+        if not fe.n_dof:
+            cols.append(np.full((P, 0), -1, dtype=np.int64))
+            cx.append(np.zeros((P, 0)))
+            cy.append(np.zeros((P, 0)))
+            continue
+        Cl = chain._Cloc[i]
+        nz = (Cl[:, 0] != 0) | (Cl[:, 1] != 0)
+        count = nz.sum(axis=1)
+        order = np.argsort(~nz, axis=1, kind="stable")[:, :max(int(count.max(initial=0)), 0)]  # nonzeros first
+        used = np.arange(order.shape[1])[None, :] < count[:, None]
+        cols.append(np.where(used, order + chain.slices[i].start, -1).astype(np.int64))
+        cx.append(np.where(used, np.take_along_axis(Cl[:, 0], order, axis=1), 0.0))
+        cy.append(np.where(used, np.take_along_axis(Cl[:, 1], order, axis=1), 0.0))
+    width = max([c.shape[1] for c in cols] + [1])
+
+    def padded(blocks, fill, dtype):
+        return np.concatenate([np.pad(b, ((0, 0), (0, width - b.shape[1])), constant_values=fill).astype(dtype)
+                               for b in blocks])
+
+    return padded(cols, -1, np.int64), padded(cx, 0.0, float), padded(cy, 0.0, float)
 
 
 def _matrix_pattern(chain, fcols: list[list], rc: list[list], own: np.ndarray) -> tuple:
@@ -1530,9 +1550,10 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     # structural pattern of the Newton matrix within a link: elements and stiffness
     pc = lay[7]
     pat = (chain.K != 0) | (chain.C_damp != 0)
-    for p in range(pc.shape[0]):
-        c = pc[p][pc[p] >= 0]
-        pat[np.ix_(c, c)] = True
+    a = np.repeat(pc, pc.shape[1], axis=1).ravel()  # every (column, column) pair of a point
+    b = np.tile(pc, (1, pc.shape[1])).ravel()
+    ok = (a >= 0) & (b >= 0)
+    pat[a[ok], b[ok]] = True
     perm, lo, hi, hb, owner = [], [], [], [], []
     for i, sl in enumerate(chain.slices):
         inner = [k for k in range(sl.start, sl.stop) if is_free[k] and not border[k]]
