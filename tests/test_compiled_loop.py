@@ -298,3 +298,33 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero():
             assert np.any(A) == (free.size < nq)  # what the gather leaves: the locked joint's entries
             A[left[:, 0], left[:, 1]] = 0.0
             assert not np.any(A)
+
+
+def test_compiled_output_rows_are_the_numpy_rows():
+    """The output rows by the compiled kernel (``kernels.output_rows``, what a run on the
+    numba backend records) equal those of the numpy path (``_Recorder.rows_of`` on the
+    numpy reference chain) to round-off, column by column, for the same states: with
+    gravity, damping work and latch losses in the energy balance, rigid links (root moment
+    NaN), and the initial energy taken from the first row of the first batch."""
+    from flexdeploy import load_model
+
+    cases = [make_reference.cases()["chain3_eb_kitchen_sink"], load_model()[0],
+             load_model(overrides=['model.beam_theory="rigid"'])[0]]
+    for model in cases:
+        ch_fast, ch_ref = Chain(model), Chain(model, backend="numpy")
+        rng = np.random.default_rng(2)
+        q0, _ = ch_fast.initial_state()
+        Q = q0 + rng.normal(0, 1e-2, (5, ch_fast.n_q))
+        QD = rng.normal(0, 0.5, (5, ch_fast.n_q))
+        t, work, damped = np.linspace(0, 1, 5), rng.normal(size=5), rng.normal(size=5)
+        rows = []
+        for ch in (ch_fast, ch_ref):
+            tally = SIM._Tally()
+            tally.phase, tally.lost = 2, 0.125
+            rec = SIM._Recorder(ch)
+            rows.append((rec.rows_of(t, Q, QD, work, damped, tally), tally.e0, tally.max_residual))
+        (a, e0a, ma), (b, e0b, mb) = rows
+        assert a.shape == b.shape and np.array_equal(np.isnan(a), np.isnan(b))
+        a, b = np.nan_to_num(a), np.nan_to_num(b)
+        assert np.max(np.abs(a - b) / (np.max(np.abs(b), axis=0) + 1e-300)) < 1e-12
+        assert abs(e0a - e0b) <= 1e-12 * abs(e0b) and abs(ma - mb) <= 1e-9 * mb

@@ -1346,6 +1346,60 @@ def point_outputs_many(lay, Q, QD):
     return ke, pot, hm, tips, strain
 
 
+@njit(cache=True)
+def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, W_tip, kappa_EI, rigid, out):
+    """The output rows (``results.column_names``) of the states ``Q[k], QD[k]`` at ``t[k]``
+    with the joint-torque work and damping dissipation ``work[k]``, ``damped[k]``, written
+    into ``out`` (m, columns), with the energy balance column holding the *total* energy
+    (the caller subtracts its initial value): the numbers of ``simulate._Recorder.rows_of``
+    on the numpy path (``W_tip``, ``kappa_EI``: the tip-deflection and root-moment rows of
+    the chain, ``rigid``: links without elastic DOFs), in one pass instead of some twenty
+    array operations per batch."""
+    m, nq = Q.shape
+    n = lay[0].shape[0]
+    joint = lay[22]
+    tips = np.empty((n, 2))
+    y = np.empty((4, nq))
+    to_deg = 180.0 / np.pi
+    for r in range(m):
+        q = Q[r]
+        qd = QD[r]
+        ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips, y)
+        if not has_gravity:
+            pot = 0.0
+        row = out[r]
+        row[0] = t[r]
+        row[1] = phase
+        spring = 0.0
+        for i in range(n):
+            d = joint[1, i] - q[i]
+            spring += d * d * (0.5 * joint[0, i])
+            w = 0.0
+            wd = 0.0
+            mom = 0.0
+            for c in range(nq):
+                w += W_tip[i, c] * q[c]
+                wd += W_tip[i, c] * qd[c]
+                mom += kappa_EI[i, c] * q[c]
+            row[2 + i] = q[i] * to_deg
+            row[2 + n + i] = qd[i] * to_deg
+            row[2 + 2 * n + i] = w
+            row[2 + 3 * n + i] = wd
+            row[2 + 4 * n + i] = tips[i, 0]
+            row[2 + 5 * n + i] = tips[i, 1]
+            row[2 + 6 * n + i] = np.nan if rigid[i] else mom
+        c0 = 2 + 7 * n
+        row[c0] = ke
+        row[c0 + 1] = strain
+        row[c0 + 2] = spring
+        row[c0 + 3] = work[r]
+        row[c0 + 4] = lost
+        row[c0 + 5] = pot
+        row[c0 + 6] = damped[r]
+        row[c0 + 7] = ke + strain + spring + pot - work[r] + damped[r] + lost
+        row[c0 + 8] = hm
+
+
 REASONS = ("converged", "max_iter", "diverged", "nonfinite", "singular")
 
 

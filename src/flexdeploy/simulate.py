@@ -56,6 +56,7 @@ class _Recorder:
     def __init__(self, chain: Chain, stream: bool = False, capacity: int = 1024):
         self.chain = chain
         self.names = column_names(chain.n_links)
+        self._resid_col = self.names.index("energy_residual_j")
         self.storage = None
         self._files = None
         self._n = 0
@@ -77,6 +78,10 @@ class _Recorder:
         ch = self.chain
         n = ch.n_links
         m = len(t)
+        if out is None:
+            out = np.empty((m, len(self.names)))
+        if ch._layout is not None:
+            return self._rows_compiled(t, Q, QD, work, damped, tally, out)
         ke, grav, hmom, tips, strain = ch.point_outputs_many(Q, QD)
         spring = ((ch.theta0 - Q[:, :n]) ** 2) @ (0.5 * ch.k_s)
         total = ke + strain + spring + grav - work + damped + tally.lost
@@ -89,8 +94,6 @@ class _Recorder:
         cols = [t, float(tally.phase), np.degrees(Q[:, :n]), np.degrees(QD[:, :n]), Q @ W.T, QD @ W.T,
                 tips[:, :, 0], tips[:, :, 1], root,
                 ke, strain, spring, work, tally.lost, grav, damped, resid, hmom]
-        if out is None:
-            out = np.empty((m, len(self.names)))
         c = 0
         for v in cols:
             if np.ndim(v) == 2:
@@ -99,6 +102,21 @@ class _Recorder:
             else:
                 out[:, c] = v
                 c += 1
+        return out
+
+    def _rows_compiled(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> np.ndarray:
+        """:meth:`rows_of` by the compiled kernel ``kernels.output_rows`` (one pass per row)."""
+        ch = self.chain
+        f64 = np.float64
+        ch._kernels.output_rows(ch._layout, np.ascontiguousarray(Q, dtype=f64), np.ascontiguousarray(QD, dtype=f64),
+                                np.ascontiguousarray(t, dtype=f64), np.ascontiguousarray(work, dtype=f64),
+                                np.ascontiguousarray(damped, dtype=f64), float(tally.phase), float(tally.lost),
+                                ch.has_gravity, ch._W_tip, ch._kappa_EI, ch._rigid, out)
+        resid = out[:, self._resid_col]
+        if math.isnan(tally.e0):
+            tally.e0 = float(resid[0])
+        resid -= tally.e0
+        tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
         return out
 
     def _grow(self, m: int) -> None:
