@@ -44,7 +44,7 @@ from flexdeploy.chain import Chain
 @njit
 def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
     for _ in range(n):
-        K._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent)
+        K._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False)
 
 
 @njit

@@ -115,8 +115,8 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
             kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, True)
-            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True)
-            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False)
+            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, False)
+            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, False)
             inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name
@@ -147,9 +147,9 @@ def test_newton_matrix_pattern_holds_every_entry_written():
         q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
         sc = kernels.new_scratch(ch._layout)
         R, A = np.empty(nq), np.zeros((nq, nq))
-        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True)
+        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
         first = A.copy()
-        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True)
+        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
         assert np.array_equal(A, first), name
         assert not np.any(first[~inside]), name
         assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
@@ -258,7 +258,7 @@ def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
             out = []
             for L in (lay, csr):
                 R, A = np.empty(nq), np.zeros((nq, nq))
-                kernels._assemble_inv(L, kernels.new_scratch(L), q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent)
+                kernels._assemble_inv(L, kernels.new_scratch(L), q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False)
                 out.append((R, A))
             assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
         Q, QD = np.stack([q, 0.5 * q]), np.stack([qd, -qd])
@@ -271,7 +271,8 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero():
     """Where the compiled step skips the assembly's reset (``_refactor``, a sparse pattern):
     gathering with ``clear`` and zeroing ``arrow_leftover`` leaves ``A`` all zero, with every
     coordinate free and with a joint locked (whose pattern entries the gather does not
-    read), and the next assembly into it (``zeroed``) is bit for bit a fresh one."""
+    read), and the next assembly into it (scratch flag ``a_zero`` set: no reset) is bit for
+    bit a fresh one."""
     from conftest import chain_model
     from flexdeploy import kernels
 
@@ -287,9 +288,11 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero():
         A, R, Af = np.zeros((nq, nq)), np.empty(nq), np.zeros((perm.size, perm.size))
         for _ in range(2):
             q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
-            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False, True)
+            sc[24][0] = 1.0  # A is all zero: the assembly skips its reset
+            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+            assert sc[24][0] == 0.0
             fresh = np.zeros((nq, nq))
-            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True)
+            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, False)
             assert np.array_equal(A, fresh)
             want = np.zeros_like(Af)
             kernels.gather_arrow(fresh, perm, arrow, want)

@@ -97,12 +97,13 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored; False if singular.
 
     The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
-    read, ``ws[11]``, zeroed): ``A`` is then all zero, which ``jst[3]`` records, and the next
-    assembly skips its reset. If the arrowhead elimination meets a small pivot, ``A`` is
-    assembled again for the dense fallback (and left as it is: ``jst[3] = 0``)."""
+    read, ``ws[11]``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
+    records, and the next assembly skips its reset. If the arrowhead elimination meets a
+    small pivot, ``A`` is assembled again for the dense fallback (which leaves the flag 0)."""
     R, A, Rf, Af, fac, jst, sc = ws[:7]
     left = ws[11]
-    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False, jst[3] != 0.0)
+    a_zero = sc[24]
+    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     # where the pattern is most of A (the smallest models) the assembly's dense reset, a
@@ -114,11 +115,10 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     if clear:
         for e in range(left.shape[0]):
             A[left[e, 0], left[e, 1]] = 0.0
-    jst[3] = 1.0 if clear else 0.0
+        a_zero[0] = 1.0
     st = factor_arrow(Af, arrow, fac)
     if st == 1:
-        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False, True)
-        jst[3] = 0.0
+        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
         ok = factor_dense(A, perm, fac)
     else:
         ok = st == 0
@@ -132,7 +132,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
     method on the factored matrix in
-    ``ws = (R, A, Rf, Af, factors, [valid, h, pause, A zero], scratch, x, q_base, v_base, dx,
+    ``ws = (R, A, Rf, Af, factors, [valid, h, pause], scratch, x, q_base, v_base, dx,
     leftover)`` (x .. dx: work vectors, so that a step allocates nothing; leftover: the
     pattern entries of ``A`` the gather does not read, see :func:`_refactor`); writes
     the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
@@ -248,12 +248,12 @@ def _joint_torque(joint, j, w):
 def new_workspace(lay, perm: np.ndarray, arrow: tuple, leftover: np.ndarray | None = None) -> tuple:
     """Work arrays of :func:`advance` for the free coordinates ``perm`` in arrowhead order
     (structure ``arrow``): ``(ws, hist, guess, no_guess, qn, qdn, qddn, auxn)`` with ``ws``
-    that of :func:`newton_step` (``A`` zeroed and marked so, factors marked invalid).
+    that of :func:`newton_step` (``A`` zeroed, factors marked invalid).
     ``leftover``: :func:`kernels.arrow_leftover` of ``perm`` if known."""
     nq = lay[0].shape[1]
     nf, n_int = perm.size, arrow[4]
     ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, n_int),
-          np.array([0.0, 0.0, 0.0, 1.0]), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf),
+          np.zeros(3), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf),
           arrow_leftover(lay, perm, arrow) if leftover is None else leftover)
     return ws, np.zeros((3, nq)), np.empty(nq), np.empty(0), np.empty(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
 

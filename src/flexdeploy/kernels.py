@@ -83,8 +83,8 @@ def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
     both)."""
     sc = new_scratch(lay)
     if want_M:
-        _assemble_inv(lay, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True)
-    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True)
+        _assemble_inv(lay, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, False)
+    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True, False)
 
 
 @njit(cache=True)
@@ -96,16 +96,17 @@ def new_scratch(lay):
             np.zeros((2, nq)), np.zeros((2, nq)), np.zeros((2, nq)), np.zeros(2),
             np.zeros(nf, dtype=np.int64), np.zeros((2, nf)), np.zeros((2, nf)),
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
-            np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq))
+            np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(1))
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums=False, zeroed=False):
+def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
     pattern of ``A``, layout 36-37, are reset: ``A`` must be zero elsewhere, as from
-    ``np.zeros``; without ``tangent`` ``A`` is not touched; ``zeroed``: the caller knows
-    ``A`` is all zero, as after :func:`gather_arrow` with ``clear``, and the reset is
-    skipped). ``point_sums``: the same per-link
+    ``np.zeros``; without ``tangent`` ``A`` is not touched; the reset is skipped when the
+    scratch's flag ``a_zero[0]`` says the caller left ``A`` all zero, as
+    ``compiled_loop._refactor`` does after :func:`gather_arrow` with ``clear``; the
+    assembly sets it back to 0). ``point_sums``: the same per-link
     sums evaluated point by point instead (:func:`_link_sums_points`), the direct form the
     invariants are checked against (tests/test_compiled_loop.py).
 
@@ -140,11 +141,11 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
     # the root kinematics; per-link frame data; the own-DOF sums of the Newton matrix
     (yM, yG, yMd, yGd, yMdd, yGdd, JR, ER, DR, AR, cols, JRl, XRl, ya, yb, betas,
-     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC) = sc
+     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero) = sc
     R[:] = 0.0
     JR[:, :] = 0.0
     AR[:] = 0.0
-    if tangent and not zeroed:
+    if tangent and a_zero[0] == 0.0:
         # reset only the entries the assembly adds to (layout 36, 37); the others of A are
         # zero from its allocation and never written (a dense reset is n_q^2: 5 MB at 32 links)
         if 2 * Z_idx.size > nq * nq:  # a small chain: the pattern is most of A
@@ -154,6 +155,8 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                 for k in range(Z_ptr[r], Z_ptr[r + 1]):
                     A[r, Z_idx[k]] = 0.0
     if tangent:
+        a_zero[0] = 0.0  # (all call sites pass literal flags: one compiled assembly per value,
+        # so the state of A is data here, not a third flag)
         ER[:, :] = 0.0
         DR[:, :] = 0.0
     # (the residual alone needs four of the six: M_E e' and G_E e'' enter only the matrix);
@@ -951,7 +954,7 @@ def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, arrow, Rf, A
     """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
     ``perm``, gathered in that order into ``Rf`` (``Af``: only the arrowhead pattern of
     ``arrow``, see :func:`gather_arrow`); ``sc``: :func:`new_scratch`."""
-    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent)
+    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, False)
     nf = perm.size
     for a in range(nf):
         Rf[a] = R[perm[a]]
@@ -977,7 +980,7 @@ def gather_arrow(A, perm, arrow, Af, clear=False):
 
     ``clear``: zero each entry of ``A`` as it is read. The pattern holds every entry the
     assembly writes (layout 36-37), so with those of :func:`arrow_leftover` zeroed as well
-    ``A`` is all zero after it, and the next assembly can skip its reset (``zeroed``): the
+    ``A`` is all zero after it, and the next assembly can skip its reset: the
     reset costs a pass over ``A`` (1.4 us at 98 DOFs, 120 us at 800), clearing what is
     read anyway next to nothing."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
