@@ -302,10 +302,15 @@ DIA_MIN_ROWS = 32
 
 
 @njit(cache=True, inline="always")
-def _diag_axpy(y, v, x, r0, r1, o):
-    """``y[r] += v[r] x[r + o]`` for ``r`` in ``[r0, r1)``: written on slices, so that the
-    loop has no index arithmetic that may be negative (which numba wraps around, and
-    which keeps LLVM from vectorizing it)."""
+def _diag_axpy(y, v, x, o):
+    """``y[r] += v[r] x[r + o]`` for the rows ``r`` of diagonal ``o`` (``0 <= r, r + o <
+    n``): written on slices, so that the loop has no index arithmetic that may be negative
+    (which numba wraps around, and which keeps LLVM from vectorizing it)."""
+    n = y.size
+    r0 = max(0, -o)
+    r1 = min(n, n - o)
+    if r1 <= r0:
+        return
     yv = y[r0:r1]
     vv = v[r0:r1]
     xv = x[r0 + o:r1 + o]
@@ -333,22 +338,18 @@ def _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, yK, y
         yC[r] = 0.0
     for d in range(D_off.size):
         o = D_off[d]
-        r0 = max(0, -o)
-        r1 = min(nq, nq - o)
-        if r1 <= r0:
-            continue
         M = D_val[0, d]
         G = D_val[1, d]
-        _diag_axpy(yM, M, q, r0, r1, o)
-        _diag_axpy(yG, G, q, r0, r1, o)
-        _diag_axpy(yGd, G, qd, r0, r1, o)
-        _diag_axpy(yMdd, M, qdd, r0, r1, o)
-        _diag_axpy(yK, D_val[2, d], q, r0, r1, o)
+        _diag_axpy(yM, M, q, o)
+        _diag_axpy(yG, G, q, o)
+        _diag_axpy(yGd, G, qd, o)
+        _diag_axpy(yMdd, M, qdd, o)
+        _diag_axpy(yK, D_val[2, d], q, o)
         if tangent:
-            _diag_axpy(yMd, M, qd, r0, r1, o)
-            _diag_axpy(yGdd, G, qdd, r0, r1, o)
+            _diag_axpy(yMd, M, qd, o)
+            _diag_axpy(yGdd, G, qdd, o)
         if damped:
-            _diag_axpy(yC, D_val[3, d], qd, r0, r1, o)
+            _diag_axpy(yC, D_val[3, d], qd, o)
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -1248,14 +1249,10 @@ def _point_outputs_into(lay, q, qd, tips, y):
             y[3, r] = 0.0
         for d in range(D_off.size):
             o = D_off[d]
-            r0 = max(0, -o)
-            r1 = min(nq, nq - o)
-            if r1 <= r0:
-                continue
-            _diag_axpy(y[0], D_val[0, d], q, r0, r1, o)
-            _diag_axpy(y[1], D_val[1, d], q, r0, r1, o)
-            _diag_axpy(y[2], D_val[0, d], qd, r0, r1, o)
-            _diag_axpy(y[3], D_val[2, d], q, r0, r1, o)
+            _diag_axpy(y[0], D_val[0, d], q, o)
+            _diag_axpy(y[1], D_val[1, d], q, o)
+            _diag_axpy(y[2], D_val[0, d], qd, o)
+            _diag_axpy(y[3], D_val[2, d], q, o)
     for i in range(n):
         beta = 0.0
         w = 0.0
