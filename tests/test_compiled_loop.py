@@ -331,3 +331,44 @@ def test_compiled_output_rows_are_the_numpy_rows():
         a, b = np.nan_to_num(a), np.nan_to_num(b)
         assert np.max(np.abs(a - b) / (np.max(np.abs(b), axis=0) + 1e-300)) < 1e-12
         assert abs(e0a - e0b) <= 1e-12 * abs(e0b) and abs(ma - mb) <= 1e-9 * mb
+
+
+@pytest.mark.parametrize("name", ["chain3_eb_kitchen_sink", "paper"])
+def test_refactor_dense_fallback_factors_the_matrix_itself(name):
+    """``compiled_loop._refactor`` with a zero first interior pivot (``c_qdd`` found by
+    bisection): the arrowhead elimination gives up and the dense fallback must factor the
+    Newton matrix of the iterate, whether the gather cleared ``A`` (paper case: a sparse
+    pattern) or not (the kitchen sink: the pattern is most of ``A``, dense reset). The
+    increment it gives is the dense solve's, and an assembly after it is a fresh one."""
+    from flexdeploy import compiled_loop, kernels, load_model
+
+    model = make_reference.cases()[name] if name != "paper" else load_model()[0]
+    ch = Chain(model)
+    lay, nq = ch._layout, ch.n_q
+    perm, arrow = ch.arrow_order(np.arange(nq))
+    rng = np.random.default_rng(1)
+    q = ch.initial_state()[0] + rng.normal(0, 1e-2, nq)
+    qd, qdd = rng.normal(0, 0.3, nq), rng.normal(0, 0.3, nq)
+
+    def fresh(c_qdd):
+        R, A = np.empty(nq), np.zeros((nq, nq))
+        kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, False)
+        return R, A
+
+    p0 = perm[0]
+    lo, hi = -1e11, 0.0
+    assert fresh(lo)[1][p0, p0] * fresh(hi)[1][p0, p0] < 0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fresh(mid)[1][p0, p0] * fresh(lo)[1][p0, p0] > 0 else (lo, mid)
+    c_qdd = lo if abs(fresh(lo)[1][p0, p0]) < abs(fresh(hi)[1][p0, p0]) else hi
+    R_ref, A_ref = fresh(c_qdd)
+    ws = compiled_loop.new_workspace(lay, perm, arrow)[0]
+    for _ in range(2):  # the second time from what the first left in A
+        assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, c_qdd, 1e-3)
+        fac = ws[4]
+        assert fac[4][0] == 1  # the dense fallback
+        x = -ws[2].copy()
+        kernels.apply_free_inplace(ws[3], arrow, fac, x)
+        want = np.linalg.solve(A_ref[np.ix_(perm, perm)], -R_ref[perm])
+        assert np.max(np.abs(x - want)) <= 1e-8 * np.max(np.abs(want))

@@ -8,6 +8,7 @@ read back are the same as an in-memory run's (``q.npy``/``qd.npy`` instead of
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import tracemalloc
 
 import numpy as np
@@ -62,3 +63,24 @@ def test_streamed_result_files_round_trip(tmp_path):
     back = flexdeploy.load(out)
     assert np.allclose(back.q, r.q) and np.allclose(back["theta_1_deg"], r["theta_1_deg"], rtol=1e-11)
     assert back.model.output.stream
+
+
+def test_in_memory_series_grows_from_a_small_reservation(monkeypatch):
+    """The in-memory recorder reserves at most ``INITIAL_BYTES`` at first and grows by
+    half: with a reservation of 1024 rows a 3.2 s run (3201 rows, a lock and phase 2)
+    records the same series, bit for bit; and a run that stops at its lock with a nominal
+    end of 1e6 s (1e9 steps, whose full reservation would be some 200 GB) runs, and holds
+    no more than twice its series."""
+    model = paper("mesh.elements_per_link=2", "mesh.element_order=2", "solver.t_end_s=3.2")
+    full = simulate(model)
+    monkeypatch.setattr(importlib.import_module("flexdeploy.simulate")._Recorder, "INITIAL_BYTES", 1)
+    small = simulate(model)
+    assert full.q.shape[0] > 3 * 1024
+    for k in full.columns:
+        assert np.array_equal(small.columns[k], full.columns[k], equal_nan=True), k
+    assert np.array_equal(small.q, full.q) and np.array_equal(small.qd, full.qd)
+    monkeypatch.undo()
+    far = simulate(paper('model.beam_theory="rigid"', "solver.stop_at_lock=true", "solver.t_end_s=1e6"))
+    assert far.events[0]["kind"] == "stop" and far.q.shape[0] < 4000
+    base = far.q.base if far.q.base is not None else far.q
+    assert base.shape[0] <= 2 * far.q.shape[0]

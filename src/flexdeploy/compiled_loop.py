@@ -98,8 +98,13 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
 
     The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
     read, ``ws[11]``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
-    records, and the next assembly skips its reset. If the arrowhead elimination meets a
-    small pivot, ``A`` is assembled again for the dense fallback (which leaves the flag 0)."""
+    records, and the next assembly skips its reset. (The entries the gather does not read
+    are those of locked coordinates, which nothing reads while this workspace lives;
+    zeroing them keeps ``A`` exactly zero, so that no reader needs to know which entries
+    are stale.) If the arrowhead elimination meets a small pivot, ``A`` is assembled again
+    for the dense fallback: onto zeros if it was cleared, with its reset if not (the flag
+    says which; ``test_refactor_dense_fallback_factors_the_matrix_itself``), and left
+    assembled (flag 0)."""
     R, A, Rf, Af, fac, jst, sc = ws[:7]
     left = ws[11]
     a_zero = sc[24]

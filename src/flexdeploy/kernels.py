@@ -325,7 +325,9 @@ def _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, yK, y
     diagonal at a time that LLVM vectorizes: 1.5 us for the five of the paper case against
     2.5 us row by row on the CSR (whose accumulators chain one addition per entry). Each
     ``y[r]`` sums its terms in ascending column order, as the CSR rows do, and the padding
-    adds exact zeros: the same numbers to the last bit."""
+    adds exact zeros: the same numbers to the last bit for finite states (a non-finite
+    entry of ``q`` spreads over its whole diagonal band here, 0 inf = NaN; the step
+    rejects a non-finite residual either way)."""
     nq = q.size
     for r in range(nq):
         yM[r] = 0.0

@@ -48,10 +48,13 @@ class _Recorder:
     memory or (``stream``) appends them to raw float64 files in a temporary directory,
     memory-mapped at the end.
 
-    In memory, rows and states go into arrays of ``capacity`` rows (grown by half when a
-    batch does not fit), and the compiled loop writes its states straight into them
+    In memory, rows and states go into arrays of ``capacity`` rows (at most
+    ``INITIAL_BYTES`` of them at first, grown by half when a batch does not fit), and the
+    compiled loop writes its states straight into them
     (:meth:`reserve`, :meth:`commit`): no copy per batch and no concatenation at the end
     (about 1 us per row of the paper case, docs/performance.md)."""
+
+    INITIAL_BYTES = 64 << 20
 
     def __init__(self, chain: Chain, stream: bool = False, capacity: int = 1024):
         self.chain = chain
@@ -66,7 +69,10 @@ class _Recorder:
             self.storage = tempfile.TemporaryDirectory(prefix="flexdeploy-stream-")
             self._files = [open(os.path.join(self.storage.name, f), "wb") for f in ("rows.f64", "q.f64", "qd.f64")]
             return
-        cap = max(int(capacity), 1)
+        # at most INITIAL_BYTES reserved up front (a run that stops at a lock may have a
+        # nominal end far beyond it); the arrays grow by half when a batch does not fit
+        row_bytes = 8 * (len(self.names) + 2 * chain.n_q)
+        cap = max(1, min(int(capacity), max(1024, self.INITIAL_BYTES // row_bytes)))
         self._rows = np.empty((cap, len(self.names)))
         self._q = np.empty((cap, chain.n_q))
         self._qd = np.empty((cap, chain.n_q))
@@ -171,6 +177,8 @@ class _Recorder:
         """``(rows, q, qd)`` of everything recorded (memory-mapped, read-only, if streamed)."""
         if self._files is None:
             n = self._n
+            if 2 * n < self._q.shape[0]:  # do not keep a reservation twice the series alive
+                return self._rows[:n].copy(), self._q[:n].copy(), self._qd[:n].copy()
             return self._rows[:n], self._q[:n], self._qd[:n]
         for f in self._files:
             f.close()
