@@ -308,9 +308,8 @@ def _diag_axpy(y, v, x, o):
     (which numba wraps around, and which keeps LLVM from vectorizing it)."""
     n = y.size
     r0 = max(0, -o)
-    r1 = min(n, n - o)
-    if r1 <= r0:
-        return
+    r1 = max(r0, min(n, n - o))  # (an empty range, not an early return: in a numba-inlined
+    # helper that keeps reference counts on its arrays, 0.7 us per output row)
     yv = y[r0:r1]
     vv = v[r0:r1]
     xv = x[r0 + o:r1 + o]
