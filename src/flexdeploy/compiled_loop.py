@@ -62,6 +62,7 @@ from .kernels import (
     max_abs,
     new_factors,
     new_scratch,
+    pattern_is_sparse,
     tip_w,
 )
 from .locking import HERMITE_SLOPE_BOUND
@@ -115,7 +116,7 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     # memset, is cheaper than clearing entry by entry: with a pattern of half of A the
     # paper case was 1.5 us per step slower cleared; with its pattern now 15 % of A it is
     # 0.5 us faster, 32 links 80-100 us (docs/performance.md, session 5)
-    clear = 2 * lay[37].size <= A.size
+    clear = pattern_is_sparse(lay)
     gather_arrow(A, perm, arrow, Af, clear)
     if clear:
         for e in range(left.shape[0]):
@@ -368,13 +369,11 @@ class CompiledLoop:
         self.solver = solver
         self.theta_lock = np.ascontiguousarray(np.nan_to_num(theta_lock), dtype=float)
         self.direction = np.ascontiguousarray(direction, dtype=float)
-        nq = chain.n_q
         self.rows_per_call = rows_per_call
         self.out_t = np.empty(rows_per_call)
         self.out_w = np.empty((rows_per_call, 2))
         self._out_q = self._out_qd = None  # made at the first run that needs them
         self._leftover: dict[bytes, np.ndarray] = {}  # per set of free coordinates
-        self._nq = nq
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
             work: float, dissipation: float, every: int, out: tuple | None = None):
@@ -388,8 +387,8 @@ class CompiledLoop:
         ch, st = self.chain, self.stepper
         if out is None:
             if self._out_q is None:
-                self._out_q = np.empty((self.rows_per_call, self._nq))
-                self._out_qd = np.empty((self.rows_per_call, self._nq))
+                self._out_q = np.empty((self.rows_per_call, ch.n_q))
+                self._out_qd = np.empty((self.rows_per_call, ch.n_q))
             out = (self._out_q, self._out_qd)
         out_q, out_qd = out
         m = out_q.shape[0]

@@ -148,12 +148,12 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     if tangent and a_zero[0] == 0.0:
         # reset only the entries the assembly adds to (layout 36, 37); the others of A are
         # zero from its allocation and never written (a dense reset is n_q^2: 5 MB at 32 links)
-        if 2 * Z_idx.size > nq * nq:  # a small chain: the pattern is most of A
-            A[:, :] = 0.0
-        else:
+        if pattern_is_sparse(lay):
             for r in range(nq):
                 for k in range(Z_ptr[r], Z_ptr[r + 1]):
                     A[r, Z_idx[k]] = 0.0
+        else:  # a small chain: the pattern is most of A, a dense pass (a memset) is cheaper
+            A[:, :] = 0.0
     if tangent:
         a_zero[0] = 0.0  # (all call sites pass literal flags: one compiled assembly per value,
         # so the state of A is data here, not a third flag)
@@ -351,6 +351,15 @@ def _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, yK, y
             _diag_axpy(yGdd, G, qdd, o)
         if damped:
             _diag_axpy(yC, D_val[3, d], qd, o)
+
+
+@njit(cache=True, inline="always")
+def pattern_is_sparse(lay):
+    """Whether the Newton matrix's pattern (layout 36-37) is at most half of ``A``: then
+    resetting it (``_assemble_inv``) or clearing it (``compiled_loop._refactor``) entry by
+    entry is cheaper than one dense pass over ``A``."""
+    nq = lay[0].shape[1]
+    return 2 * lay[37].size <= nq * nq
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -1348,17 +1357,17 @@ def point_outputs_many(lay, Q, QD):
 
 
 @njit(cache=True)
-def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, W_tip, kappa_EI, rigid, out):
+def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, kappa_EI, rigid, out):
     """The output rows (``results.column_names``) of the states ``Q[k], QD[k]`` at ``t[k]``
     with the joint-torque work and damping dissipation ``work[k]``, ``damped[k]``, written
     into ``out`` (m, columns), with the energy balance column holding the *total* energy
     (the caller subtracts its initial value): the numbers of ``simulate._Recorder.rows_of``
-    on the numpy path (``W_tip``, ``kappa_EI``: the tip-deflection and root-moment rows of
-    the chain, ``rigid``: links without elastic DOFs), in one pass instead of some twenty
-    array operations per batch."""
+    on the numpy path (``kappa_EI``: the root-moment rows of the chain, ``rigid``: links
+    without elastic DOFs; the tip deflections from the layout's tip columns, as
+    :func:`tip_w`), in one pass instead of some twenty array operations per batch."""
     m, nq = Q.shape
     n = lay[0].shape[0]
-    joint = lay[22]
+    tc, tcy, joint = lay[10], lay[11], lay[22]
     tips = np.empty((n, 2))
     y = np.empty((4, nq))
     to_deg = 180.0 / np.pi
@@ -1375,17 +1384,13 @@ def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, W_tip, ka
         for i in range(n):
             d = joint[1, i] - q[i]
             spring += d * d * (0.5 * joint[0, i])
-            w = 0.0
-            wd = 0.0
             mom = 0.0
             for c in range(nq):
-                w += W_tip[i, c] * q[c]
-                wd += W_tip[i, c] * qd[c]
                 mom += kappa_EI[i, c] * q[c]
             row[2 + i] = q[i] * to_deg
             row[2 + n + i] = qd[i] * to_deg
-            row[2 + 2 * n + i] = w
-            row[2 + 3 * n + i] = wd
+            row[2 + 2 * n + i] = tip_w(tc, tcy, i, q)
+            row[2 + 3 * n + i] = tip_w(tc, tcy, i, qd)
             row[2 + 4 * n + i] = tips[i, 0]
             row[2 + 5 * n + i] = tips[i, 1]
             row[2 + 6 * n + i] = np.nan if rigid[i] else mom

@@ -82,24 +82,33 @@ class _Recorder:
         work and damping dissipation ``work[k]``, ``damped[k]``; the phase and the latch
         losses are the tally's (constant within a batch). Written into ``out`` if given."""
         ch = self.chain
-        n = ch.n_links
-        m = len(t)
         if out is None:
-            out = np.empty((m, len(self.names)))
+            out = np.empty((len(t), len(self.names)))
         if ch._layout is not None:
-            return self._rows_compiled(t, Q, QD, work, damped, tally, out)
+            self._rows_compiled(t, Q, QD, work, damped, tally, out)
+        else:
+            self._rows_numpy(t, Q, QD, work, damped, tally, out)
+        # the energy balance column holds the total energy: its residual against the first
+        resid = out[:, self._resid_col]
+        if math.isnan(tally.e0):
+            tally.e0 = float(resid[0])
+        resid -= tally.e0
+        tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
+        return out
+
+    def _rows_numpy(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> None:
+        """:meth:`rows_of` by array operations (the reference of the compiled kernel), the
+        energy balance column holding the total energy."""
+        ch = self.chain
+        n = ch.n_links
         ke, grav, hmom, tips, strain = ch.point_outputs_many(Q, QD)
         spring = ((ch.theta0 - Q[:, :n]) ** 2) @ (0.5 * ch.k_s)
         total = ke + strain + spring + grav - work + damped + tally.lost
-        if math.isnan(tally.e0):
-            tally.e0 = float(total[0])
-        resid = total - tally.e0
-        tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
         W = ch._W_tip
         root = np.where(ch._rigid, np.nan, Q @ ch._kappa_EI.T)
         cols = [t, float(tally.phase), np.degrees(Q[:, :n]), np.degrees(QD[:, :n]), Q @ W.T, QD @ W.T,
                 tips[:, :, 0], tips[:, :, 1], root,
-                ke, strain, spring, work, tally.lost, grav, damped, resid, hmom]
+                ke, strain, spring, work, tally.lost, grav, damped, total, hmom]
         c = 0
         for v in cols:
             if np.ndim(v) == 2:
@@ -108,22 +117,15 @@ class _Recorder:
             else:
                 out[:, c] = v
                 c += 1
-        return out
 
-    def _rows_compiled(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> np.ndarray:
+    def _rows_compiled(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> None:
         """:meth:`rows_of` by the compiled kernel ``kernels.output_rows`` (one pass per row)."""
         ch = self.chain
         f64 = np.float64
         ch._kernels.output_rows(ch._layout, np.ascontiguousarray(Q, dtype=f64), np.ascontiguousarray(QD, dtype=f64),
                                 np.ascontiguousarray(t, dtype=f64), np.ascontiguousarray(work, dtype=f64),
                                 np.ascontiguousarray(damped, dtype=f64), float(tally.phase), float(tally.lost),
-                                ch.has_gravity, ch._W_tip, ch._kappa_EI, ch._rigid, out)
-        resid = out[:, self._resid_col]
-        if math.isnan(tally.e0):
-            tally.e0 = float(resid[0])
-        resid -= tally.e0
-        tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
-        return out
+                                ch.has_gravity, ch._kappa_EI, ch._rigid, out)
 
     def _grow(self, m: int) -> None:
         need = self._n + m
