@@ -267,16 +267,19 @@ def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
     assert Chain(kitchen)._layout[38].size == 0  # 3 links x 2 elements: too small, the CSR rows
 
 
-def test_gather_with_clear_leaves_the_newton_matrix_zero():
+def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
     """Where the compiled step skips the assembly's reset (``_refactor``, a sparse pattern):
     gathering with ``clear`` and zeroing ``arrow_leftover`` leaves ``A`` all zero, with every
     coordinate free and with a joint locked (whose pattern entries the gather does not
     read), and the next assembly into it (scratch flag ``a_zero`` set: no reset) is bit for
-    bit a fresh one."""
+    bit a fresh one. (The dense-coupled arrowhead; the low-rank one:
+    ``test_lowrank_arrowhead_is_the_newton_matrix``.)"""
     from conftest import chain_model
     from flexdeploy import kernels
 
+    monkeypatch.setattr(kernels, "LOWRANK_MIN_BORDER", 10**9)
     ch = Chain(chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03))
+    assert not kernels.use_lowrank(ch._layout)
     lay, nq = ch._layout, ch.n_q
     assert 2 * lay[37].size <= nq * nq  # the compiled step clears here
     rng = np.random.default_rng(11)
@@ -301,6 +304,100 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero():
             assert np.any(A) == (free.size < nq)  # what the gather leaves: the locked joint's entries
             A[left[:, 0], left[:, 1]] = 0.0
             assert not np.any(A)
+
+
+def _lowrank_chain(n, theory="timoshenko", tip_J=2e-5, **kw):
+    """``chain_model(n)`` with cubic elements and a tip rotary inertia on every link (the
+    last link's tip rotation, in no frame, is then in a rotary-inertia group)."""
+    import dataclasses
+
+    from conftest import chain_model
+
+    m = chain_model(n, theory=theory, n_el=4 if theory == "timoshenko" else 3, order=3, dt=1e-3, **kw)
+    links = tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=tip_J) for lk in m.links)
+    return dataclasses.replace(m, links=links)
+
+
+def _lowrank_full(Af, arrow, lr):
+    """The free Newton matrix that :func:`kernels.gather_lowrank`'s output stands for."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    Xr, Xl, YrT, Yl = lr[3], lr[4], lr[5], lr[6]
+    W = np.zeros_like(Af)
+    W[n_int:, n_int:] = Af[n_int:, n_int:]
+    for b, (lo, hi, hb, nb) in enumerate(zip(blk_lo, blk_hi, blk_hb, blk_nb)):
+        for k in range(lo, hi):
+            c = slice(max(lo, k - hb), min(hi, k + hb + 1))
+            W[k, c] = Af[k, c]
+        W[lo:hi, n_int:n_int + nb] = Xr[lo:hi] @ YrT[b][:, :nb]
+        W[n_int:n_int + nb, lo:hi] = Yl[b][:nb] @ Xl[lo:hi].T
+    return W
+
+
+@pytest.mark.parametrize("theory", ["timoshenko", "euler-bernoulli"])
+def test_lowrank_arrowhead_is_the_newton_matrix(theory):
+    """The low-rank arrowhead (``kernels.use_lowrank``: 8 links, a border of 22): assembled
+    with the scratch's ``lr_on`` (the interior DOFs' couplings with the frame columns not
+    written, their rank-3 factors kept instead) and gathered by ``gather_lowrank``, the band
+    blocks, the border block and the factors ``Xr YrT^T``, ``Yl Xl^T`` are the dense
+    assembly's free matrix to round-off, with every coordinate free and with joints locked;
+    with ``clear`` and ``arrow_leftover`` A is all zero after the gather; its factorization
+    (``compiled_loop._refactor``) solves the system as a dense solve does."""
+    from flexdeploy import compiled_loop, kernels
+
+    ch = Chain(_lowrank_chain(8, theory, t_end=0.03))
+    lay, nq = ch._layout, ch.n_q
+    assert kernels.use_lowrank(lay) and kernels.pattern_is_sparse(lay)
+    rng = np.random.default_rng(5)
+    for free in (np.arange(nq), np.array([k for k in range(nq) if k not in (2, 5)])):
+        perm, arrow = ch.arrow_order(free)
+        last_tip_rotation = [k for k in lay[15][-1] if k >= lay[13][-1]]
+        assert last_tip_rotation and set(last_tip_rotation) <= set(perm[arrow[4]:])  # in the border
+        lr = kernels.lowrank_structure(lay, perm, arrow)
+        left = kernels.arrow_leftover(lay, perm, arrow)
+        q = ch.initial_state()[0] + rng.normal(0, 1e-2, nq)
+        qd, qdd = rng.normal(0, 0.3, nq), rng.normal(0, 0.3, nq)
+        R_ref, A_ref = np.empty(nq), np.zeros((nq, nq))
+        kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, False)
+        want = A_ref[np.ix_(perm, perm)]
+        sc = kernels.new_scratch(lay)
+        sc[27][0] = 1.0
+        R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((perm.size, perm.size))
+        kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assert np.array_equal(R, R_ref)
+        kernels.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
+        A[left[:, 0], left[:, 1]] = 0.0
+        assert not np.any(A)
+        got = _lowrank_full(Af, arrow, lr)
+        assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
+        # every structural zero of the form is a zero of the dense matrix
+        assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
+        ws = compiled_loop.new_workspace(lay, perm, arrow)[0]
+        assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, 4e6, 1e-3)
+        assert ws[4][4][0] == 2  # the low-rank factors
+        x = -ws[2].copy()
+        kernels.apply_free_inplace(ws[3], arrow, ws[4], x)
+        sol = np.linalg.solve(want, -R_ref[perm])
+        assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
+
+
+def test_lowrank_run_is_the_dense_run(monkeypatch):
+    """An 8-link chain through its latches, with the low-rank arrowhead and with the dense
+    one: the same lock times and states to the Newton tolerance's round-off."""
+    from flexdeploy import kernels
+
+    model = _lowrank_chain(8, "timoshenko", t_end=1.4)
+    runs = []
+    for thr in (kernels.LOWRANK_MIN_BORDER, 10**9):
+        monkeypatch.setattr(kernels, "LOWRANK_MIN_BORDER", thr)
+        assert kernels.use_lowrank(Chain(model)._layout) == (thr < 10**9)
+        runs.append(SIM.simulate(model))
+    a, b = runs
+    la, lb = a.lock_events, b.lock_events
+    assert len(la) == len(lb) >= 1 and la[0]["t_s"] < 1.2  # steps with a joint locked after it
+    for ea, eb in zip(la, lb):
+        assert ea["joint"] == eb["joint"] and abs(ea["t_s"] - eb["t_s"]) <= 1e-9
+    assert np.asarray(a.q).shape == np.asarray(b.q).shape
+    assert np.max(np.abs(np.asarray(a.q) - np.asarray(b.q))) <= 1e-7
 
 
 def test_compiled_output_rows_are_the_numpy_rows():

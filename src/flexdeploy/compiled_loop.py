@@ -59,6 +59,8 @@ from .kernels import (
     factor_arrow,
     factor_dense,
     gather_arrow,
+    gather_lowrank,
+    lowrank_structure,
     max_abs,
     new_factors,
     new_scratch,
@@ -117,14 +119,23 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     # paper case was 1.5 us per step slower cleared; with its pattern now 15 % of A it is
     # 0.5 us faster, 32 links 80-100 us (docs/performance.md, session 5)
     clear = pattern_is_sparse(lay)
-    gather_arrow(A, perm, arrow, Af, clear)
+    lr = fac[5]
+    if lr[0].size:
+        gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear)
+    else:
+        gather_arrow(A, perm, arrow, Af, clear)
     if clear:
         for e in range(left.shape[0]):
             A[left[e, 0], left[e, 1]] = 0.0
         a_zero[0] = 1.0
     st = factor_arrow(Af, arrow, fac)
     if st == 1:
+        # the dense LU needs every entry: assembled without the low-rank form
+        lr_on = sc[27]
+        on = lr_on[0]
+        lr_on[0] = 0.0
         _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
+        lr_on[0] = on
         ok = factor_dense(A, perm, fac)
     else:
         ok = st == 0
@@ -251,15 +262,22 @@ def _joint_torque(joint, j, w):
     return joint[2, j]
 
 
-def new_workspace(lay, perm: np.ndarray, arrow: tuple, leftover: np.ndarray | None = None) -> tuple:
+def new_workspace(lay, perm: np.ndarray, arrow: tuple, leftover: np.ndarray | None = None,
+                  lowrank: tuple | None = None) -> tuple:
     """Work arrays of :func:`advance` for the free coordinates ``perm`` in arrowhead order
     (structure ``arrow``): ``(ws, hist, guess, no_guess, qn, qdn, qddn, auxn)`` with ``ws``
     that of :func:`newton_step` (``A`` zeroed, factors marked invalid).
-    ``leftover``: :func:`kernels.arrow_leftover` of ``perm`` if known."""
+    ``leftover``: :func:`kernels.arrow_leftover` of ``perm`` if known; ``lowrank``: its
+    :func:`kernels.lowrank_structure` if known (the low-rank arrowhead where
+    :func:`kernels.use_lowrank`; the scratch's ``lr_on`` then tells the assembly)."""
     nq = lay[0].shape[1]
     nf, n_int = perm.size, arrow[4]
-    ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), new_factors(nf, n_int),
-          np.zeros(3), new_scratch(lay), np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf),
+    lr = lowrank_structure(lay, perm, arrow) if lowrank is None else lowrank
+    fac = new_factors(nf, n_int)[:5] + (lr,)
+    sc = new_scratch(lay)
+    sc[27][0] = 1.0 if lr[0].size else 0.0
+    ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), fac,
+          np.zeros(3), sc, np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf),
           arrow_leftover(lay, perm, arrow) if leftover is None else leftover)
     return ws, np.zeros((3, nq)), np.empty(nq), np.empty(0), np.empty(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
 
@@ -373,7 +391,7 @@ class CompiledLoop:
         self.out_t = np.empty(rows_per_call)
         self.out_w = np.empty((rows_per_call, 2))
         self._out_q = self._out_qd = None  # made at the first run that needs them
-        self._leftover: dict[bytes, np.ndarray] = {}  # per set of free coordinates
+        self._leftover: dict[bytes, tuple] = {}  # per set of free coordinates: leftover, low-rank arrays
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
             work: float, dissipation: float, every: int, out: tuple | None = None):
@@ -402,8 +420,9 @@ class CompiledLoop:
         tally[1] = dissipation
         key = perm.tobytes()
         if key not in self._leftover:
-            self._leftover[key] = arrow_leftover(ch._layout, perm, arrow)
-        wk = new_workspace(ch._layout, perm, arrow, self._leftover[key])
+            self._leftover[key] = (arrow_leftover(ch._layout, perm, arrow),
+                                   lowrank_structure(ch._layout, perm, arrow))
+        wk = new_workspace(ch._layout, perm, arrow, *self._leftover[key])
         k, t, nr, code = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
                                  float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
                                  float(st.x_rtol), float(st.x_atol), int(st.max_iter),

@@ -96,7 +96,41 @@ def new_scratch(lay):
             np.zeros((2, nq)), np.zeros((2, nq)), np.zeros((2, nq)), np.zeros(2),
             np.zeros(nf, dtype=np.int64), np.zeros((2, nf)), np.zeros((2, nf)),
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
-            np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(1))
+            np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(1),
+            np.zeros((n, max(nf, 1), 3)), np.zeros((n, max(nf, 1), 3)), np.zeros(1), _own_border(lay))
+
+
+@njit(cache=True)
+def _own_border(lay):
+    """``(n, w)`` int, -1 padded: the own DOFs of each link that the low-rank arrowhead keeps
+    in the border (:func:`arrow_order` with ``lowrank``): those that are frame columns of a
+    later link (its tip) or in a rotary-inertia group (layout 15)."""
+    B, fc, sl_lo, sl_hi, rc = lay[0], lay[12], lay[13], lay[14], lay[15]
+    n, nq = B.shape
+    mask = np.zeros(nq, dtype=np.bool_)
+    for i in range(n):
+        for a in range(fc.shape[1]):
+            if fc[i, a] >= 0:
+                mask[fc[i, a]] = True
+    for r in range(rc.shape[0]):
+        for a in range(rc.shape[1]):
+            if rc[r, a] >= 0:
+                mask[rc[r, a]] = True
+    w = 1
+    for i in range(n):
+        c = 0
+        for k in range(sl_lo[i], sl_hi[i]):
+            if mask[k]:
+                c += 1
+        w = max(w, c)
+    out = np.full((n, w), -1, dtype=np.int64)
+    for i in range(n):
+        c = 0
+        for k in range(sl_lo[i], sl_hi[i]):
+            if mask[k]:
+                out[i, c] = k
+                c += 1
+    return out
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -141,7 +175,12 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
     # the root kinematics; per-link frame data; the own-DOF sums of the Newton matrix
     (yM, yG, yMd, yGd, yMdd, yGdd, JR, ER, DR, AR, cols, JRl, XRl, ya, yb, betas,
-     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero) = sc
+     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero, Pc, Qc, lr_on, ownb) = sc
+    # the low-rank arrowhead (lr_on, set by compiled_loop.new_workspace): the couplings of
+    # the interior own DOFs with the frame columns are not written to A but kept as the
+    # factors of their rank-3 form (Pc, Qc and the vectors MCx, MCy, w_own, v_own; see
+    # gather_lowrank); the own DOFs in the border (ownb) are written as usual
+    lowrank = tangent and lr_on[0] != 0.0
     R[:] = 0.0
     JR[:, :] = 0.0
     AR[:] = 0.0
@@ -272,6 +311,21 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                 u2 = jz + s_zz * ba
                 for bb in range(nfi):
                     A[fa, cols[bb]] += u0 * XRl[0, bb] + u1 * XRl[1, bb] + u2 * B[i, cols[bb]]
+                if lowrank:
+                    # A[fa, k] = Pc[i, a] . (MCx, MCy, w_own)[k], A[k, fa] = (MCx, MCy, v_own)[k] . Qc[i, a]
+                    Pc[i, a, 0] = jy0
+                    Pc[i, a, 1] = jy1
+                    Pc[i, a, 2] = ba
+                    Qc[i, a, 0] = XRl[0, a]
+                    Qc[i, a, 1] = XRl[1, a]
+                    Qc[i, a, 2] = ba
+                    for j in range(ownb.shape[1]):
+                        k = ownb[i, j]
+                        if k < 0:
+                            continue
+                        A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
+                        A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
+                    continue
                 for k in range(sl_lo[i], sl_hi[i]):
                     A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
                     A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
@@ -289,7 +343,15 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
             for k in range(E_ptr[r], E_ptr[r + 1]):
                 A[r, E_idx[k]] += a * E_M[k] + b * E_G[k] + c_q * K_val[k] + c_qd * C_val[k]
         if c_q != 0.0:
-            _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A)
+            _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A,
+                       lowrank, ownb)
+            if lowrank:
+                # the geometric stiffness's own-frame part c_q B[i, f] v1v[k] (both ways) has
+                # the direction of the third factor: fold it into the vectors
+                for k in range(nq):
+                    if E_link[k] >= 0:
+                        w_own[k] += c_q * v1v[k]
+                        v_own[k] += c_q * v1v[k]
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent)
 
 
@@ -496,11 +558,13 @@ def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, 
 
 
 @njit(cache=True, inline="always")
-def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A):
+def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A, lowrank, ownb):
     """Add ``c_q`` times the geometric stiffness ``d(sum_p m_p J_p^T at_p)/dq`` at fixed
     point accelerations to ``A`` (symmetric), from each link's own sums ``g_own``
     (``sum m C^T (-S u)``), ``F_own`` (``sum m at``), ``s2_own`` (``sum m c . u``) and the
-    force its tip carries (everything beyond it), links taken from the free end."""
+    force its tip carries (everything beyond it), links taken from the free end.
+    ``lowrank``: the own-frame entries only for the own DOFs ``ownb`` in the border (the
+    others are ``c_q B[i, f] v1v[k]``, folded into the factors by the caller)."""
     n, nq = B.shape
     nf = fc.shape[1]
     F0 = 0.0
@@ -531,9 +595,17 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
             bf = c_q * B[i, f]
             if bf == 0.0:
                 continue
-            for k in range(sl_lo[i], sl_hi[i]):
-                A[f, k] += bf * v1v[k]
-                A[k, f] += bf * v1v[k]
+            if lowrank:
+                for j in range(ownb.shape[1]):
+                    k = ownb[i, j]
+                    if k < 0:
+                        continue
+                    A[f, k] += bf * v1v[k]
+                    A[k, f] += bf * v1v[k]
+            else:
+                for k in range(sl_lo[i], sl_hi[i]):
+                    A[f, k] += bf * v1v[k]
+                    A[k, f] += bf * v1v[k]
             for b2 in range(nf):
                 g2 = fc[i, b2]
                 if g2 < 0:
@@ -909,6 +981,201 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
 
 
 @njit(cache=True)
+def empty_lowrank():
+    """The low-rank structure of a dense-coupled arrowhead (:func:`lowrank_structure`): none."""
+    i1 = np.zeros(0, dtype=np.int64)
+    i2 = np.zeros((0, 0), dtype=np.int64)
+    f2 = np.zeros((0, 0))
+    f3 = np.zeros((0, 0, 0))
+    return (i1, i2, i2, f2, f2.copy(), f3, f3.copy(), f2.copy(), f2.copy(), np.zeros(0))
+
+
+@njit(cache=True, inline="always")
+def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
+    """The free Newton matrix in the *low-rank arrowhead* form (assembled with the
+    scratch's ``lr_on``, see :func:`_assemble_inv`): each interior block ``b`` (of link
+    ``i``) within its band into ``Af``, the border block into ``Af``, and the block's
+    couplings with its border prefix ``P`` as
+
+    ``Af[I, P] = Xr YrT^T``, ``Af[P, I] = Yl Xl^T`` (``lr``, :func:`lowrank_structure`)
+
+    with the first three columns the frame coupling (``Xr = (MCx, MCy, v_own)`` on the
+    block's DOFs, ``YrT = Qc`` on the frame columns among ``P``; ``Xl = (MCx, MCy, w_own)``,
+    ``Yl = Pc``) and one column per own DOF of link ``i`` in the border (``tpos``: the
+    element band's entries against it, and a unit vector). ``clear`` as in
+    :func:`gather_arrow` (each entry of ``A`` is read once)."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    lr_link, bslot, tpos, Xr, Xl, YrT, Yl = lr[:7]
+    MCx, MCy = lay[25], lay[26]
+    v_own, w_own, Pc, Qc = sc[16], sc[17], sc[25], sc[26]
+    nf = perm.size
+    nt = tpos.shape[1]
+    for b in range(blk_lo.size):
+        lo = blk_lo[b]
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        nbb = blk_nb[b]
+        i = lr_link[b]
+        for k in range(lo, hi):
+            pk = perm[k]
+            for c in range(max(lo, k - hb), min(hi, k + hb + 1)):
+                Af[k, c] = _take(A, pk, perm[c], clear)
+            Xr[k, 0] = MCx[i, pk]
+            Xr[k, 1] = MCy[i, pk]
+            Xr[k, 2] = v_own[pk]
+            Xl[k, 0] = MCx[i, pk]
+            Xl[k, 1] = MCy[i, pk]
+            Xl[k, 2] = w_own[pk]
+            for j in range(nt):
+                t = tpos[b, j]
+                if t < 0:
+                    Xr[k, 3 + j] = 0.0
+                    Xl[k, 3 + j] = 0.0
+                    continue
+                pt = perm[n_int + t]
+                Xr[k, 3 + j] = _take(A, pk, pt, clear)
+                Xl[k, 3 + j] = _take(A, pt, pk, clear)
+        for a in range(nbb):
+            sl = bslot[b, a]
+            for c in range(3):
+                YrT[b, c, a] = Qc[i, sl, c] if sl >= 0 else 0.0
+                Yl[b, a, c] = Pc[i, sl, c] if sl >= 0 else 0.0
+            for j in range(nt):
+                one = 1.0 if tpos[b, j] == a else 0.0
+                YrT[b, 3 + j, a] = one
+                Yl[b, a, 3 + j] = one
+    for r in range(n_int, nf):
+        pr = perm[r]
+        for c in range(n_int, nf):
+            Af[r, c] = _take(A, pr, perm[c], clear)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def lowrank_factor(W, S, piv, arrow, lr):
+    """Factor the low-rank arrowhead of :func:`gather_lowrank` (``W``: the band blocks and
+    the border block; ``lr``: the couplings), the counterpart of :func:`arrow_factor`:
+    each band block ``A_II`` by LU without pivoting in place, ``Xr`` overwritten by
+    ``Z = A_II^-1 Xr``, and the border block updated by the block's Schur term
+    ``Yl (Xl^T Z) YrT`` (rank ``3 +`` own border DOFs, instead of a product over the
+    block's rows), then the border's LU into ``S`` with partial pivoting. The work per
+    block is ``O(n_I (hb^2 + hb r) + p^2 r)`` for a border prefix of ``p``, where the
+    dense coupling costs ``O(n_I p (hb + p))``. Returns 0, 1 (a small band pivot: the
+    caller falls back to a dense LU) or 2 (singular border)."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    lr_link, bslot, tpos, Z, Xl, YrT, Yl, T, core = lr[:9]
+    nf = W.shape[0]
+    nr = Z.shape[1]
+    for b in range(blk_lo.size):
+        lo = blk_lo[b]
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        nbb = blk_nb[b]
+        for k in range(lo, hi):
+            pk = W[k, k]
+            kend = min(k + hb + 1, hi)
+            rmax = 0.0
+            for c in range(k, kend):
+                rmax = max(rmax, abs(W[k, c]))
+            if not (abs(pk) > 1e-12 * rmax) or not np.isfinite(pk):
+                return 1
+            inv = 1.0 / pk
+            for r in range(k + 1, kend):
+                lr_ = W[r, k] * inv
+                W[r, k] = lr_
+                if lr_ != 0.0:
+                    for c in range(k + 1, kend):
+                        W[r, c] -= lr_ * W[k, c]
+                    for c in range(nr):
+                        Z[r, c] -= lr_ * Z[k, c]
+        for k in range(hi - 1, lo - 1, -1):
+            for c2 in range(k + 1, min(k + hb + 1, hi)):
+                u = W[k, c2]
+                if u != 0.0:
+                    for c in range(nr):
+                        Z[k, c] -= u * Z[c2, c]
+            inv = 1.0 / W[k, k]
+            for c in range(nr):
+                Z[k, c] *= inv
+        for c1 in range(nr):
+            for c2 in range(nr):
+                core[c1, c2] = 0.0
+        for k in range(lo, hi):
+            for c1 in range(nr):
+                xl = Xl[k, c1]
+                if xl != 0.0:
+                    for c2 in range(nr):
+                        core[c1, c2] += xl * Z[k, c2]
+        for a in range(nbb):
+            for c2 in range(nr):
+                s = 0.0
+                for c1 in range(nr):
+                    s += Yl[b, a, c1] * core[c1, c2]
+                T[a, c2] = s
+        for a in range(nbb):
+            ra = n_int + a
+            for c2 in range(nr):
+                t = T[a, c2]
+                if t != 0.0:
+                    for bb in range(nbb):
+                        W[ra, n_int + bb] -= t * YrT[b, c2, bb]
+    nb = nf - n_int
+    for r in range(nb):
+        for c in range(nb):
+            S[r, c] = W[n_int + r, n_int + c]
+    return 0 if border_lu_factor(S, piv) else 2
+
+
+@njit(cache=True, inline="always")
+def lowrank_apply_inplace(W, S, piv, x, arrow, lr):
+    """Overwrite ``x`` with ``W^-1 x`` from the factors of :func:`lowrank_factor`."""
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    Z, Xl, YrT, Yl = lr[3], lr[4], lr[5], lr[6]
+    u = lr[9]
+    nf = W.shape[0]
+    nr = Z.shape[1]
+    for b in range(blk_lo.size):
+        lo = blk_lo[b]
+        hi = blk_hi[b]
+        hb = blk_hb[b]
+        for k in range(lo, hi):
+            xk = x[k]
+            if xk == 0.0:
+                continue
+            for r in range(k + 1, min(k + hb + 1, hi)):
+                x[r] -= W[r, k] * xk
+        for k in range(hi - 1, lo - 1, -1):
+            s = x[k]
+            for c in range(k + 1, min(k + hb + 1, hi)):
+                s -= W[k, c] * x[c]
+            x[k] = s / W[k, k]
+        for c in range(nr):
+            u[c] = 0.0
+        for k in range(lo, hi):
+            xk = x[k]
+            for c in range(nr):
+                u[c] += Xl[k, c] * xk
+        for a in range(blk_nb[b]):
+            s = 0.0
+            for c in range(nr):
+                s += Yl[b, a, c] * u[c]
+            x[n_int + a] -= s
+    if nf > n_int:
+        border_lu_solve(S, piv, x[n_int:])
+    for b in range(blk_lo.size):
+        nbb = blk_nb[b]
+        for c in range(nr):
+            s = 0.0
+            for a in range(nbb):
+                s += YrT[b, c, a] * x[n_int + a]
+            u[c] = s
+        for k in range(blk_lo[b], blk_hi[b]):
+            s = x[k]
+            for c in range(nr):
+                s -= Z[k, c] * u[c]
+            x[k] = s
+
+
+@njit(cache=True)
 def arrow_apply(W, S, piv, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     """``W^-1 rhs`` from the factors of :func:`arrow_factor` (a new array)."""
     x = rhs.copy()
@@ -1034,7 +1301,12 @@ def factor_arrow(Af, arrow, fac):
     """The arrowhead part of :func:`factor_free`: :func:`arrow_factor`'s status (0 done,
     1 a small pivot: the dense fallback :func:`factor_dense` is needed, 2 singular)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    S, piv, Sd, pivd, mode = fac
+    S, piv, Sd, pivd, mode, lr = fac
+    if lr[0].size:
+        st = lowrank_factor(Af, S, piv, arrow, lr)
+        if st == 0:
+            mode[0] = 2
+        return st
     st = arrow_factor(Af, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
     if st == 0:
         mode[0] = 0
@@ -1045,7 +1317,7 @@ def factor_arrow(Af, arrow, fac):
 def factor_dense(A, perm, fac):
     """The fallback of :func:`factor_free`: ``A[perm, perm]`` by a dense LU with partial
     pivoting into ``fac``; False if singular."""
-    S, piv, Sd, pivd, mode = fac
+    S, piv, Sd, pivd, mode, lr = fac
     nf = perm.size
     for a in range(nf):
         for b in range(nf):
@@ -1066,9 +1338,11 @@ def apply_free(Af, arrow, fac, rhs):
 def apply_free_inplace(Af, arrow, fac, x):
     """Overwrite ``x`` with ``Af^-1 x`` (:func:`apply_free`)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    S, piv, Sd, pivd, mode = fac
+    S, piv, Sd, pivd, mode, lr = fac
     if mode[0] == 0:
         arrow_apply_inplace(Af, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
+    elif mode[0] == 2:
+        lowrank_apply_inplace(Af, S, piv, x, arrow, lr)
     else:
         lu_solve(Sd, pivd, x)
 
@@ -1078,7 +1352,7 @@ def new_factors(nf, n_int):
     """Work arrays for :func:`factor_free`."""
     nb = nf - n_int
     return (np.empty((nb, nb)), np.empty(nb, dtype=np.int64), np.empty((nf, nf)), np.empty(nf, dtype=np.int64),
-            np.zeros(1, dtype=np.int64))
+            np.zeros(1, dtype=np.int64), empty_lowrank())
 
 
 @njit(cache=True)
@@ -1598,15 +1872,9 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     couples only with the border up to and including link ``i``'s entries: the first
     ``blk_nb`` border coordinates. Eliminating it costs ``O(n_int_i (hb + blk_nb)^2)``
     instead of ``O(n_int_i n_border^2)``, which is what keeps long chains cheap."""
-    n = chain.n_links
-    fc = lay[12]
     is_free = np.zeros(chain.n_q, dtype=bool)
     is_free[free] = True
-    border = np.zeros(chain.n_q, dtype=bool)
-    for i in range(n):
-        c = fc[i][fc[i] >= 0]
-        border[c] = True
-    border[:n] = True
+    border = _border_mask(lay)
     # structural pattern of the Newton matrix within a link: elements and stiffness
     pc = lay[7]
     pat = (chain.K != 0) | (chain.C_damp != 0)
@@ -1641,6 +1909,71 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     return np.array(perm, dtype=np.int64), arrow
 
 
+# the low-rank arrowhead (gather_lowrank) from a border of this many coordinates on
+LOWRANK_MIN_BORDER = 16
+
+
+def _frame_border(lay) -> np.ndarray:
+    """The joint angles and every link's frame columns (the dense arrowhead's border)."""
+    n, nq = lay[0].shape
+    fc = lay[12]
+    border = np.zeros(nq, dtype=bool)
+    border[fc[fc >= 0]] = True
+    border[:n] = True
+    return border
+
+
+def use_lowrank(lay) -> bool:
+    """Whether the compiled step factors the Newton matrix as the low-rank arrowhead
+    (:func:`gather_lowrank`): from ``LOWRANK_MIN_BORDER`` border coordinates on, where
+    the dense couplings of the interior blocks with their border prefixes (``O(n_int
+    n_border)`` entries to assemble, gather and eliminate, and a Schur product over each
+    block's rows) cost more than their rank-3 form."""
+    return int(_frame_border(lay).sum()) >= LOWRANK_MIN_BORDER
+
+
+def _border_mask(lay) -> np.ndarray:
+    """The border of :func:`arrow_order`: the frame border, and with :func:`use_lowrank`
+    also the own DOFs of a rotary-inertia group (the last link's tip rotation), whose
+    coupling with the frame columns is not of the rank-3 form (``kernels._own_border``)."""
+    border = _frame_border(lay)
+    if use_lowrank(lay):
+        rc = lay[15]
+        border[rc[rc >= 0]] = True
+    return border
+
+
+def lowrank_structure(lay, perm: np.ndarray, arrow: tuple) -> tuple:
+    """The arrays of :func:`gather_lowrank` for the free coordinates ``perm`` in arrowhead
+    order (:func:`empty_lowrank` unless :func:`use_lowrank`): per interior block its link,
+    ``bslot[b, a]`` the frame slot (index in layout 12) of border coordinate ``a`` of its
+    prefix (-1: not a frame column of the link), ``tpos[b, j]`` the prefix positions of the
+    link's own DOFs in the border (-1 padded), and the factor arrays."""
+    if not use_lowrank(lay):
+        return empty_lowrank()
+    blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
+    fc, E_link = lay[12], lay[31]
+    nblk = blk_lo.size
+    nbm = int(blk_nb.max(initial=0))
+    link = E_link[perm[blk_lo]].astype(np.int64) if nblk else np.zeros(0, dtype=np.int64)
+    bslot = np.full((nblk, max(nbm, 1)), -1, dtype=np.int64)
+    tp: list[list[int]] = []
+    for b in range(nblk):
+        i = link[b]
+        slot = {int(f): a for a, f in enumerate(fc[i]) if f >= 0}
+        pref = perm[n_int:n_int + blk_nb[b]]
+        bslot[b, :pref.size] = [slot.get(int(f), -1) for f in pref]
+        tp.append([a for a, f in enumerate(pref) if E_link[f] == i])
+    nt = max([len(t) for t in tp] + [1])
+    tpos = _pad(tp, -1, np.int64) if nblk else np.zeros((0, nt), dtype=np.int64)
+    if tpos.shape[1] < nt:
+        tpos = np.pad(tpos, ((0, 0), (0, nt - tpos.shape[1])), constant_values=-1)
+    nr = 3 + nt
+    return (np.ascontiguousarray(link), bslot, np.ascontiguousarray(tpos), np.zeros((max(n_int, 1), nr)),
+            np.zeros((max(n_int, 1), nr)), np.zeros((nblk, nr, max(nbm, 1))), np.zeros((nblk, max(nbm, 1), nr)),
+            np.zeros((max(nbm, 1), nr)), np.zeros((nr, nr)), np.zeros(nr))
+
+
 def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
     """``(m, 2)`` the entries ``(row, column)`` of the Newton matrix's pattern (layout 36-37)
     that :func:`gather_arrow` does not read for the free coordinates ``perm`` (those of
@@ -1657,6 +1990,16 @@ def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
             read[perm[k], perm[n_int:n_int + nb]] = True
         read[np.ix_(perm[n_int:n_int + nb], perm[lo:hi])] = True
     read[np.ix_(perm[n_int:nf], perm[n_int:nf])] = True
+    if use_lowrank(lay):
+        # the interior DOFs' couplings with their link's frame columns are never written
+        # (their rank-3 factors are), so they need no clearing either
+        fc, E_link = lay[12], lay[31]
+        interior = ~_border_mask(lay)
+        for i in range(fc.shape[0]):
+            own = np.flatnonzero(interior & (E_link == i))
+            f = fc[i][fc[i] >= 0]
+            read[np.ix_(own, f)] = True
+            read[np.ix_(f, own)] = True
     rows = np.repeat(np.arange(nq), np.diff(Z_ptr))
     left = ~read[rows, Z_idx]
     return np.ascontiguousarray(np.stack([rows[left], Z_idx[left]], axis=1), dtype=np.int64)
