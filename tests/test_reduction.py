@@ -42,7 +42,13 @@ def test_truncated_basis_converges_to_the_full_model():
 def test_reduced_link_frequencies_bound_the_full_ones_from_above():
     lk = paper().links[0]
     fe = discretize(lk, "timoshenko", paper().mesh)
-    w_full, _ = clamped_free_modes(fe)
+    # the full model's lowest frequencies from M phi = mu K phi (mu = 1 / omega^2): its
+    # largest eigenvalues are resolved to round-off, while eigh(K, M) resolves omega_1 only
+    # to about eps (omega_max / omega_1)^2 of itself (1e-7 here, a shear mode at 2.2e6
+    # rad/s), which is more than the Rayleigh-Ritz margin checked
+    mu = eigh(fe.mass_matrix(), fe.K, eigvals_only=True)[::-1]
+    w_full = 1.0 / np.sqrt(mu)
+    assert np.allclose(w_full, clamped_free_modes(fe)[0][:w_full.size], rtol=1e-6)
     red = modal_reduction(fe, 4)
     w2 = eigh(red.K, red.mass_matrix(), eigvals_only=True)
     w_red = np.sqrt(w2)
