@@ -48,15 +48,21 @@ def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
 
 
 @njit
-def _loop_gather(n, A, Af, perm, arrow):
+def _loop_gather(n, A, Af, perm, arrow, fac, lay, sc):
+    lr = fac[5]
     for _ in range(n):
-        K.gather_arrow(A, perm, arrow, Af)
+        if lr[0].size:
+            K.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, False)
+        else:
+            K.gather_arrow(A, perm, arrow, Af)
 
 
 @njit
-def _loop_factor(n, Af0, Af, A, perm, arrow, fac, factor):
+def _loop_factor(n, Af0, Z0, Af, A, perm, arrow, fac, factor):
+    Z = fac[5][3]
     for _ in range(n):
         Af[:, :] = Af0
+        Z[:, :] = Z0  # the low-rank factorization overwrites Xr with A_II^-1 Xr
         if factor:
             K.factor_free(Af, A, perm, arrow, fac)
 
@@ -81,8 +87,13 @@ def components(model, calls: int) -> None:
     qd, qdd = rng.normal(0, 1e-2, nq), rng.normal(0, 1e-1, nq)
     sc = K.new_scratch(lay)
     R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((nf, nf))
-    fac = K.new_factors(nf, arrow[4])
-    print(f"{nq} DOFs, {arrow[4]} interior, border {nq - arrow[4]}; {calls} calls each, compiled loop")
+    # as the compiled step: the low-rank arrowhead where kernels.use_lowrank
+    lr = K.lowrank_structure(lay, perm, arrow)
+    fac = K.new_factors(nf, arrow[4])[:5] + (lr,)
+    sc[27][0] = 1.0 if lr[0].size else 0.0
+    form = "low-rank" if lr[0].size else "dense-coupled"
+    print(f"{nq} DOFs, {arrow[4]} interior, border {nq - arrow[4]} ({form} arrowhead); {calls} calls each,"
+          " compiled loop")
 
     def timed(name, f, *args):
         f(1, *args)
@@ -92,10 +103,12 @@ def components(model, calls: int) -> None:
 
     timed("residual only", _loop_assemble, lay, sc, q, qd, qdd, R, A, False)
     timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True)
-    timed("gather the free matrix", _loop_gather, A, Af, perm, arrow)
-    Af0 = A[np.ix_(perm, perm)].copy()  # the whole matrix: the copy below restores every entry
-    timed("copy of the matrix", _loop_factor, Af0, Af, A, perm, arrow, fac, False)
-    timed("copy + arrowhead factorization", _loop_factor, Af0, Af, A, perm, arrow, fac, True)
+    timed("gather the free matrix", _loop_gather, A, Af, perm, arrow, fac, lay, sc)
+    # the whole gathered matrix: the copy below restores every entry
+    Af0 = Af.copy() if lr[0].size else A[np.ix_(perm, perm)].copy()
+    Z0 = lr[3].copy()
+    timed("copy of the matrix", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, False)
+    timed("copy + arrowhead factorization", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, True)
     timed("solve with stored factors", _loop_apply, Af, arrow, fac, np.ones(nf))
 
 

@@ -321,7 +321,7 @@ def _lowrank_chain(n, theory="timoshenko", tip_J=2e-5, **kw):
 def _lowrank_full(Af, arrow, lr):
     """The free Newton matrix that :func:`kernels.gather_lowrank`'s output stands for."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    Xr, Xl, YrT, Yl = lr[3], lr[4], lr[5], lr[6]
+    Xr, Xl, YrT, Yl, Ul = lr[3], lr[4], lr[5], lr[6], lr[10]
     W = np.zeros_like(Af)
     W[n_int:, n_int:] = Af[n_int:, n_int:]
     for b, (lo, hi, hb, nb) in enumerate(zip(blk_lo, blk_hi, blk_hb, blk_nb)):
@@ -330,6 +330,7 @@ def _lowrank_full(Af, arrow, lr):
             W[k, c] = Af[k, c]
         W[lo:hi, n_int:n_int + nb] = Xr[lo:hi] @ YrT[b][:, :nb]
         W[n_int:n_int + nb, lo:hi] = Yl[b][:nb] @ Xl[lo:hi].T
+        W[n_int:n_int + nb, n_int:n_int + nb] += Ul[b][:nb] @ YrT[b][:3, :nb]  # the link's frame-frame block
     return W
 
 
@@ -338,8 +339,9 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
     """The low-rank arrowhead (``kernels.use_lowrank``: 8 links, a border of 22): assembled
     with the scratch's ``lr_on`` (the interior DOFs' couplings with the frame columns not
     written, their rank-3 factors kept instead) and gathered by ``gather_lowrank``, the band
-    blocks, the border block and the factors ``Xr YrT^T``, ``Yl Xl^T`` are the dense
-    assembly's free matrix to round-off, with every coordinate free and with joints locked;
+    blocks, the border block and the factors ``Xr YrT^T``, ``Yl Xl^T`` and (the links'
+    frame-frame blocks) ``Ul YrT^T`` are the dense assembly's free matrix to round-off,
+    with every coordinate free and with joints locked;
     with ``clear`` and ``arrow_leftover`` A is all zero after the gather; its factorization
     (``compiled_loop._refactor``) solves the system as a dense solve does."""
     from flexdeploy import compiled_loop, kernels

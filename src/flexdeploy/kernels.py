@@ -97,14 +97,16 @@ def new_scratch(lay):
             np.zeros(nf, dtype=np.int64), np.zeros((2, nf)), np.zeros((2, nf)),
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
             np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(1),
-            np.zeros((n, max(nf, 1), 3)), np.zeros((n, max(nf, 1), 3)), np.zeros(1), _own_border(lay))
+            np.zeros((n, max(nf, 1), 3)), np.zeros((n, max(nf, 1), 3)), np.zeros(1), *_own_border(lay),
+            np.zeros((n, max(nf, 1), 3)))
 
 
 @njit(cache=True)
 def _own_border(lay):
-    """``(n, w)`` int, -1 padded: the own DOFs of each link that the low-rank arrowhead keeps
-    in the border (:func:`arrow_order` with ``lowrank``): those that are frame columns of a
-    later link (its tip) or in a rotary-inertia group (layout 15)."""
+    """``(ownb, has_interior)``: ``(n, w)`` int, -1 padded, the own DOFs of each link that
+    the low-rank arrowhead keeps in the border (:func:`arrow_order` with ``lowrank``):
+    those that are frame columns of a later link (its tip) or in a rotary-inertia group
+    (layout 15); and ``(n,)`` bool, whether the link has others (an interior block)."""
     B, fc, sl_lo, sl_hi, rc = lay[0], lay[12], lay[13], lay[14], lay[15]
     n, nq = B.shape
     mask = np.zeros(nq, dtype=np.bool_)
@@ -124,13 +126,16 @@ def _own_border(lay):
                 c += 1
         w = max(w, c)
     out = np.full((n, w), -1, dtype=np.int64)
+    has_int = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         c = 0
         for k in range(sl_lo[i], sl_hi[i]):
             if mask[k]:
                 out[i, c] = k
                 c += 1
-    return out
+            else:
+                has_int[i] = True
+    return out, has_int
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -175,11 +180,13 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
     # the root kinematics; per-link frame data; the own-DOF sums of the Newton matrix
     (yM, yG, yMd, yGd, yMdd, yGdd, JR, ER, DR, AR, cols, JRl, XRl, ya, yb, betas,
-     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero, Pc, Qc, lr_on, ownb) = sc
+     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero, Pc, Qc, lr_on, ownb, has_int, Uc) = sc
     # the low-rank arrowhead (lr_on, set by compiled_loop.new_workspace): the couplings of
     # the interior own DOFs with the frame columns are not written to A but kept as the
     # factors of their rank-3 form (Pc, Qc and the vectors MCx, MCy, w_own, v_own; see
-    # gather_lowrank); the own DOFs in the border (ownb) are written as usual
+    # gather_lowrank); the own DOFs in the border (ownb) are written as usual. For a link
+    # with an interior block (has_int) the frame-frame block, rank 3 on the same Qc, is kept
+    # as its other factor Uc too and added in that block's Schur update (lowrank_factor)
     lowrank = tangent and lr_on[0] != 0.0
     R[:] = 0.0
     JR[:, :] = 0.0
@@ -309,8 +316,13 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                 u0 = mt * ja0 + ba * Mc0
                 u1 = mt * ja1 + ba * Mc1
                 u2 = jz + s_zz * ba
-                for bb in range(nfi):
-                    A[fa, cols[bb]] += u0 * XRl[0, bb] + u1 * XRl[1, bb] + u2 * B[i, cols[bb]]
+                if lowrank and has_int[i]:
+                    Uc[i, a, 0] = u0
+                    Uc[i, a, 1] = u1
+                    Uc[i, a, 2] = u2
+                else:
+                    for bb in range(nfi):
+                        A[fa, cols[bb]] += u0 * XRl[0, bb] + u1 * XRl[1, bb] + u2 * B[i, cols[bb]]
                 if lowrank:
                     # A[fa, k] = Pc[i, a] . (MCx, MCy, w_own)[k], A[k, fa] = (MCx, MCy, v_own)[k] . Qc[i, a]
                     Pc[i, a, 0] = jy0
@@ -344,7 +356,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                 A[r, E_idx[k]] += a * E_M[k] + b * E_G[k] + c_q * K_val[k] + c_qd * C_val[k]
         if c_q != 0.0:
             _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A,
-                       lowrank, ownb)
+                       lowrank, ownb, has_int, Uc)
             if lowrank:
                 # the geometric stiffness's own-frame part c_q B[i, f] v1v[k] (both ways) has
                 # the direction of the third factor: fold it into the vectors
@@ -558,13 +570,16 @@ def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, 
 
 
 @njit(cache=True, inline="always")
-def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A, lowrank, ownb):
+def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A, lowrank, ownb,
+               has_int, Uc):
     """Add ``c_q`` times the geometric stiffness ``d(sum_p m_p J_p^T at_p)/dq`` at fixed
     point accelerations to ``A`` (symmetric), from each link's own sums ``g_own``
     (``sum m C^T (-S u)``), ``F_own`` (``sum m at``), ``s2_own`` (``sum m c . u``) and the
     force its tip carries (everything beyond it), links taken from the free end.
     ``lowrank``: the own-frame entries only for the own DOFs ``ownb`` in the border (the
-    others are ``c_q B[i, f] v1v[k]``, folded into the factors by the caller)."""
+    others are ``c_q B[i, f] v1v[k]``, folded into the factors by the caller), and for a
+    link with an interior block (``has_int``) the frame-frame part ``-s2 c_q B_f B_g`` into
+    the third factor ``Uc`` of its frame-frame block instead of ``A``."""
     n, nq = B.shape
     nf = fc.shape[1]
     F0 = 0.0
@@ -606,6 +621,9 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
                 for k in range(sl_lo[i], sl_hi[i]):
                     A[f, k] += bf * v1v[k]
                     A[k, f] += bf * v1v[k]
+            if lowrank and has_int[i]:
+                Uc[i, a, 2] -= s2 * bf
+                continue
             for b2 in range(nf):
                 g2 = fc[i, b2]
                 if g2 < 0:
@@ -987,7 +1005,7 @@ def empty_lowrank():
     i2 = np.zeros((0, 0), dtype=np.int64)
     f2 = np.zeros((0, 0))
     f3 = np.zeros((0, 0, 0))
-    return (i1, i2, i2, f2, f2.copy(), f3, f3.copy(), f2.copy(), f2.copy(), np.zeros(0))
+    return (i1, i2, i2, f2, f2.copy(), f3, f3.copy(), f2.copy(), f2.copy(), np.zeros(0), f3.copy())
 
 
 @njit(cache=True, inline="always")
@@ -1002,12 +1020,15 @@ def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
     with the first three columns the frame coupling (``Xr = (MCx, MCy, v_own)`` on the
     block's DOFs, ``YrT = Qc`` on the frame columns among ``P``; ``Xl = (MCx, MCy, w_own)``,
     ``Yl = Pc``) and one column per own DOF of link ``i`` in the border (``tpos``: the
-    element band's entries against it, and a unit vector). ``clear`` as in
-    :func:`gather_arrow` (each entry of ``A`` is read once)."""
+    element band's entries against it, and a unit vector). The link's frame-frame block,
+    rank 3 on the same ``Qc`` (``Uc``, from the assembly), is ``Ul YrT[:3]`` on ``P x P``
+    (``Ul = Uc`` on the frame columns among ``P``), added in the block's Schur update.
+    ``clear`` as in :func:`gather_arrow` (each entry of ``A`` is read once)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
     lr_link, bslot, tpos, Xr, Xl, YrT, Yl = lr[:7]
     MCx, MCy = lay[25], lay[26]
-    v_own, w_own, Pc, Qc = sc[16], sc[17], sc[25], sc[26]
+    v_own, w_own, Pc, Qc, Uc = sc[16], sc[17], sc[25], sc[26], sc[30]
+    Ul = lr[10]
     nf = perm.size
     nt = tpos.shape[1]
     for b in range(blk_lo.size):
@@ -1040,6 +1061,7 @@ def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
             for c in range(3):
                 YrT[b, c, a] = Qc[i, sl, c] if sl >= 0 else 0.0
                 Yl[b, a, c] = Pc[i, sl, c] if sl >= 0 else 0.0
+                Ul[b, a, c] = Uc[i, sl, c] if sl >= 0 else 0.0
             for j in range(nt):
                 one = 1.0 if tpos[b, j] == a else 0.0
                 YrT[b, 3 + j, a] = one
@@ -1057,12 +1079,14 @@ def lowrank_factor(W, S, piv, arrow, lr):
     each band block ``A_II`` by LU without pivoting in place, ``Xr`` overwritten by
     ``Z = A_II^-1 Xr``, and the border block updated by the block's Schur term
     ``Yl (Xl^T Z) YrT`` (rank ``3 +`` own border DOFs, instead of a product over the
-    block's rows), then the border's LU into ``S`` with partial pivoting. The work per
+    block's rows) and, in the same pass, by the link's frame-frame block ``Ul YrT[:3]``,
+    then the border's LU into ``S`` with partial pivoting. The work per
     block is ``O(n_I (hb^2 + hb r) + p^2 r)`` for a border prefix of ``p``, where the
     dense coupling costs ``O(n_I p (hb + p))``. Returns 0, 1 (a small band pivot: the
     caller falls back to a dense LU) or 2 (singular border)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
     lr_link, bslot, tpos, Z, Xl, YrT, Yl, T, core = lr[:9]
+    Ul = lr[10]
     nf = W.shape[0]
     nr = Z.shape[1]
     for b in range(blk_lo.size):
@@ -1111,13 +1135,23 @@ def lowrank_factor(W, S, piv, arrow, lr):
                 for c1 in range(nr):
                     s += Yl[b, a, c1] * core[c1, c2]
                 T[a, c2] = s
+            # the link's frame-frame block Ul YrT[:3] (the assembly kept it as Uc)
+            for c2 in range(3):
+                T[a, c2] -= Ul[b, a, c2]
+        # W[P, P] -= T YrT: on row slices (an index n_int + bb, which numba would wrap if
+        # negative, keeps LLVM from vectorizing); the own border DOFs' rows of YrT are unit
+        # vectors, one entry each
         for a in range(nbb):
-            ra = n_int + a
-            for c2 in range(nr):
+            wr = W[n_int + a, n_int:n_int + nbb]
+            for c2 in range(3):
                 t = T[a, c2]
-                if t != 0.0:
-                    for bb in range(nbb):
-                        W[ra, n_int + bb] -= t * YrT[b, c2, bb]
+                yr = YrT[b, c2, 0:nbb]
+                for bb in range(nbb):
+                    wr[bb] -= t * yr[bb]
+            for j in range(nr - 3):
+                tj = tpos[b, j]
+                if tj >= 0:
+                    wr[tj] -= T[a, 3 + j]
     nb = nf - n_int
     for r in range(nb):
         for c in range(nb):
@@ -1971,7 +2005,7 @@ def lowrank_structure(lay, perm: np.ndarray, arrow: tuple) -> tuple:
     nr = 3 + nt
     return (np.ascontiguousarray(link), bslot, np.ascontiguousarray(tpos), np.zeros((max(n_int, 1), nr)),
             np.zeros((max(n_int, 1), nr)), np.zeros((nblk, nr, max(nbm, 1))), np.zeros((nblk, max(nbm, 1), nr)),
-            np.zeros((max(nbm, 1), nr)), np.zeros((nr, nr)), np.zeros(nr))
+            np.zeros((max(nbm, 1), nr)), np.zeros((nr, nr)), np.zeros(nr), np.zeros((nblk, max(nbm, 1), 3)))
 
 
 def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
