@@ -349,6 +349,9 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
     ch = Chain(_lowrank_chain(8, theory, t_end=0.03))
     lay, nq = ch._layout, ch.n_q
     assert kernels.use_lowrank(lay) and kernels.pattern_is_sparse(lay)
+    # each rotary inertia (joint i, then tip i) turns with link i: its frame-frame part
+    # goes into that link's Uc
+    assert np.array_equal(kernels.new_scratch(lay)[31], np.repeat(np.arange(8), 2))
     rng = np.random.default_rng(5)
     for free in (np.arange(nq), np.array([k for k in range(nq) if k not in (2, 5)])):
         perm, arrow = ch.arrow_order(free)

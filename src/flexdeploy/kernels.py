@@ -98,7 +98,47 @@ def new_scratch(lay):
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
             np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(1),
             np.zeros((n, max(nf, 1), 3)), np.zeros((n, max(nf, 1), 3)), np.zeros(1), *_own_border(lay),
-            np.zeros((n, max(nf, 1), 3)))
+            np.zeros((n, max(nf, 1), 3)), _rotary_links(lay))
+
+
+@njit(cache=True)
+def _rotary_links(lay):
+    """``(nr,)`` int: for each rotary inertia (layout 15-17) the link ``i`` it turns with,
+    if its angle is ``B_i q`` on link ``i``'s frame columns (a joint's, a tip's besides its
+    own DOFs), else -1 (see :func:`_joints_and_internal`)."""
+    B, fc, sl_lo, sl_hi, rc, rv = lay[0], lay[12], lay[13], lay[14], lay[15], lay[16]
+    n = B.shape[0]
+    out = np.full(rc.shape[0], -1, dtype=np.int64)
+    for r in range(rc.shape[0]):
+        i = -1
+        for a in range(rc.shape[1]):
+            c = rc[r, a]
+            if 0 <= c < n and rv[r, a] != 0.0:
+                i = max(i, c)
+        if i < 0:
+            continue
+        ok = True
+        for a in range(rc.shape[1]):  # every column outside link i's own DOFs is a frame column of it
+            c = rc[r, a]
+            if c < 0 or sl_lo[i] <= c < sl_hi[i]:
+                continue
+            found = False
+            for b in range(fc.shape[1]):
+                if fc[i, b] == c:
+                    found = True
+            ok = ok and found and rv[r, a] == B[i, c]
+        for b in range(fc.shape[1]):  # and every nonzero of B_i is in the row
+            f = fc[i, b]
+            if f < 0 or B[i, f] == 0.0:
+                continue
+            found = False
+            for a in range(rc.shape[1]):
+                if rc[r, a] == f:
+                    found = True
+            ok = ok and found
+        if ok:
+            out[r] = i
+    return out
 
 
 @njit(cache=True)
@@ -180,7 +220,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
     # the root kinematics; per-link frame data; the own-DOF sums of the Newton matrix
     (yM, yG, yMd, yGd, yMdd, yGdd, JR, ER, DR, AR, cols, JRl, XRl, ya, yb, betas,
-     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero, Pc, Qc, lr_on, ownb, has_int, Uc) = sc
+     v_own, w_own, g_own, F_own, s2_own, v1v, f_int, fC, a_zero, Pc, Qc, lr_on, ownb, has_int, Uc, rc_link) = sc
     # the low-rank arrowhead (lr_on, set by compiled_loop.new_workspace): the couplings of
     # the interior own DOFs with the frame columns are not written to A but kept as the
     # factors of their rank-3 form (Pc, Qc and the vectors MCx, MCy, w_own, v_own; see
@@ -364,7 +404,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                     if E_link[k] >= 0:
                         w_own[k] += c_q * v1v[k]
                         v_own[k] += c_q * v1v[k]
-    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent)
+    _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent, lowrank, has_int, Uc, rc_link)
 
 
 # the diagonal (DIA) products from this many coordinates on (layout 38-39). Measured
@@ -632,11 +672,15 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
 
 
 @njit(cache=True, inline="always")
-def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent):
+def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent, lowrank, has_int, Uc, rc_link):
     """Add the joint and tip rotary inertias, the elastic and damping forces ``f_int = K q
     + C q'`` (their derivatives are in the own-own blocks of :func:`_assemble_inv`), the
-    springs and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``)."""
-    B, rc, rv, rJ, joint = lay[0], lay[15], lay[16], lay[17], lay[22]
+    springs and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``).
+    ``lowrank``: a rotary inertia that turns with link ``i = rc_link[r]`` (its angle is
+    ``B_i q`` on link ``i``'s frame columns) adds ``c_qdd J B_f B_g`` to their block, which
+    for a link with an interior block (``has_int``) goes into the third factor ``Uc`` of
+    its frame-frame block; only its entries with the link's own DOFs go into ``A``."""
+    B, rc, rv, rJ, joint, fc, sl_lo, sl_hi = lay[0], lay[15], lay[16], lay[17], lay[22], lay[12], lay[13], lay[14]
     n, nq = B.shape
     # rotary inertias of joints and tips (angles linear in q)
     for r in range(rJ.size):
@@ -651,7 +695,36 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent
                 continue
             ja = rJ[r] * rv[r, a]
             R[ca] += ja * ang
-            for b in range(rc.shape[1] if tangent else 0):
+        if not tangent:
+            continue
+        i = rc_link[r]
+        folded = lowrank and i >= 0 and has_int[i]
+        if folded:
+            for a in range(fc.shape[1]):
+                f = fc[i, a]
+                if f < 0:
+                    continue
+                Uc[i, a, 2] += c_qdd * rJ[r] * B[i, f]
+            # the rest: the rows of the link's own DOFs, and their columns in the frame rows
+            for a in range(rc.shape[1]):
+                ca = rc[r, a]
+                if ca < 0 or not sl_lo[i] <= ca < sl_hi[i]:
+                    continue
+                ja = rJ[r] * rv[r, a]
+                for b in range(rc.shape[1]):
+                    cb2 = rc[r, b]
+                    if cb2 < 0:
+                        continue
+                    A[ca, cb2] += c_qdd * ja * rv[r, b]
+                    if not sl_lo[i] <= cb2 < sl_hi[i]:
+                        A[cb2, ca] += c_qdd * rJ[r] * rv[r, b] * rv[r, a]
+            continue
+        for a in range(rc.shape[1]):
+            ca = rc[r, a]
+            if ca < 0:
+                continue
+            ja = rJ[r] * rv[r, a]
+            for b in range(rc.shape[1]):
                 cb2 = rc[r, b]
                 if cb2 < 0:
                     continue
