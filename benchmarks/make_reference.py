@@ -50,6 +50,17 @@ def _kitchen_sink():
                                rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
 
 
+def _long_kitchen_sink():
+    """4 Timoshenko links (a border of 10: the low-rank arrowhead of the compiled step, see
+    kernels.use_lowrank) with gravity, Rayleigh damping, friction torques and tip rotary
+    inertia, through its first latch."""
+    m = chain_model(4, "timoshenko", n_el=2, order=2, dt=1e-3, t_end=1.5)
+    links = tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=1e-4) for lk in m.links)
+    joints = tuple(dataclasses.replace(j, torque_model="friction", torque_nm=2e-3) for j in m.joints)
+    return dataclasses.replace(m, links=links, joints=joints, gravity_m_s2=(0.3, -0.5),
+                               rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
+
+
 # Newton converged to round-off (default: 1e-10 relative): otherwise a change in the order
 # of floating-point sums can flip the iteration count of a step whose last increment lies
 # near the tolerance, and the results then differ by up to the Newton tolerance (1e-10 in q,
@@ -74,6 +85,7 @@ def cases():
         "chain3_rigid": chain_model(3, "rigid", t_end=3.0),
         "chain3_timoshenko": chain_model(3, "timoshenko", n_el=2, order=2, dt=5e-4, t_end=1.6),
         "chain3_eb_kitchen_sink": _kitchen_sink(),
+        "chain4_timoshenko_kitchen_sink": _long_kitchen_sink(),
     }
     return {k: _tight(m) for k, m in out.items()}
 

@@ -193,9 +193,11 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
     assert len(SIM._THREADPOOLS) == 1  # one controller, made once
 
 
-def test_long_chain_compiled_step_matches_the_numpy_reference():
-    """An 8-link chain (border of 22 coordinates: the deferred BLAS Schur update and the
-    LAPACK border LU inside the compiled Newton step) against the numpy reference backend
+@pytest.mark.parametrize("lowrank", [True, False])
+def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypatch):
+    """An 8-link chain (border of 22 coordinates: the LAPACK border LU inside the compiled
+    Newton step; the low-rank arrowhead, or with it switched off the dense couplings and
+    their deferred BLAS Schur update) against the numpy reference backend
     (dense numpy linear algebra, the Python loop): the same states over 30 steps, to the
     Newton tolerance (1e-10 of the largest coordinate; the rates to 1e-7, Newmark's
     ``2 / h`` times that), and Newton contracting as fast as it should (a wrong border
@@ -203,8 +205,11 @@ def test_long_chain_compiled_step_matches_the_numpy_reference():
     from conftest import chain_model
     from flexdeploy import kernels
 
+    if not lowrank:
+        monkeypatch.setattr(kernels, "LOWRANK_MIN_BORDER", 10**9)
     model = chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03)
     ch = Chain(model)
+    assert kernels.use_lowrank(ch._layout) == lowrank
     _, arrow = ch.arrow_order(np.arange(ch.n_q))
     blk_nb, n_border = arrow[3], ch.n_q - arrow[4]
     assert n_border >= kernels.LAPACK_LU_MIN_BORDER and blk_nb.max() >= kernels.SCHUR_GEMM_MIN_BORDER
