@@ -19,6 +19,11 @@ so the run left the grid for dozens of steps after every lock instead of splitti
 step. The file now comes from a worktree of the same pre-optimization commit with the
 one-line fix of ``simulate.py`` applied (``h_ok = h_used if h_used < h else max(h_ok,
 h_used)``); ``_commit`` says so.
+
+Extended once, 2026-12-17: the case ``chain4_timoshenko_kitchen_sink`` (a border wide
+enough for the low-rank arrowhead) was run in a worktree of that same commit with the same
+fix (``PYTHONPATH=<worktree>/src``, this file's ``cases()`` and ``run``) and its entries
+added to the file; the other entries are untouched.
 """
 
 from __future__ import annotations
