@@ -16,7 +16,14 @@ used instead of dense products:
   then solves the small dense Schur complement on the border, ``O(n_dof b^2)`` instead of
   ``O(n_dof^3)``. It does not pivot inside the banded blocks (they are dominated by the
   symmetric positive definite ``c_qdd M + K``); a pivot that is small against its row
-  makes it give up, and the caller falls back to a dense LU with partial pivoting.
+  makes it give up, and the caller falls back to a dense LU with partial pivoting;
+* those couplings are of low rank: a link's interior DOFs meet its frame columns only
+  through the frame's motion, three vectors each way (``MCx, MCy`` and ``v_own`` or
+  ``w_own``), and the link's frame-frame block is rank 3 on the same frame factors. From a
+  border of ``LOWRANK_MIN_BORDER`` coordinates on the compiled step keeps them so
+  (:func:`gather_lowrank`, :func:`lowrank_factor`): nothing of size interior x border is
+  assembled, gathered or eliminated, and each block's Schur update is rank 3 plus its own
+  border DOFs instead of a product over its rows.
 
 Everything the kernels need is a tuple of constant arrays, the *layout*, built once per
 chain by :func:`build_layout`; see there for the meaning of each entry.
