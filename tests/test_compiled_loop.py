@@ -408,6 +408,53 @@ def test_lowrank_run_is_the_dense_run(monkeypatch):
         assert ea["joint"] == eb["joint"] and abs(ea["t_s"] - eb["t_s"]) <= 1e-9
     assert np.asarray(a.q).shape == np.asarray(b.q).shape
     assert np.max(np.abs(np.asarray(a.q) - np.asarray(b.q))) <= 1e-7
+    # a wrong Newton matrix still converges to the same states, only more slowly (a review
+    # found 5478 and 10008 iterations against 5249 with two faults put into the form)
+    na, nb = a.summary["newton_iterations"], b.summary["newton_iterations"]
+    assert na <= 1.01 * nb
+
+
+@pytest.mark.parametrize("kind", ["eb_mixed", "modes_mid_tip", "modes_no_tip", "timo_p2_no_joint_J"])
+def test_lowrank_solve_on_mixed_models(kind):
+    """The low-rank factorization solves the dense Newton system on models that mix its
+    cases: tip and joint rotary inertias on some links only, mode-reduced links, friction
+    torques, gravity and damping; with joints locked (one, the first, all but the first),
+    and twice in the same workspace at different coefficients (nothing stale)."""
+    from conftest import chain_model
+    from flexdeploy import compiled_loop, kernels
+
+    n, timo = 5, kind == "timo_p2_no_joint_J"
+    m = chain_model(n, theory="timoshenko" if timo else "euler-bernoulli", n_el=2 if timo else 4,
+                    order=2 if timo else 3, dt=1e-3, t_end=0.03)
+    tip_J = {"eb_mixed": [2e-5, 0, 3e-5, 0, 0], "modes_mid_tip": [0, 0, 2e-5, 0, 0],
+             "modes_no_tip": [0] * n, "timo_p2_no_joint_J": [0, 1e-5, 0, 1e-5, 0]}[kind]
+    joint_J = [0.0] * n if timo else [2e-4, 0, 2e-4, 0, 1e-4]
+    links = tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=J) for lk, J in zip(m.links, tip_J))
+    joints = tuple(dataclasses.replace(j, rotary_inertia_kg_m2=J, torque_model="friction", torque_nm=0.01)
+                   for j, J in zip(m.joints, joint_J))
+    m = dataclasses.replace(m, links=links, joints=joints, gravity_m_s2=(0.3, -9.81), rayleigh_mass_1_s=0.5,
+                            rayleigh_stiffness_s=1e-4, reduction="modes" if kind.startswith("modes") else "none",
+                            modes_per_link=4)
+    ch = Chain(m)
+    lay, nq = ch._layout, ch.n_q
+    assert kernels.use_lowrank(lay)
+    rng = np.random.default_rng(3)
+    for locked in ([], [2], [0], list(range(1, n))):
+        free = np.array([k for k in range(nq) if k not in locked])
+        perm, arrow = ch.arrow_order(free)
+        ws = compiled_loop.new_workspace(lay, perm, arrow)[0]
+        assert ws[4][5][0].size  # interior blocks: the low-rank form
+        for c_v, c_qdd in ((2e3, 4e6), (1e2, 1e4)):
+            q = ch.initial_state()[0] + rng.normal(0, 0.1, nq)
+            qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
+            R, A = np.empty(nq), np.zeros((nq, nq))
+            kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
+            assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, 1e-3)
+            assert ws[4][4][0] == 2
+            x = -ws[2].copy()
+            kernels.apply_free_inplace(ws[3], arrow, ws[4], x)
+            sol = np.linalg.solve(A[np.ix_(perm, perm)], -R[perm])
+            assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
 
 def test_compiled_output_rows_are_the_numpy_rows():
@@ -440,7 +487,7 @@ def test_compiled_output_rows_are_the_numpy_rows():
         assert abs(e0a - e0b) <= 1e-12 * abs(e0b) and abs(ma - mb) <= 1e-9 * mb
 
 
-@pytest.mark.parametrize("name", ["chain3_eb_kitchen_sink", "paper"])
+@pytest.mark.parametrize("name", ["chain3_eb_kitchen_sink", "paper", "chain8_lowrank"])
 def test_refactor_dense_fallback_factors_the_matrix_itself(name):
     """``compiled_loop._refactor`` with a zero first interior pivot (``c_qdd`` found by
     bisection): the arrowhead elimination gives up and the dense fallback must factor the
@@ -449,8 +496,11 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
     increment it gives is the dense solve's, and an assembly after it is a fresh one."""
     from flexdeploy import compiled_loop, kernels, load_model
 
-    model = make_reference.cases()[name] if name != "paper" else load_model()[0]
+    model = {"paper": lambda: load_model()[0], "chain8_lowrank": lambda: _lowrank_chain(8, t_end=0.03)}.get(
+        name, lambda: make_reference.cases()[name])()
     ch = Chain(model)
+    # the low-rank arrowhead: its fallback assembles the couplings it does not keep in A
+    assert kernels.use_lowrank(ch._layout) == (name == "chain8_lowrank")
     lay, nq = ch._layout, ch.n_q
     perm, arrow = ch.arrow_order(np.arange(nq))
     rng = np.random.default_rng(1)
