@@ -1088,9 +1088,10 @@ def empty_lowrank():
     return (i1, i2, i2, f2, f2.copy(), f3, f3.copy(), f2.copy(), f2.copy(), np.zeros(0), f3.copy())
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
-    """The free Newton matrix in the *low-rank arrowhead* form (assembled with the
+    """(Not inlined, as ``lowrank_apply_inplace``: compiled once rather than into each
+    caller.) The free Newton matrix in the *low-rank arrowhead* form (assembled with the
     scratch's ``lr_on``, see :func:`_assemble_inv`): each interior block ``b`` (of link
     ``i``) within its band into ``Af``, the border block into ``Af``, and the block's
     couplings with its border prefix ``P`` as
@@ -1239,7 +1240,7 @@ def lowrank_factor(W, S, piv, arrow, lr):
     return 0 if border_lu_factor(S, piv) else 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def lowrank_apply_inplace(W, S, piv, x, arrow, lr):
     """Overwrite ``x`` with ``W^-1 x`` from the factors of :func:`lowrank_factor`."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
