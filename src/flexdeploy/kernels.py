@@ -2125,7 +2125,7 @@ def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
 
 def cache_is_warm() -> bool:
     """Whether compiled kernels are cached beside this module (numba's default cache place);
-    False means the next call compiles them (about a minute, once per installation)."""
+    False means the next call compiles them (one to three minutes, once per installation)."""
     from pathlib import Path
 
     return any((Path(__file__).parent / "__pycache__").glob("kernels.*.nbi"))

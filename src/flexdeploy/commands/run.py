@@ -56,7 +56,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         if not cache_is_warm():
             print("flexdeploy: compiling the numerical kernels (first run after installing only; "
-                  "about a minute) ...", file=sys.stderr, flush=True)
+                  "one to three minutes) ...", file=sys.stderr, flush=True)
     try:
         result = simulate(model, progress=progress)
     except SimulationError as exc:
