@@ -1018,6 +1018,21 @@ def _schur_gemm(typingctx, W, lo, hi, r0, r1):
     return sig, codegen
 
 
+@njit(cache=True, inline="always")
+def _band_pivot_inverse(W, k, kend, c0, c1):
+    """``1 / W[k, k]``, or 0 if that pivot is zero, non-finite or small against its row
+    (``W[k, k:kend]`` and ``W[k, c0:c1]``): the arrowhead eliminations do not pivot."""
+    pk = W[k, k]
+    rmax = 0.0
+    for c in range(k, kend):
+        rmax = max(rmax, abs(W[k, c]))
+    for c in range(c0, c1):
+        rmax = max(rmax, abs(W[k, c]))
+    if not (abs(pk) > 1e-12 * rmax) or not np.isfinite(pk):
+        return 0.0
+    return 1.0 / pk
+
+
 @njit(cache=True, **NO_REFCOUNT)
 def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     """Factor the arrowhead matrix ``W`` (already in arrowhead order) in place: banded
@@ -1039,16 +1054,10 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
         # (BLAS) instead of a rank-1 update per pivot (same sums, another order)
         deferred = blk_nb[b] >= SCHUR_GEMM_MIN_BORDER
         for k in range(lo, hi):
-            pk = W[k, k]
             kend = min(k + hb + 1, hi)
-            rmax = 0.0
-            for c in range(k, kend):
-                rmax = max(rmax, abs(W[k, c]))
-            for c in range(n_int, bend):
-                rmax = max(rmax, abs(W[k, c]))
-            if not (abs(pk) > 1e-12 * rmax) or not np.isfinite(pk):
+            inv = _band_pivot_inverse(W, k, kend, n_int, bend)
+            if inv == 0.0:
                 return 1
-            inv = 1.0 / pk
             # rows below in the band, then the border rows this block touches
             for r in range(k + 1, kend):
                 lr = W[r, k] * inv
@@ -1110,7 +1119,6 @@ def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
     MCx, MCy = lay[25], lay[26]
     v_own, w_own, Pc, Qc, Uc = sc[16], sc[17], sc[25], sc[26], sc[30]
     Ul = lr[10]
-    nf = perm.size
     nt = tpos.shape[1]
     for b in range(blk_lo.size):
         lo = blk_lo[b]
@@ -1147,10 +1155,7 @@ def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
                 one = 1.0 if tpos[b, j] == a else 0.0
                 YrT[b, 3 + j, a] = one
                 Yl[b, a, 3 + j] = one
-    for r in range(n_int, nf):
-        pr = perm[r]
-        for c in range(n_int, nf):
-            Af[r, c] = _take(A, pr, perm[c], clear)
+    _gather_border(A, perm, n_int, Af, clear)
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -1176,14 +1181,10 @@ def lowrank_factor(W, S, piv, arrow, lr):
         hb = blk_hb[b]
         nbb = blk_nb[b]
         for k in range(lo, hi):
-            pk = W[k, k]
             kend = min(k + hb + 1, hi)
-            rmax = 0.0
-            for c in range(k, kend):
-                rmax = max(rmax, abs(W[k, c]))
-            if not (abs(pk) > 1e-12 * rmax) or not np.isfinite(pk):
+            inv = _band_pivot_inverse(W, k, kend, 0, 0)
+            if inv == 0.0:
                 return 1
-            inv = 1.0 / pk
             for r in range(k + 1, kend):
                 lr_ = W[r, k] * inv
                 W[r, k] = lr_
@@ -1364,6 +1365,16 @@ def _take(A, i, j, clear):
 
 
 @njit(cache=True, inline="always")
+def _gather_border(A, perm, n_int, Af, clear):
+    """The border block: ``Af[r, c] = A[perm[r], perm[c]]`` for ``r, c >= n_int``."""
+    nf = perm.size
+    for r in range(n_int, nf):
+        pr = perm[r]
+        for c in range(n_int, nf):
+            Af[r, c] = _take(A, pr, perm[c], clear)
+
+
+@njit(cache=True, inline="always")
 def gather_arrow(A, perm, arrow, Af, clear=False):
     """``Af[a, b] = A[perm[a], perm[b]]`` on the arrowhead pattern only: each interior block
     within its band and against its border prefix (both ways), and the border block.
@@ -1377,7 +1388,6 @@ def gather_arrow(A, perm, arrow, Af, clear=False):
     reset costs a pass over ``A`` (1.4 us at 98 DOFs, 120 us at 800), clearing what is
     read anyway next to nothing."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    nf = perm.size
     for b in range(blk_lo.size):
         lo = blk_lo[b]
         hi = blk_hi[b]
@@ -1393,10 +1403,7 @@ def gather_arrow(A, perm, arrow, Af, clear=False):
             pr = perm[r]
             for c in range(lo, hi):
                 Af[r, c] = _take(A, pr, perm[c], clear)
-    for r in range(n_int, nf):
-        pr = perm[r]
-        for c in range(n_int, nf):
-            Af[r, c] = _take(A, pr, perm[c], clear)
+    _gather_border(A, perm, n_int, Af, clear)
 
 
 @njit(cache=True, **NO_REFCOUNT)
