@@ -391,7 +391,7 @@ class CompiledLoop:
         self.out_t = np.empty(rows_per_call)
         self.out_w = np.empty((rows_per_call, 2))
         self._out_q = self._out_qd = None  # made at the first run that needs them
-        self._leftover: dict[bytes, tuple] = {}  # per set of free coordinates: leftover, low-rank arrays
+        self._per_free: dict[bytes, tuple] = {}  # per set of free coordinates: leftover, low-rank arrays
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
             work: float, dissipation: float, every: int, out: tuple | None = None):
@@ -419,10 +419,10 @@ class CompiledLoop:
         tally[0] = work
         tally[1] = dissipation
         key = perm.tobytes()
-        if key not in self._leftover:
-            self._leftover[key] = (arrow_leftover(ch._layout, perm, arrow),
+        if key not in self._per_free:
+            self._per_free[key] = (arrow_leftover(ch._layout, perm, arrow),
                                    lowrank_structure(ch._layout, perm, arrow))
-        wk = new_workspace(ch._layout, perm, arrow, *self._leftover[key])
+        wk = new_workspace(ch._layout, perm, arrow, *self._per_free[key])
         k, t, nr, code = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
                                  float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
                                  float(st.x_rtol), float(st.x_atol), int(st.max_iter),

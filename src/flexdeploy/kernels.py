@@ -2033,7 +2033,7 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
 
 # the low-rank arrowhead (gather_lowrank) from a border of this many coordinates on.
 # Measured (docs/performance.md, session 6; simulate, 0.3 s, medians of 9, alternating),
-# us per step dense-coupled against low-rank: 2 links (border 4) 36.7 against 37.9,
+# us per step dense-coupled against low-rank: 2 links (border 4) 36.8 against 37.9,
 # 4 links (border 10) 76.2 against 71.1
 LOWRANK_MIN_BORDER = 8
 
