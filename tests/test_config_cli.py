@@ -168,5 +168,26 @@ def test_console_script_runs_as_a_process(tmp_path):
     assert proc.stderr.strip() == "flexdeploy: error: solver.dt_s = -1: must be a finite number > 0"
 
 
+def test_console_entry_exits_with_the_code_of_main_and_freezes_the_collector(monkeypatch, tmp_path, capsys):
+    """``entry`` (the console script) exits with ``main``'s code after ``gc.freeze()``,
+    which spares the interpreter's last collections over numba's objects (0.4-0.5 s of a
+    cold run); ``main`` alone leaves the collector as it was."""
+    import gc
+
+    from flexdeploy.cli import entry
+
+    gc.unfreeze()
+    assert main(["run", "--out", str(tmp_path / "a"), "--set", "solver.dt_s=-1"]) == 2
+    assert gc.get_freeze_count() == 0
+    monkeypatch.setattr(sys, "argv", ["flexdeploy", "run", "--out", str(tmp_path / "b"), "--set", "solver.dt_s=-1"])
+    try:
+        with pytest.raises(SystemExit) as exc:
+            entry()
+        assert exc.value.code == 2 and gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+    assert "solver.dt_s = -1" in capsys.readouterr().err
+
+
 def test_presets_exist():
     assert preset_dict("paper-natural")["mesh"]["element_order"] == 3

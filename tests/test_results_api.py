@@ -52,6 +52,37 @@ def test_to_dataset(saved):
     assert fd.model_from_dict(__import__("tomllib").loads(ds.attrs["config_toml"])) == saved[0].model
 
 
+def test_results_nc_is_the_file_xarray_writes(saved, tmp_path):
+    """``results.nc`` is written by scipy.io.netcdf_file directly (no xarray or pandas import
+    in ``flexdeploy run``), byte for byte the file of ``to_dataset().to_netcdf(engine=
+    "scipy")``, and reads back as that Dataset; a title and events with non-ASCII text too."""
+    xr = pytest.importorskip("xarray")
+    r, d = saved
+    r.to_dataset().to_netcdf(tmp_path / "xr.nc", engine="scipy")
+    assert (d / "results.nc").read_bytes() == (tmp_path / "xr.nc").read_bytes()
+    with xr.open_dataset(d / "results.nc", engine="scipy") as ds:
+        xr.testing.assert_identical(ds.load(), r.to_dataset())
+    u = fd.simulate(r.model)
+    u.title = "Auslegerarm, 90\u00b0 gefaltet"
+    u.write(tmp_path / "u")
+    u.to_dataset().to_netcdf(tmp_path / "u.nc", engine="scipy")
+    assert (tmp_path / "u" / "results.nc").read_bytes() == (tmp_path / "u.nc").read_bytes()
+    assert fd.load(tmp_path / "u").title == u.title
+
+
+def test_flexdeploy_run_imports_neither_xarray_nor_pandas(tmp_path):
+    """Their imports took 0.5-0.7 s of a cold ``flexdeploy run`` (docs/performance.md)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from flexdeploy.cli import main; "
+            f"code = main(['run', '--quiet', '--out', {str(tmp_path / 'o')!r}] + {['--set=' + o for o in QUICK]!r}); "
+            "print(code, 'xarray' in sys.modules, 'pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["0", "False", "False"]
+    assert (tmp_path / "o" / "results.nc").is_file()
+
+
 def test_events_csv_holds_plain_numbers(saved):
     with open(saved[1] / "events.csv") as f:
         rows = list(csv.DictReader(f))

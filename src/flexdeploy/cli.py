@@ -8,6 +8,7 @@ nothing is written).
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 
@@ -43,5 +44,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def entry() -> None:
+    """The ``flexdeploy`` console script: :func:`main`, then exit with its code.
+
+    ``gc.freeze()`` before the exit: the interpreter's last garbage collections walk every
+    object that numba's type system and compiler left in the process, 0.4-0.5 s of a cold
+    ``flexdeploy run`` of 2.2-2.8 s on the development machine (docs/performance.md,
+    session 7). Frozen objects are still freed (and atexit handlers run) as usual, they
+    are only not scanned; ``main`` itself leaves the caller's collector alone."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -9,8 +9,11 @@ into place, so a directory never holds a half-written set):
 * ``summary.json`` - events, max |tip w| per link and phase, steps, Newton iterations,
   ``wall_s``, energy residual, version;
 * ``config.toml`` - the fully resolved configuration (runs repeat exactly from it);
-* ``results.nc`` - NetCDF (v3, via xarray) with the same series plus the generalized
-  coordinates ``q``, ``qd``, units as attributes and the configuration as an attribute;
+* ``results.nc`` - NetCDF (v3, 64-bit offsets) with the same series plus the generalized
+  coordinates ``q``, ``qd``, units as attributes and the configuration as an attribute:
+  the file ``to_dataset().to_netcdf(path, engine="scipy")`` writes, byte for byte, by
+  ``scipy.io.netcdf_file`` directly (:func:`_write_netcdf`: importing xarray and pandas
+  took 0.5-0.7 s of a cold ``flexdeploy run``);
   for a streamed run (``output.stream = true``) ``q.npy`` and ``qd.npy`` instead, written
   from the memory-mapped series without loading them.
 """
@@ -134,7 +137,7 @@ class Result:
             (tmp / "summary.json").write_text(json.dumps(_jsonable(self.summary), indent=2) + "\n")
             (tmp / "config.toml").write_text(dumps(self.model, self.title))
             if self.storage is None:
-                self.to_dataset().to_netcdf(tmp / "results.nc", engine="scipy")
+                _write_netcdf(tmp / "results.nc", self)
             else:  # streamed: the coordinates go as .npy, written from the memory map without a copy
                 np.save(tmp / "q.npy", self.q)
                 np.save(tmp / "qd.npy", self.qd)
@@ -143,6 +146,49 @@ class Result:
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         return out
+
+
+def _write_netcdf(path: Path, result: Result) -> None:
+    """``results.nc``: the file xarray writes for :meth:`Result.to_dataset` (``engine=
+    "scipy"``), byte for byte (tests/test_results_api.py), by ``scipy.io.netcdf_file``
+    without importing xarray and pandas: a dimension ``row`` (and ``dof``), ``q``, ``qd``
+    and every column but ``t_s`` as variables with ``units``, ``coordinates = "t_s"`` and a
+    NaN ``_FillValue`` (xarray's encoding), ``t_s`` with its units and fill value, the
+    global attributes as UTF-8 text. netCDF 3 cannot hold a fixed dimension of length 0
+    beside others (it would be the record dimension): such a result goes through xarray."""
+    from scipy.io import netcdf_file
+
+    from .config import dumps
+
+    q, qd = np.asarray(result.q, dtype=float), np.asarray(result.qd, dtype=float)
+    if 0 in q.shape:
+        result.to_dataset().to_netcdf(path, engine="scipy")
+        return
+    text = {"config_toml": dumps(result.model, result.title), "events_json": json.dumps(result.events),
+            "flexdeploy_version": str(result.summary.get("version", ""))}
+    series = [("q", ("row", "dof"), q, "rad or m (see chain layout)"), ("qd", ("row", "dof"), qd, "rad/s or m/s")]
+    series += [(k, ("row",), v, unit_of(k)) for k, v in result.columns.items() if k != "t_s"]
+    series.append(("t_s", ("row",), result.t, "s"))
+    with netcdf_file(path, "w", version=2) as f:
+        f.createDimension("row", q.shape[0])
+        f.createDimension("dof", q.shape[1])
+        for k, v in text.items():
+            setattr(f, k, v.encode("utf-8"))
+        for name, dims, data, unit in series:
+            var = f.createVariable(name, "d", dims)
+            var[:] = data
+            var.units = unit.encode("utf-8")
+            if name != "t_s":
+                var.coordinates = b"t_s"
+            var._FillValue = np.float64(np.nan)
+
+
+def _read_coordinates(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(q, qd)`` of a ``results.nc`` (:func:`_write_netcdf`, or xarray's own)."""
+    from scipy.io import netcdf_file
+
+    with netcdf_file(path, "r", mmap=False) as f:
+        return f.variables["q"][:].copy(), f.variables["qd"][:].copy()
 
 
 def _fmt(v: Any) -> str:
@@ -205,10 +251,6 @@ def load(directory: str | Path) -> Result:
         q = np.load(d / "q.npy", mmap_mode="r")
         qd = np.load(d / "qd.npy", mmap_mode="r")
     elif nc.exists():
-        import xarray as xr
-
-        with xr.open_dataset(nc, engine="scipy") as ds:
-            q = ds["q"].values.copy()
-            qd = ds["qd"].values.copy()
+        q, qd = _read_coordinates(nc)
     return Result(model=model, columns=columns, events=events, summary=summary, q=q, qd=qd,
                   title=data.get("title"))
