@@ -30,7 +30,8 @@ def test_load_gives_the_model_events_and_series(saved):
     assert [e["joint"] for e in again.events] == [e["joint"] for e in r.events]
     assert again.events[0]["t_s"] == pytest.approx(r.events[0]["t_s"], rel=1e-14)
     assert list(again.columns) == fd.column_names(2)
-    assert np.allclose(again.q, r.q, rtol=1e-12, atol=1e-15) and again.qd.shape == r.qd.shape
+    assert np.allclose(again.q, r.q, rtol=1e-12, atol=1e-15) and np.allclose(again.qd, r.qd, rtol=1e-12, atol=1e-15)
+    assert again.q.dtype == np.float64 and again.qd.dtype == np.float64  # native order, not netCDF's big-endian
 
 
 def test_to_dataframe(saved):
@@ -55,7 +56,8 @@ def test_to_dataset(saved):
 def test_results_nc_is_the_file_xarray_writes(saved, tmp_path):
     """``results.nc`` is written by scipy.io.netcdf_file directly (no xarray or pandas import
     in ``flexdeploy run``), byte for byte the file of ``to_dataset().to_netcdf(engine=
-    "scipy")``, and reads back as that Dataset; a title and events with non-ASCII text too."""
+    "scipy")``, and reads back as that Dataset; a title and events with non-ASCII text too.
+    (Tied to xarray's encoding of today: a change there fails this without a bad file.)"""
     xr = pytest.importorskip("xarray")
     r, d = saved
     r.to_dataset().to_netcdf(tmp_path / "xr.nc", engine="scipy")

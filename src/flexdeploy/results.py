@@ -154,8 +154,10 @@ def _write_netcdf(path: Path, result: Result) -> None:
     without importing xarray and pandas: a dimension ``row`` (and ``dof``), ``q``, ``qd``
     and every column but ``t_s`` as variables with ``units``, ``coordinates = "t_s"`` and a
     NaN ``_FillValue`` (xarray's encoding), ``t_s`` with its units and fill value, the
-    global attributes as UTF-8 text. netCDF 3 cannot hold a fixed dimension of length 0
-    beside others (it would be the record dimension): such a result goes through xarray."""
+    global attributes as UTF-8 text. Every variable is written as float64, as ``simulate``
+    and :func:`load` make them (xarray would keep another dtype of a hand-made result).
+    netCDF 3 cannot hold a fixed dimension of length 0 beside others (it would be the
+    record dimension): such a result goes through xarray."""
     from scipy.io import netcdf_file
 
     from .config import dumps
@@ -184,11 +186,13 @@ def _write_netcdf(path: Path, result: Result) -> None:
 
 
 def _read_coordinates(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``(q, qd)`` of a ``results.nc`` (:func:`_write_netcdf`, or xarray's own)."""
+    """``(q, qd)`` of a ``results.nc`` (:func:`_write_netcdf`, or xarray's own), as native
+    float64 arrays (netCDF stores big-endian, and scipy returns it so)."""
     from scipy.io import netcdf_file
 
     with netcdf_file(path, "r", mmap=False) as f:
-        return f.variables["q"][:].copy(), f.variables["qd"][:].copy()
+        return (np.array(f.variables["q"][:], dtype=np.float64),
+                np.array(f.variables["qd"][:], dtype=np.float64))
 
 
 def _fmt(v: Any) -> str:
