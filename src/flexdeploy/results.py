@@ -96,16 +96,24 @@ class Result:
         """The time series as an xarray Dataset (dimension ``row``; ``t_s`` a coordinate)."""
         import xarray as xr
 
+        series, attrs = self._file_content()
+        data_vars = {name: (dims, data, {"units": unit}) for name, dims, data, unit in series}
+        ds = xr.Dataset(data_vars, coords={"t_s": ("row", self.t, {"units": "s"})})
+        ds.attrs.update(attrs)
+        return ds
+
+    def _file_content(self) -> tuple[list[tuple[str, tuple[str, ...], np.ndarray, str]], dict[str, str]]:
+        """What :meth:`to_dataset` and ``results.nc`` hold besides ``t_s``: the variables
+        ``(name, dimensions, data, units)`` (every column but ``t_s``, then ``q``, ``qd``)
+        and the global attributes."""
         from .config import dumps
 
-        data_vars = {k: ("row", v, {"units": unit_of(k)}) for k, v in self.columns.items() if k != "t_s"}
-        data_vars["q"] = (("row", "dof"), self.q, {"units": "rad or m (see chain layout)"})
-        data_vars["qd"] = (("row", "dof"), self.qd, {"units": "rad/s or m/s"})
-        ds = xr.Dataset(data_vars, coords={"t_s": ("row", self.t, {"units": "s"})})
-        ds.attrs["config_toml"] = dumps(self.model, self.title)
-        ds.attrs["events_json"] = json.dumps(self.events)
-        ds.attrs["flexdeploy_version"] = str(self.summary.get("version", ""))
-        return ds
+        series = [(k, ("row",), v, unit_of(k)) for k, v in self.columns.items() if k != "t_s"]
+        series += [("q", ("row", "dof"), self.q, "rad or m (see chain layout)"),
+                   ("qd", ("row", "dof"), self.qd, "rad/s or m/s")]
+        attrs = {"config_toml": dumps(self.model, self.title), "events_json": json.dumps(self.events),
+                 "flexdeploy_version": str(self.summary.get("version", ""))}
+        return series, attrs
 
     def plot(self, what: str = "angles", others=(), labels=None):
         """A matplotlib figure of kind ``what`` (angles, rates, tips, energy, events; see
@@ -160,21 +168,17 @@ def _write_netcdf(path: Path, result: Result) -> None:
     record dimension): such a result goes through xarray."""
     from scipy.io import netcdf_file
 
-    from .config import dumps
-
-    q, qd = np.asarray(result.q, dtype=float), np.asarray(result.qd, dtype=float)
-    if 0 in q.shape:
+    m, n_dof = np.shape(result.q)
+    if m == 0 or n_dof == 0:
         result.to_dataset().to_netcdf(path, engine="scipy")
         return
-    text = {"config_toml": dumps(result.model, result.title), "events_json": json.dumps(result.events),
-            "flexdeploy_version": str(result.summary.get("version", ""))}
-    series = [("q", ("row", "dof"), q, "rad or m (see chain layout)"), ("qd", ("row", "dof"), qd, "rad/s or m/s")]
-    series += [(k, ("row",), v, unit_of(k)) for k, v in result.columns.items() if k != "t_s"]
+    series, attrs = result._file_content()
+    # (scipy lays the variables out by shape, larger first, as xarray's file has them)
     series.append(("t_s", ("row",), result.t, "s"))
     with netcdf_file(path, "w", version=2) as f:
-        f.createDimension("row", q.shape[0])
-        f.createDimension("dof", q.shape[1])
-        for k, v in text.items():
+        f.createDimension("row", m)
+        f.createDimension("dof", n_dof)
+        for k, v in attrs.items():
             setattr(f, k, v.encode("utf-8"))
         for name, dims, data, unit in series:
             var = f.createVariable(name, "d", dims)
