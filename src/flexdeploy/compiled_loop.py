@@ -41,6 +41,7 @@ neither in the converged state beyond far below the Newton tolerance
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -284,9 +285,13 @@ def new_workspace(lay, perm: np.ndarray, arrow: tuple, leftover: np.ndarray | No
 
 @njit(cache=True, **NO_REFCOUNT)
 def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
-            max_iter, reuse, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally):
+            max_iter, reuse, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally, n_hist):
     """Take steps ``k0 .. k1`` (to ``t_k = k dt``) from the state ``(q, qd, qdd, aux)`` at
     time ``t`` (after step ``k0 - 1``), updating that state in place.
+
+    ``n_hist``: how many steps of ``wk``'s predictor history lead up to this state (0 for a
+    fresh workspace; what the previous call returned when this call continues it, so that
+    a run split into several calls takes exactly the steps of one call).
 
     ``lockable``: joints that can lock (indices), with ``theta_lock``, ``direction``;
     ``every``: record the state after step ``k`` when ``k % every == 0`` into ``out_t``,
@@ -296,9 +301,9 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
 
     ``wk``: :func:`new_workspace` (fresh: the first step evaluates the Newton matrix).
 
-    Returns ``(k, t, rows, code)``: the next step to take, the time reached, the rows
-    recorded and why it stopped (``OK``: after ``k1``; ``CROSSING``: step ``k`` may cross a
-    lock angle; ``NEWTON``: step ``k`` did not converge here; ``BUFFER_FULL``).
+    Returns ``(k, t, rows, code, n_hist)``: the next step to take, the time reached, the rows
+    recorded, why it stopped (``OK``: after ``k1``; ``CROSSING``: step ``k`` may cross a
+    lock angle; ``NEWTON``: step ``k`` did not converge here; ``BUFFER_FULL``) and the history length.
 
     Compiled without reference counting (``kernels.NO_REFCOUNT``), as is everything it
     calls: it allocates nothing, every array belongs to the caller."""
@@ -312,12 +317,11 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
             damped = True
     # aux of the last steps: the predictor extrapolates every other step, 2 aux_(n-1) - aux_(n-3)
     # (the unresolved high modes of a flexible chain alternate from one step to the next)
-    n_hist = 0
     rows = 0
     cap = out_t.size
     for k in range(k0, k1 + 1):
         if k % every == 0 and rows == cap:
-            return k, t, rows, BUFFER_FULL
+            return k, t, rows, BUFFER_FULL, n_hist
         h = k * dt - t
         for r in range(nq):
             qn[r] = q[r]
@@ -330,13 +334,13 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
         tally[2] += its
         tally[3] += nfa
         if st != 0:
-            return k, t, rows, NEWTON
+            return k, t, rows, NEWTON, n_hist
         for j in lockable:
             d = direction[j]
             g0 = d * (q[j] - theta_lock[j])
             g1 = d * (qn[j] - theta_lock[j])
             if not max(g0, g1) + HERMITE_SLOPE_BOUND * h * (abs(qd[j]) + abs(qdn[j])) < 0.0:
-                return k, t, rows, CROSSING
+                return k, t, rows, CROSSING, n_hist
         # work of the joint torques and of damping over the step, trapezoidal (simulate._account)
         work = 0.0
         for j in range(n):
@@ -371,12 +375,29 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
             out_w[rows, 0] = tally[0]
             out_w[rows, 1] = tally[1]
             rows += 1
-    return k1 + 1, t, rows, OK
+    return k1 + 1, t, rows, OK, n_hist
+
+
+class _Continuation(NamedTuple):
+    """What a call of :meth:`CompiledLoop.run` that stopped between ordinary steps (``OK``,
+    ``BUFFER_FULL``) leaves for the next call to continue from: the state it returned, the
+    free set's key, its workspace (factors, predictor history) and the history length."""
+
+    state: StepState
+    key: bytes
+    workspace: tuple
+    n_hist: int
 
 
 class CompiledLoop:
     """Runs of ordinary steps of one chain, compiled (:func:`advance`), with the output
-    buffers kept between calls."""
+    buffers kept between calls.
+
+    A call that starts from the state the previous call returned (it stopped with ``OK`` or
+    ``BUFFER_FULL``, the free set unchanged) continues that call: same workspace, same
+    predictor history. So where a run is split into calls (progress-bar updates, output
+    buffers) never changes a number; any other start (after a step of the Python loop)
+    begins with a fresh workspace."""
 
     OK, CROSSING, NEWTON, BUFFER_FULL = OK, CROSSING, NEWTON, BUFFER_FULL
 
@@ -392,6 +413,7 @@ class CompiledLoop:
         self.out_w = np.empty((rows_per_call, 2))
         self._out_q = self._out_qd = None  # made at the first run that needs them
         self._per_free: dict[bytes, tuple] = {}  # per set of free coordinates: leftover, low-rank arrays
+        self._continuation: _Continuation | None = None
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
             work: float, dissipation: float, every: int, out: tuple | None = None):
@@ -419,15 +441,22 @@ class CompiledLoop:
         tally[0] = work
         tally[1] = dissipation
         key = perm.tobytes()
-        if key not in self._per_free:
-            self._per_free[key] = (arrow_leftover(ch._layout, perm, arrow),
-                                   lowrank_structure(ch._layout, perm, arrow))
-        wk = new_workspace(ch._layout, perm, arrow, *self._per_free[key])
-        k, t, nr, code = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
-                                 float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m, st.alpha_f,
-                                 float(st.x_rtol), float(st.x_atol), int(st.max_iter),
-                                 self.solver.newton_matrix == "reuse",
-                                 np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock, self.direction,
-                                 int(every), self.out_t[:m], out_q, out_qd, self.out_w[:m], tally)
+        cont = self._continuation
+        if cont is not None and cont.state is state and cont.key == key:
+            wk, n_hist = cont.workspace, cont.n_hist
+        else:
+            if key not in self._per_free:
+                self._per_free[key] = (arrow_leftover(ch._layout, perm, arrow),
+                                       lowrank_structure(ch._layout, perm, arrow))
+            wk, n_hist = new_workspace(ch._layout, perm, arrow, *self._per_free[key]), 0
+        k, t, nr, code, n_hist = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0),
+                                         int(k1), float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m,
+                                         st.alpha_f, float(st.x_rtol), float(st.x_atol), int(st.max_iter),
+                                         self.solver.newton_matrix == "reuse",
+                                         np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock,
+                                         self.direction, int(every), self.out_t[:m], out_q, out_qd,
+                                         self.out_w[:m], tally, int(n_hist))
         rows = (self.out_t[:nr], out_q[:nr], out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])
-        return StepState(t, q, qd, qdd, aux), int(k), int(code), rows, tally
+        new = StepState(t, q, qd, qdd, aux)
+        self._continuation = _Continuation(new, key, wk, int(n_hist)) if code in (OK, BUFFER_FULL) else None
+        return new, int(k), int(code), rows, tally

@@ -308,7 +308,14 @@ class Solver:
     ``"reuse"`` keeps a factored matrix across steps while it contracts fast (modified
     Newton: fewer factorizations, but it leaves errors of up to 1e-3 of the Newton
     tolerance in q per step, which the step turns into ~2/dt larger errors in the rates;
-    the convergence-order tests do not pass with it; see docs/performance.md)."""
+    the convergence-order tests do not pass with it; see docs/performance.md).
+
+    The run's verdict (``summary.json`` ``status``, docs/outputs.md): it has ``failed`` when
+    the energy-balance residual exceeds ``max_energy_residual_ratio`` of the largest energy
+    of the run (converged runs stay below 0.002, runs that blow up reach 1 and more), or
+    when a link's tip deflection exceeds ``max_tip_deflection_ratio`` of its length (the
+    small-deflection model's validity; the shipped cases reach at most 0.15); a residual
+    above 1 % of the largest energy is a warning."""
 
     dt_s: float = 1e-3
     t_end_s: float = 5.0
@@ -321,6 +328,8 @@ class Solver:
     lock_tol_rad: float = 1e-10
     stop_at_lock: bool = False
     newton_matrix: str = "fresh"
+    max_energy_residual_ratio: float = 0.1
+    max_tip_deflection_ratio: float = 0.25
 
     def __post_init__(self) -> None:
         _positive("solver.dt_s", self.dt_s)
@@ -339,6 +348,8 @@ class Solver:
         if not isinstance(self.stop_at_lock, bool):
             raise ConfigError("solver.stop_at_lock", self.stop_at_lock, "must be true or false")
         _choice("solver.newton_matrix", self.newton_matrix, NEWTON_MATRIX)
+        _positive("solver.max_energy_residual_ratio", self.max_energy_residual_ratio)
+        _positive("solver.max_tip_deflection_ratio", self.max_tip_deflection_ratio)
 
     @property
     def n_steps_nominal(self) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +21,7 @@ from .chain import Chain
 from .integrate import GeneralizedAlpha, NewtonStatus, StepState
 from .locking import HERMITE_SLOPE_BOUND, find_crossing, locate, momentum_balance
 from .model import Model
-from .results import Result, column_names
+from .results import Result, column_names, run_id
 
 
 class SimulationError(RuntimeError):
@@ -206,16 +207,24 @@ def _stepper(model: Model) -> GeneralizedAlpha:
 
 
 def _failure_message(s: StepState, h: float, status: NewtonStatus, cuts: int, model: Model) -> str:
-    cause = {
-        "max_iter": "Newton did not converge: the step is too large for the motion",
-        "diverged": "Newton diverged: the step is too large, or the configuration is singular",
-        "nonfinite": "the state became non-finite (inf/NaN): check the inputs for extreme values",
-        "singular": "the Newton matrix is singular: a link or joint without mass or stiffness?",
-    }.get(status.reason, status.reason)
+    sv = model.solver
+    if status.reason == "max_iter":
+        cause = (f"Newton's method used all solver.newton_max_iter = {sv.newton_max_iter} iterations without "
+                 f"meeting its tolerance (last increment {status.increment_norm:.3e}); raise "
+                 "solver.newton_max_iter (10-20 is usual)")
+        if sv.newton_max_iter >= 10:
+            cause += " or reduce solver.dt_s"
+    else:
+        cause = {
+            "diverged": "Newton's method diverged (its increments grew): reduce solver.dt_s; the motion is too "
+                        "fast for the step, or the configuration is singular",
+            "nonfinite": "the state became non-finite (inf/NaN): check the inputs for extreme values, or reduce "
+                         "solver.dt_s",
+            "singular": "the Newton matrix is singular: a link or joint without mass or stiffness?",
+        }.get(status.reason, status.reason)
     return (f"time integration failed at t = {s.t:.6f} s after {cuts} step cuts "
-            f"(last step {h:.3e} s, solver.dt_s = {model.solver.dt_s:g}): {cause}; "
-            f"residual {status.residual_norm:.3e} after {status.iterations} iterations. "
-            "Try a smaller solver.dt_s, scheme = \"generalized-alpha\", or larger solver.max_step_cuts.")
+            f"(last step {h:.3e} s, solver.dt_s = {sv.dt_s:g}): {cause}; "
+            f"residual {status.residual_norm:.3e} after {status.iterations} iterations.")
 
 
 _THREADPOOLS = []  # one threadpoolctl controller, made at the first run
@@ -231,18 +240,49 @@ def _blas_controller():
     return _THREADPOOLS[0]
 
 
-def simulate(model: Model, progress: bool = False) -> Result:
+BACKENDS = ("numba", "numpy")
+
+
+def simulate(model: Model, progress: bool = False, backend: str = "numba") -> Result:
     """Run the deployment of ``model`` from t = 0 to ``model.solver.t_end_s``.
+
+    ``progress``: show a progress bar (tqdm); it never changes a number. ``backend``:
+    ``"numba"`` (default) evaluates the chain and runs the ordinary steps compiled;
+    ``"numpy"`` is the reference implementation in numpy (slow; the tests compare the
+    two). ``result.summary["backend"]`` says which ran, ``summary["compile_s"]`` the time
+    spent compiling or loading compiled kernels (not part of ``wall_s``), and
+    ``summary["status"]`` the run's verdict (``ok``, ``warning`` or ``failed``, with
+    ``summary["status_reasons"]``; see :class:`flexdeploy.model.Solver`).
 
     BLAS runs single-threaded inside: the matrices are small (tens to hundreds of rows),
     where thread start-up costs far more than it gains."""
-    with _blas_controller().limit(limits=1, user_api="blas"):
-        return _simulate(model, progress)
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}: must be one of {BACKENDS}")
+    with _compile_timer(backend) as compile_s, _blas_controller().limit(limits=1, user_api="blas"):
+        return _simulate(model, progress, backend, compile_s)
 
 
-def _simulate(model: Model, progress: bool) -> Result:
-    wall0 = time.perf_counter()
-    chain = Chain(model)
+@contextmanager
+def _compile_timer(backend: str):
+    """A function giving the seconds spent so far loading the compiled kernels: importing
+    their modules, then holding numba's compiler lock (compiling, or loading cached code),
+    measured by numba's event API (``numba.core.event``)."""
+    if backend != "numba":
+        yield lambda: 0.0
+        return
+    t0 = time.perf_counter()
+    from numba.core import event
+
+    from . import compiled_loop, kernels  # noqa: F401  (the modules of the compiled kernels)
+
+    imported = time.perf_counter() - t0
+    with event.install_listener("numba:compiler_lock", event.TimingListener()) as timer:
+        yield lambda: imported + (timer.duration if timer.done else 0.0)
+
+
+def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
+    wall0 = time.perf_counter() - compile_s()  # the kernels' imports are in compile_s
+    chain = Chain(model, backend=backend)
     sv = model.solver
     n = chain.n_links
     stepper = _stepper(model)
@@ -369,10 +409,15 @@ def _simulate(model: Model, progress: bool) -> Result:
     finally:
         if bar is not None:
             bar.close()
-    wall = time.perf_counter() - wall0
+    compiled = compile_s()
+    wall = time.perf_counter() - wall0 - compiled
     rows, q_rows, qd_rows = rec.arrays()
+    status, reasons, warnings = _verdict(model, tally, rows, rec.names)
     summary = {
         "version": __version__,
+        "status": status,
+        "status_reasons": reasons,
+        "backend": backend,
         "beam_theory": model.beam_theory,
         "n_links": n,
         "n_dof": chain.n_q,
@@ -383,13 +428,15 @@ def _simulate(model: Model, progress: bool) -> Result:
         "step_cuts": tally.step_cuts,
         "lock_location_trial_steps": tally.location_trials,
         "wall_s": wall,
+        "compile_s": compiled,
         "t_end_s": float(state.t),
         "phases": tally.phase,
         "events": events,
         "max_abs_tip_deflection_m": _max_tip_table(tally, n),
         "energy_residual_max_j": tally.max_residual,
-        "warnings": _warnings(tally, rows, rec.names),
+        "warnings": warnings,
         "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
+        "run_id": run_id(rows),
     }
     result = Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
                     q=q_rows, qd=qd_rows)
@@ -397,20 +444,51 @@ def _simulate(model: Model, progress: bool) -> Result:
     return result
 
 
-def _warnings(tally: _Tally, rows: np.ndarray, names: list[str]) -> list[str]:
-    """Diagnostics a user must see: an energy balance that drifts means an unresolved or
-    unstable integration (the undamped Newmark rule can go energy-unstable on the stiff
-    modes of a flexible chain when the step is too large)."""
-    scale = max(float(np.max(np.abs(rows[:, names.index(k)]))) for k in
+WARN_ENERGY_RESIDUAL_RATIO = 0.01  # a residual above 1 % of the largest energy: a warning
+
+
+def _verdict(model: Model, tally: _Tally, rows: np.ndarray, names: list[str]) -> tuple[str, list[str], list[str]]:
+    """``(status, reasons, warnings)`` of a finished run: ``failed`` when the energy balance
+    residual or a tip deflection exceeds its limit in ``model.solver`` (the reasons say
+    which, with the value and the limit), else ``warning`` when there are warnings, else
+    ``ok``. An energy balance that drifts means an unresolved or unstable integration (the
+    undamped Newmark rule can go energy-unstable on the stiff modes of a flexible chain
+    when the step is too large); a tip deflection of a sizeable fraction of the link
+    leaves the small-deflection model (docs/theory.md)."""
+    sv = model.solver
+    scale = max(float(np.max(np.abs(rows[:, names.index(k)]), initial=0.0)) for k in
                 ("energy_kinetic_j", "energy_strain_j", "energy_spring_j"))
-    out = []
-    if scale > 0 and tally.max_residual > 0.01 * scale:
-        out.append(f"energy balance residual {tally.max_residual:.3e} J exceeds 1 % of the largest energy "
-                   f"({scale:.3e} J): the step is too large for this motion; reduce solver.dt_s or use "
-                   "scheme = \"generalized-alpha\"")
+    if sv.scheme == "newmark":
+        advice = "reduce solver.dt_s"
+    else:
+        advice = ("reduce solver.dt_s (the numerical dissipation of generalized-alpha counts in this "
+                  "residual too: solver.rho_inf closer to 1 dissipates less)")
+    failed, warnings = [], []
+    ratio = tally.max_residual / scale if scale > 0 else 0.0
+    if not math.isfinite(tally.max_residual) or ratio > sv.max_energy_residual_ratio:
+        failed.append(f"energy balance residual {tally.max_residual:.3e} J is {100 * ratio:.3g} % of the largest "
+                      f"energy ({scale:.3e} J), beyond solver.max_energy_residual_ratio = "
+                      f"{sv.max_energy_residual_ratio:g}: the integration is unstable or unresolved; {advice}")
+    elif ratio > WARN_ENERGY_RESIDUAL_RATIO:
+        warnings.append(f"energy balance residual {tally.max_residual:.3e} J exceeds "
+                        f"{100 * WARN_ENERGY_RESIDUAL_RATIO:g} % of the largest energy ({scale:.3e} J): the step "
+                        f"is too large for this motion; {advice}")
+    worst = None
+    for (phase, i), w in tally.max_tip.items():
+        r = w / model.links[i].length_m
+        if not math.isfinite(r) or r > sv.max_tip_deflection_ratio:
+            if worst is None or not r <= worst[0]:
+                worst = (r, w, phase, i)
+    if worst is not None:
+        r, w, phase, i = worst
+        failed.append(f"tip deflection of link {i + 1} reached {w * 1e3:.4g} mm = {100 * r:.3g} % of its length "
+                      f"in phase {phase}, beyond solver.max_tip_deflection_ratio = {sv.max_tip_deflection_ratio:g} "
+                      "(the small-deflection model's validity)")
     if tally.step_cuts:
-        out.append(f"{tally.step_cuts} step(s) were cut to converge Newton's method")
-    return out
+        warnings.append(f"{tally.step_cuts} step(s) were cut to converge Newton's method")
+    if failed:
+        return "failed", failed, warnings
+    return ("warning" if warnings else "ok"), warnings, warnings
 
 
 def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, direction):

@@ -24,12 +24,13 @@ def load_result_dir(path: str | Path, need_q: bool = False):
     missing = [f for f in RESULT_FILES if not (d / f).is_file()]
     if missing:
         raise ConfigError("RESULT_DIR", str(d), f"is not a flexdeploy result directory (no {missing[0]})")
-    if need_q and not (d / "results.nc").is_file():
-        raise ConfigError("RESULT_DIR", str(d), "has no results.nc (the generalized coordinates are needed)")
+    if need_q and not ((d / "results.nc").is_file() or (d / "q.npy").is_file()):
+        raise ConfigError("RESULT_DIR", str(d), "has neither results.nc nor q.npy (the generalized coordinates "
+                          "are needed)")
     try:
         result = load(d)
     except ConfigError as exc:
-        if exc.field == "CONFIG":  # already names the file
+        if exc.field in ("CONFIG", "RESULT_DIR"):  # already names the file or the directory
             raise
         raise ConfigError(f"{d / 'config.toml'}: {exc.field}", exc.value, exc.allowed) from None
     except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:

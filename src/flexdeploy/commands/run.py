@@ -9,11 +9,11 @@ from pathlib import Path
 
 from ..config import PRESETS, load_model
 from ..model import ConfigError
+from ..results import check_result_dir
 
 
 def _check_outdir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", str(out), "exists and is not a directory")
+    check_result_dir("--out", out)
     probe = out
     while not probe.exists():
         probe = probe.parent
@@ -26,7 +26,8 @@ def _summary_lines(result, out: Path | None) -> list[str]:
     lines = [f"flexdeploy {s['version']}: {result.title or 'run'}",
              f"  {s['beam_theory']}, {s['n_links']} links, {s['n_dof']} DOFs; "
              f"{s['steps']} steps, {s['newton_iterations']} Newton iterations "
-             f"({s['newton_iterations_per_step']:.2f}/step), {s['wall_s']:.2f} s"]
+             f"({s['newton_iterations_per_step']:.2f}/step), {s['wall_s']:.2f} s "
+             f"(+ {s.get('compile_s', 0.0):.2f} s loading the compiled kernels)"]
     for e in result.events:
         th = ", ".join(f"theta_{i + 1} = {e[f'theta_{i + 1}_deg']:.3f} deg" for i in range(s["n_links"]))
         lines.append(f"  t = {e['t_s']:.5f} s: joint {e['joint']} {e['kind']} ({th}); "
@@ -66,6 +67,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     result.write(out)
     if not args.quiet:
         print("\n".join(_summary_lines(result, out)))
+    if result.summary["status"] == "failed":
+        print(f"flexdeploy: simulation failed: {'; '.join(result.summary['status_reasons'])} "
+              f"(results written to {out}/ for inspection)", file=sys.stderr)
+        return 1
     return 0
 
 
