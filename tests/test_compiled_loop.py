@@ -177,9 +177,9 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
     seen = []
     real = SIM._simulate
 
-    def spy(model, progress):
+    def spy(*args):
         seen.append(blas_threads())
-        return real(model, progress)
+        return real(*args)
 
     monkeypatch.setattr(SIM, "_simulate", spy)
     model = dataclasses.replace(make_reference.cases()["paper_rigid"], solver=dataclasses.replace(
@@ -214,8 +214,7 @@ def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypat
     blk_nb, n_border = arrow[3], ch.n_q - arrow[4]
     assert n_border >= kernels.LAPACK_LU_MIN_BORDER and blk_nb.max() >= kernels.SCHUR_GEMM_MIN_BORDER
     fast = simulate(model)
-    with mock.patch.object(SIM, "Chain", lambda m: Chain(m, backend="numpy")):
-        ref = simulate(model)
+    ref = simulate(model, backend="numpy")
     assert fast.summary["steps"] == ref.summary["steps"] == 30
     assert fast.summary["step_cuts"] == 0 and fast.summary["newton_iterations_per_step"] < 4.0
     assert np.max(np.abs(fast.q - ref.q)) < 1e-10 * np.max(np.abs(ref.q))

@@ -14,7 +14,8 @@ from flexdeploy import column_names, load, load_model, model_from_dict, model_to
 from flexdeploy.cli import main
 from flexdeploy.config import preset_dict
 
-QUICK = ["mesh.elements_per_link=1", "mesh.element_order=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
+# a coarse model that is still resolved (1-element linear Timoshenko links blow up after the latch)
+QUICK = ["model.beam_theory=euler-bernoulli", "mesh.elements_per_link=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
 
 
 def test_embedded_default_is_the_natural_paper_configuration():

@@ -19,7 +19,8 @@ import pytest
 from flexdeploy import load_model, simulate
 from flexdeploy.cli import main
 
-QUICK = ["mesh.elements_per_link=1", "mesh.element_order=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
+# a coarse model that is still resolved (1-element linear Timoshenko links blow up after the latch)
+QUICK = ["model.beam_theory=euler-bernoulli", "mesh.elements_per_link=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
 GOOD = (Path(__file__).parents[1] / "src/flexdeploy/benchmarks/paper_natural.toml").read_text()
 
 

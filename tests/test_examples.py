@@ -13,10 +13,13 @@ EXPECTED_ORDER = {"three_link_zfold.toml": [3, 2], "four_link_zfold.toml": [4, 3
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED_ORDER))
-def test_example_locks_in_the_documented_order(name):
-    model, title = load_model(EXAMPLES / name, ["mesh.elements_per_link=2", "solver.dt_s=2e-3"])
+def test_example_runs_clean_and_locks_in_the_documented_order(name):
+    """At the example's own settings: verdict ok, no warning, every hinge latched in order."""
+    model, title = load_model(EXAMPLES / name)
     assert title
     r = simulate(model)
+    assert r.summary["status"] == "ok", r.summary["status_reasons"]
+    assert r.summary["warnings"] == []
     assert [e["joint"] for e in r.events] == EXPECTED_ORDER[name]
     assert r["phase"][-1] == len(EXPECTED_ORDER[name]) + 1
 

@@ -9,7 +9,8 @@ from flexdeploy import load, load_model, simulate
 from flexdeploy.cli import main
 from flexdeploy.plotting import KINDS, figure
 
-QUICK = ["mesh.elements_per_link=1", "mesh.element_order=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
+# a coarse model that is still resolved (1-element linear Timoshenko links blow up after the latch)
+QUICK = ["model.beam_theory=euler-bernoulli", "mesh.elements_per_link=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
 
 
 @pytest.fixture(scope="module")

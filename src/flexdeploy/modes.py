@@ -81,6 +81,23 @@ def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] 
     return chain, M[ix], K[ix], active, tuple(sorted(locked_set))
 
 
+def deployed(model: Model) -> tuple[np.ndarray, tuple[int, ...]]:
+    """``(q, latched)``: the fully latched (deployed) configuration of ``model`` and its
+    latched joints (1-based): every joint that has a lock angle at that angle, the others
+    at their initial angles, the links undeformed. Whatever the initial angles: the
+    modes of the deployed structure are ``modes(model, *deployed(model))``."""
+    from .chain import Chain
+
+    q, _ = Chain(model, backend="numpy").initial_state()
+    q[len(model.joints):] = 0.0
+    latched = []
+    for i, j in enumerate(model.joints):
+        if j.theta_lock is not None:
+            q[i] = j.theta_lock
+            latched.append(i + 1)
+    return q, tuple(latched)
+
+
 def modes(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = (),
           n_modes: int | None = None) -> Modes:
     """The ``n_modes`` lowest natural modes (all of them when None); see the module docstring."""

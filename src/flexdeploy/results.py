@@ -217,8 +217,8 @@ def run_id(rows: np.ndarray) -> str:
     """A hash of the output rows of a run (``timeseries.csv``'s numbers): the same run gives
     the same id, and the files of one run carry it (summary.json, results.nc)."""
     h = hashlib.sha256()
-    for a in range(0, len(rows), 65536):
-        h.update(np.ascontiguousarray(rows[a:a + 65536], dtype=np.float64).tobytes())
+    for a in range(0, len(rows), 4096):  # (a streamed series is read a block at a time, never copied whole)
+        h.update(memoryview(np.ascontiguousarray(rows[a:a + 4096], dtype=np.float64)).cast("B"))
     return h.hexdigest()[:16]
 
 

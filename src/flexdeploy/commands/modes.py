@@ -1,9 +1,12 @@
-"""``flexdeploy modes [CONFIG] [--set ...] [--locked | --at-time T RESULT_DIR] [--n N] [--json] [--out DIR]``.
+"""``flexdeploy modes [CONFIG] [--set ...] [--deployed] [--locked | --at-time T RESULT_DIR] [--n N] [--json] [--out DIR]``.
 
 Natural frequencies and mode shapes linearized about a configuration at rest (see
-:mod:`flexdeploy.modes`): by default CONFIG's initial configuration with every joint free
-on its spring; ``--locked``: every joint locked (a cantilever-like structure); ``--at-time
-T RESULT_DIR``: the saved state of a run at time T, with the joints latched by then locked.
+:mod:`flexdeploy.modes`): by default CONFIG's initial (stowed) configuration with every
+joint free on its spring; ``--deployed``: the fully latched structure (every joint with a
+lock angle latched at it, whatever the initial angles; the others free on their springs);
+``--locked``: every joint locked, joint 1 clamping the chain to the ground (with
+``--deployed``: the deployed structure clamped); ``--at-time T RESULT_DIR``: the saved
+state of a run at time T, with the joints latched by then locked.
 Prints a table (``--json``: ``{"frequencies_hz": [...]}``); ``--out DIR`` also writes
 ``modes.csv`` and ``mode_shapes.png`` (or ``.svg``).
 """
@@ -46,6 +49,8 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     if args.n < 1:
         raise ConfigError("--n", args.n, "must be an integer >= 1")
     if args.at_time is not None:
+        if args.deployed:
+            raise ConfigError("--deployed", "given", "cannot be combined with --at-time (the state comes from RESULT_DIR)")
         if args.config is not None or args.preset is not None or args.set:
             bad = "CONFIG" if args.config is not None else "--preset" if args.preset else "--set"
             raise ConfigError(bad, args.config or args.preset or args.set[0],
@@ -54,8 +59,13 @@ def _cmd_modes(args: argparse.Namespace) -> int:
         where = f"at t = {t_row:.6g} s of the run"
     else:
         model, title = load_model(args.config, args.set, args.preset)
-        q, locked = None, ("all" if args.locked else [])
-        where = "at the initial configuration"
+        if args.deployed:
+            q, latched = md.deployed(model)
+            locked = "all" if args.locked else latched
+            where = "at the deployed configuration (every lock angle reached)"
+        else:
+            q, locked = None, ("all" if args.locked else [])
+            where = "at the initial (stowed) configuration"
     out = Path(args.out) if args.out else None
     if out is not None:
         check_writable_dir("--out", out)
@@ -90,6 +100,8 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a configuration value (as for flexdeploy run)")
     p.add_argument("--preset", choices=sorted(PRESETS), help="a named embedded configuration")
+    p.add_argument("--deployed", action="store_true",
+                   help="linearize about the fully latched structure: every joint with a lock angle latched at it")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--locked", action="store_true", help="lock every joint (joint 1 clamps the chain to the ground)")
     g.add_argument("--at-time", nargs=2, metavar=("T", "RESULT_DIR"),
