@@ -49,9 +49,9 @@ def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
 
 @njit
 def _loop_gather(n, A, Af, perm, arrow, fac, lay, sc):
-    lr = fac[5]
+    lr = fac.lowrank
     for _ in range(n):
-        if lr[0].size:
+        if lr.link.size:
             K.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, False)
         else:
             K.gather_arrow(A, perm, arrow, Af)
@@ -59,7 +59,7 @@ def _loop_gather(n, A, Af, perm, arrow, fac, lay, sc):
 
 @njit
 def _loop_factor(n, Af0, Z0, Af, A, perm, arrow, fac, factor):
-    Z = fac[5][3]
+    Z = fac.lowrank.Xr
     for _ in range(n):
         Af[:, :] = Af0
         Z[:, :] = Z0  # the low-rank factorization overwrites Xr with A_II^-1 Xr
@@ -89,10 +89,10 @@ def components(model, calls: int) -> None:
     R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((nf, nf))
     # as the compiled step: the low-rank arrowhead where kernels.use_lowrank
     lr = K.lowrank_structure(lay, perm, arrow)
-    fac = K.new_factors(nf, arrow[4])[:5] + (lr,)
-    sc[27][0] = 1.0 if lr[0].size else 0.0
-    form = "low-rank" if lr[0].size else "dense-coupled"
-    print(f"{nq} DOFs, {arrow[4]} interior, border {nq - arrow[4]} ({form} arrowhead); {calls} calls each,"
+    fac = K.new_factors(nf, arrow.n_int, lr)
+    sc.lr_on[0] = lr.link.size > 0
+    form = "low-rank" if lr.link.size else "dense-coupled"
+    print(f"{nq} DOFs, {arrow.n_int} interior, border {nq - arrow.n_int} ({form} arrowhead); {calls} calls each,"
           " compiled loop")
 
     def timed(name, f, *args):
@@ -105,8 +105,8 @@ def components(model, calls: int) -> None:
     timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True)
     timed("gather the free matrix", _loop_gather, A, Af, perm, arrow, fac, lay, sc)
     # the whole gathered matrix: the copy below restores every entry
-    Af0 = Af.copy() if lr[0].size else A[np.ix_(perm, perm)].copy()
-    Z0 = lr[3].copy()
+    Af0 = Af.copy() if lr.link.size else A[np.ix_(perm, perm)].copy()
+    Z0 = lr.Xr.copy()
     timed("copy of the matrix", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, False)
     timed("copy + arrowhead factorization", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, True)
     timed("solve with stored factors", _loop_apply, Af, arrow, fac, np.ones(nf))

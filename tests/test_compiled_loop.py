@@ -139,8 +139,8 @@ def test_newton_matrix_pattern_holds_every_entry_written():
     for name, model in models.items():
         ch = Chain(model)
         nq = ch.n_q
-        sparse_reset.append(2 * ch._layout[37].size <= nq * nq)
-        Z_ptr, Z_idx = ch._layout[36], ch._layout[37]
+        sparse_reset.append(2 * ch._layout.Z_idx.size <= nq * nq)
+        Z_ptr, Z_idx = ch._layout.Z_ptr, ch._layout.Z_idx
         inside = np.zeros((nq, nq), dtype=bool)
         inside[np.repeat(np.arange(nq), np.diff(Z_ptr)), Z_idx] = True
         rng = np.random.default_rng(5)
@@ -162,7 +162,7 @@ def test_matrix_pattern_of_a_long_chain_is_sparse():
     from conftest import chain_model
 
     ch = Chain(chain_model(16, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0))
-    assert ch._layout[37].size < 0.25 * ch.n_q ** 2
+    assert ch._layout.Z_idx.size < 0.25 * ch.n_q ** 2
 
 
 def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
@@ -211,7 +211,7 @@ def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypat
     ch = Chain(model)
     assert kernels.use_lowrank(ch._layout) == lowrank
     _, arrow = ch.arrow_order(np.arange(ch.n_q))
-    blk_nb, n_border = arrow[3], ch.n_q - arrow[4]
+    blk_nb, n_border = arrow.blk_nb, ch.n_q - arrow.n_int
     assert n_border >= kernels.LAPACK_LU_MIN_BORDER and blk_nb.max() >= kernels.SCHUR_GEMM_MIN_BORDER
     fast = simulate(model)
     ref = simulate(model, backend="numpy")
@@ -253,8 +253,8 @@ def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
     for model in (damped, dataclasses.replace(kitchen, links=kitchen.links * 5, joints=kitchen.joints * 5)):
         ch = Chain(model)
         lay = ch._layout
-        assert ch.n_q >= kernels.DIA_MIN_ROWS and lay[38].size > 0 and np.any(lay[39][3])
-        csr = lay[:38] + (lay[38][:0], lay[39][:, :0])
+        assert ch.n_q >= kernels.DIA_MIN_ROWS and lay.D_off.size > 0 and np.any(lay.D_val[3])
+        csr = lay._replace(D_off=lay.D_off[:0], D_val=lay.D_val[:, :0])
         nq = ch.n_q
         rng = np.random.default_rng(7)
         q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
@@ -268,7 +268,7 @@ def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
         Q, QD = np.stack([q, 0.5 * q]), np.stack([qd, -qd])
         po = [kernels.point_outputs_many(L, Q, QD) for L in (lay, csr)]
         assert all(np.array_equal(a, b) for a, b in zip(*po))
-    assert Chain(kitchen)._layout[38].size == 0  # 3 links x 2 elements: too small, the CSR rows
+    assert Chain(kitchen)._layout.D_off.size == 0  # 3 links x 2 elements: too small, the CSR rows
 
 
 def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
@@ -285,7 +285,7 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
     ch = Chain(chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03))
     assert not kernels.use_lowrank(ch._layout)
     lay, nq = ch._layout, ch.n_q
-    assert 2 * lay[37].size <= nq * nq  # the compiled step clears here
+    assert 2 * lay.Z_idx.size <= nq * nq  # the compiled step clears here
     rng = np.random.default_rng(11)
     for free in (np.arange(nq), np.array([k for k in range(nq) if k != 3])):
         perm, arrow = ch.arrow_order(free)
@@ -295,9 +295,9 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
         A, R, Af = np.zeros((nq, nq)), np.empty(nq), np.zeros((perm.size, perm.size))
         for _ in range(2):
             q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
-            sc[24][0] = 1.0  # A is all zero: the assembly skips its reset
+            sc.a_zero[0] = True  # A is all zero: the assembly skips its reset
             kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
-            assert sc[24][0] == 0.0
+            assert not sc.a_zero[0]
             fresh = np.zeros((nq, nq))
             kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, False)
             assert np.array_equal(A, fresh)
@@ -325,7 +325,7 @@ def _lowrank_chain(n, theory="timoshenko", tip_J=2e-5, **kw):
 def _lowrank_full(Af, arrow, lr):
     """The free Newton matrix that :func:`kernels.gather_lowrank`'s output stands for."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    Xr, Xl, YrT, Yl, Ul = lr[3], lr[4], lr[5], lr[6], lr[10]
+    Xr, Xl, YrT, Yl, Ul = lr.Xr, lr.Xl, lr.YrT, lr.Yl, lr.Ul
     W = np.zeros_like(Af)
     W[n_int:, n_int:] = Af[n_int:, n_int:]
     for b, (lo, hi, hb, nb) in enumerate(zip(blk_lo, blk_hi, blk_hb, blk_nb)):
@@ -355,12 +355,12 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
     assert kernels.use_lowrank(lay) and kernels.pattern_is_sparse(lay)
     # each rotary inertia (joint i, then tip i) turns with link i: its frame-frame part
     # goes into that link's Uc
-    assert np.array_equal(kernels.new_scratch(lay)[31], np.repeat(np.arange(8), 2))
+    assert np.array_equal(kernels.new_scratch(lay).rc_link, np.repeat(np.arange(8), 2))
     rng = np.random.default_rng(5)
     for free in (np.arange(nq), np.array([k for k in range(nq) if k not in (2, 5)])):
         perm, arrow = ch.arrow_order(free)
-        last_tip_rotation = [k for k in lay[15][-1] if k >= lay[13][-1]]
-        assert last_tip_rotation and set(last_tip_rotation) <= set(perm[arrow[4]:])  # in the border
+        last_tip_rotation = [k for k in lay.rc[-1] if k >= lay.sl_lo[-1]]
+        assert last_tip_rotation and set(last_tip_rotation) <= set(perm[arrow.n_int:])  # in the border
         lr = kernels.lowrank_structure(lay, perm, arrow)
         left = kernels.arrow_leftover(lay, perm, arrow)
         q = ch.initial_state()[0] + rng.normal(0, 1e-2, nq)
@@ -369,7 +369,7 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, False)
         want = A_ref[np.ix_(perm, perm)]
         sc = kernels.new_scratch(lay)
-        sc[27][0] = 1.0
+        sc.lr_on[0] = True
         R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((perm.size, perm.size))
         kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
         assert np.array_equal(R, R_ref)
@@ -380,11 +380,11 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
         # every structural zero of the form is a zero of the dense matrix
         assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
-        ws = compiled_loop.new_workspace(lay, perm, arrow)[0]
+        ws = compiled_loop.new_workspace(lay, perm, arrow).newton
         assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, 4e6, 1e-3)
-        assert ws[4][4][0] == 2  # the low-rank factors
-        x = -ws[2].copy()
-        kernels.apply_free_inplace(ws[3], arrow, ws[4], x)
+        assert ws.factors.mode[0] == 2  # the low-rank factors
+        x = -ws.Rf.copy()
+        kernels.apply_free_inplace(ws.Af, arrow, ws.factors, x)
         sol = np.linalg.solve(want, -R_ref[perm])
         assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -441,17 +441,17 @@ def test_lowrank_solve_on_mixed_models(kind):
     for locked in ([], [2], [0], list(range(1, n))):
         free = np.array([k for k in range(nq) if k not in locked])
         perm, arrow = ch.arrow_order(free)
-        ws = compiled_loop.new_workspace(lay, perm, arrow)[0]
-        assert ws[4][5][0].size  # interior blocks: the low-rank form
+        ws = compiled_loop.new_workspace(lay, perm, arrow).newton
+        assert ws.factors.lowrank.link.size  # interior blocks: the low-rank form
         for c_v, c_qdd in ((2e3, 4e6), (1e2, 1e4)):
             q = ch.initial_state()[0] + rng.normal(0, 0.1, nq)
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
             kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
             assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, 1e-3)
-            assert ws[4][4][0] == 2
-            x = -ws[2].copy()
-            kernels.apply_free_inplace(ws[3], arrow, ws[4], x)
+            assert ws.factors.mode[0] == 2
+            x = -ws.Rf.copy()
+            kernels.apply_free_inplace(ws.Af, arrow, ws.factors, x)
             sol = np.linalg.solve(A[np.ix_(perm, perm)], -R[perm])
             assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -519,12 +519,12 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
         lo, hi = (mid, hi) if fresh(mid)[1][p0, p0] * fresh(lo)[1][p0, p0] > 0 else (lo, mid)
     c_qdd = lo if abs(fresh(lo)[1][p0, p0]) < abs(fresh(hi)[1][p0, p0]) else hi
     R_ref, A_ref = fresh(c_qdd)
-    ws = compiled_loop.new_workspace(lay, perm, arrow)[0]
+    ws = compiled_loop.new_workspace(lay, perm, arrow).newton
     for _ in range(2):  # the second time from what the first left in A
         assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, c_qdd, 1e-3)
-        fac = ws[4]
-        assert fac[4][0] == 1  # the dense fallback
-        x = -ws[2].copy()
-        kernels.apply_free_inplace(ws[3], arrow, fac, x)
+        fac = ws.factors
+        assert fac.mode[0] == 1  # the dense fallback
+        x = -ws.Rf.copy()
+        kernels.apply_free_inplace(ws.Af, arrow, fac, x)
         want = np.linalg.solve(A_ref[np.ix_(perm, perm)], -R_ref[perm])
         assert np.max(np.abs(x - want)) <= 1e-8 * np.max(np.abs(want))

@@ -131,10 +131,10 @@ def test_arrowhead_solve_and_its_dense_fallback():
     A[0, 0] = 0.0
     assert not kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)[1]
     perm = np.arange(nf)
-    arrow = (lo, hi, hb, bnb, n_int)
+    arrow = kernels.Arrow(lo, hi, hb, bnb, n_int)
     fac = kernels.new_factors(nf, n_int)
     Af = A.copy()
-    assert kernels.factor_free(Af, A, perm, arrow, fac) and fac[4][0] == 1
+    assert kernels.factor_free(Af, A, perm, arrow, fac) and fac.mode[0] == 1
     assert np.allclose(kernels.apply_free(Af, arrow, fac, rhs), np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
 
 

@@ -60,11 +60,12 @@ BACKENDS = ("numba", "numpy")
 class Chain:
     """The discretized chain of a :class:`~flexdeploy.model.Model` (no time stepping here).
 
-    ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and whole
-    Newton steps (:meth:`newmark_newton`) with the compiled, sparsity-exploiting kernels of
-    :mod:`flexdeploy.kernels`; ``"numpy"`` is the reference path written in this module,
-    which the kernels reproduce to round-off (``tests/test_regression.py``). Everything
-    else (outputs, mass matrix at locks) is the numpy code for both."""
+    ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and the output
+    quantities with the compiled, sparsity-exploiting kernels of :mod:`flexdeploy.kernels`
+    (and :func:`flexdeploy.simulate.simulate` runs the ordinary steps compiled);
+    ``"numpy"`` is the reference path written in this module, which the kernels reproduce
+    to round-off (``tests/test_regression.py``). The stepper is the same for both: only
+    the evaluation differs. The mass matrix at locks is the numpy code for both."""
 
     def __init__(self, model: Model, backend: str = "numba"):
         if backend not in BACKENDS:
@@ -163,15 +164,13 @@ class Chain:
                 self._W_tip[i, sl] = fe.Nw_tip
                 self._kappa_EI[i, sl] = fe.EI * fe.kappa_root
         self._layout = None
+        self._scratch = None  # the compiled assembly's work arrays, made at its first use
         self._arrow: dict[bytes, tuple] = {}
         if backend == "numba":
             from . import kernels
 
             self._kernels = kernels
             self._layout = kernels.build_layout(self)
-        else:
-            # the numpy path is the reference: the stepper must not take the compiled Newton step
-            self.newmark_newton = None
 
     # ------------------------------------------------------------------ layout
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -349,27 +348,13 @@ class Chain:
         nonzero entries of ``J_p``)."""
         if self._layout is not None:
             R, A, M = np.empty(self.n_q), np.zeros((self.n_q, self.n_q)), np.zeros((self.n_q, self.n_q))
-            self._kernels.assemble(self._layout, np.ascontiguousarray(q, dtype=float),
+            if self._scratch is None:
+                self._scratch = self._kernels.new_scratch(self._layout)
+            self._kernels.assemble(self._layout, self._scratch, np.ascontiguousarray(q, dtype=float),
                                    np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
                                    float(c_q), float(c_qd), float(c_qdd), True, R, A, M)
             return R, A, M
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
-
-    def newmark_newton(self, q, qd, qdd, aux, h: float, beta: float, gamma: float, alpha_m: float,
-                       alpha_f: float, free: np.ndarray, x_rtol: float, x_atol: float, max_iter: int,
-                       max_backtracks: int = 8):
-        """One generalized-alpha/Newmark step solved by Newton on ``free``, compiled
-        (:func:`flexdeploy.kernels.newmark_newton`): ``(q, qd, qdd, aux, iterations,
-        residual_norm, increment_norm, reason)``. The same algorithm as
-        :meth:`GeneralizedAlpha.step` with :func:`~flexdeploy.integrate.newton.newton` on
-        :meth:`residual_and_tangent`, converged when the increment is at most
-        ``x_rtol (max|q| + h max|qd|) + x_atol``; the Newton matrix is solved by arrowhead
-        elimination."""
-        perm, structure = self.arrow_order(free)
-        out = self._kernels.newmark_newton(self._layout, q, qd, qdd, aux, float(h), float(beta), float(gamma),
-                                           float(alpha_m), float(alpha_f), perm, structure,
-                                           float(x_rtol), float(x_atol), int(max_iter), int(max_backtracks))
-        return out[:7] + (self._kernels.REASONS[out[7]],)
 
     def arrow_order(self, free: np.ndarray) -> tuple:
         """The arrowhead order of the free coordinates ``free`` and its block structure

@@ -49,6 +49,10 @@ from numba import njit
 from .integrate import StepState
 from .kernels import (
     NO_REFCOUNT,
+    Arrow,
+    Factors,
+    LowRank,
+    Scratch,
     _assemble_inv,
     _free_system,
     _newton_coefficients,
@@ -90,18 +94,18 @@ _drop_stale_cache()
 THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
 THETA_CHORD = 1e-2  # fresh: keep the factors after an iteration that contracted this strongly
 KAPPA = 1e-3  # an increment from an older matrix: the error left must be below KAPPA tol
-B_PAUSE = 32.0  # fresh: steps to start from the previous factors after one the predictor served badly
+B_PAUSE = 32  # fresh: steps to start from the previous factors after one the predictor served badly
 ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
 
 OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored; False if singular.
 
     The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
-    read, ``ws[11]``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
+    read, ``ws.leftover``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
     records, and the next assembly skips its reset. (The entries the gather does not read
     are those of locked coordinates, which nothing reads while this workspace lives;
     zeroing them keeps ``A`` exactly zero, so that no reader needs to know which entries
@@ -109,9 +113,9 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     for the dense fallback: onto zeros if it was cleared, with its reset if not (the flag
     says which; ``test_refactor_dense_fallback_factors_the_matrix_itself``), and left
     assembled (flag 0)."""
-    R, A, Rf, Af, fac, jst, sc = ws[:7]
-    left = ws[11]
-    a_zero = sc[24]
+    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
+    left = ws.leftover
+    a_zero = sc.a_zero
     _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
@@ -120,28 +124,28 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     # paper case was 1.5 us per step slower cleared; with its pattern now 15 % of A it is
     # 0.5 us faster, 32 links 80-100 us (docs/performance.md, session 5)
     clear = pattern_is_sparse(lay)
-    lr = fac[5]
-    if lr[0].size:
+    lr = fac.lowrank
+    if lr.link.size:
         gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear)
     else:
         gather_arrow(A, perm, arrow, Af, clear)
     if clear:
         for e in range(left.shape[0]):
             A[left[e, 0], left[e, 1]] = 0.0
-        a_zero[0] = 1.0
+        a_zero[0] = True
     st = factor_arrow(Af, arrow, fac)
     if st == 1:
         # the dense LU needs every entry: assembled without the low-rank form
-        lr_on = sc[27]
+        lr_on = sc.lr_on
         on = lr_on[0]
-        lr_on[0] = 0.0
+        lr_on[0] = False
         _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
         lr_on[0] = on
         ok = factor_dense(A, perm, fac)
     else:
         ok = st == 0
-    jst[0] = 1.0 if ok else 0.0
-    jst[1] = h
+    ws.factors_valid[0] = ok
+    ws.factors_h[0] = h
     return ok
 
 
@@ -150,9 +154,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
     method on the factored matrix in
-    ``ws = (R, A, Rf, Af, factors, [valid, h, pause], scratch, x, q_base, v_base, dx,
-    leftover)`` (x .. dx: work vectors, so that a step allocates nothing; leftover: the
-    pattern entries of ``A`` the gather does not read, see :func:`_refactor`); writes
+    the :class:`NewtonWorkspace` ``ws``; writes
     the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
     on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
@@ -164,7 +166,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
       ``theta <= theta_chord`` (Newton's quadratic regime, or a chord step from it; the
       first increment from the predictor's own matrix counts as contracted) the next
       solve uses the same factors. A step done so that needed more than three solves or
-      a second factorization starts a pause of ``B_PAUSE`` steps (``ws[5][2]`` counts
+      a second factorization starts a pause of ``B_PAUSE`` steps (``ws.pause_steps`` counts
       them down) in which the first increment comes from the previous step's factors
       instead (a corrector of the predictor, never accepted as the last one), and the
       matrix is then evaluated at the corrected iterate;
@@ -179,7 +181,8 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
-    R, A, Rf, Af, fac, jst, sc, x, q_base, v_base, dx, _ = ws
+    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
+    x, q_base, v_base, dx = ws.x, ws.q_base, ws.v_base, ws.dx
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
     _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base)
@@ -192,11 +195,12 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
     # fresh mode: the matrix at the predictor while that converges within one
     # factorization and three solves (it saves the corrector's residual and solve when the
     # predictor is good); after a step that did not, B_PAUSE steps from the previous
-    # factors (jst[2]: steps left)
-    at_predictor = not reuse and jst[2] <= 0.0
-    if jst[2] > 0.0:
-        jst[2] -= 1.0
-    if at_predictor or jst[0] == 0.0 or abs(h - jst[1]) > 1e-3 * h:
+    # factors (ws.pause_steps: steps left)
+    pause = ws.pause_steps
+    at_predictor = not reuse and pause[0] <= 0
+    if pause[0] > 0:
+        pause[0] -= 1
+    if at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h:
         n_fact += 1
         if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
             return 1, 0, n_fact
@@ -222,7 +226,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
                 x[a] += dx[a]
             _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             if at_predictor and (its > 3 or n_fact > 1):
-                jst[2] = B_PAUSE
+                pause[0] = B_PAUSE
             return 0, its, n_fact
         if dxn >= prev:
             if fresh:
@@ -263,24 +267,59 @@ def _joint_torque(joint, j, w):
     return joint[2, j]
 
 
-def new_workspace(lay, perm: np.ndarray, arrow: tuple, leftover: np.ndarray | None = None,
-                  lowrank: tuple | None = None) -> tuple:
+class NewtonWorkspace(NamedTuple):
+    """The work arrays of :func:`newton_step` for ``nf`` free coordinates of ``nq``, so
+    that a step allocates nothing."""
+
+    R: np.ndarray  # (nq,) residual
+    A: np.ndarray  # (nq, nq) Newton matrix as assembled (zeroed at the start)
+    Rf: np.ndarray  # (nf,) residual on the free coordinates, arrowhead order
+    Af: np.ndarray  # (nf, nf) Newton matrix on them, then its arrowhead factors
+    factors: Factors
+    factors_valid: np.ndarray  # (1,) bool: the factors hold a matrix of this run
+    factors_h: np.ndarray  # (1,) the step length they were evaluated for
+    pause_steps: np.ndarray  # (1,) int: steps left to start from the previous factors (B_PAUSE)
+    scratch: Scratch
+    x: np.ndarray  # (nf,) the free coordinates' iterate
+    q_base: np.ndarray  # (nq,) Newmark's predictor parts
+    v_base: np.ndarray  # (nq,)
+    dx: np.ndarray  # (nf,) the Newton increment
+    leftover: np.ndarray  # (m, 2) int: the pattern entries of A the gather does not read (see _refactor)
+
+
+class LoopWorkspace(NamedTuple):
+    """The work arrays of :func:`advance`: the Newton step's, the predictor's history (the
+    ``aux`` of the last three steps), its guess, and the new state of a step."""
+
+    newton: NewtonWorkspace
+    hist: np.ndarray  # (3, nq)
+    guess: np.ndarray  # (nq,)
+    no_guess: np.ndarray  # (0,): no guess (the first steps)
+    qn: np.ndarray  # (nq,)
+    qdn: np.ndarray  # (nq,)
+    qddn: np.ndarray  # (nq,)
+    auxn: np.ndarray  # (nq,)
+
+
+def new_workspace(lay, perm: np.ndarray, arrow: Arrow, leftover: np.ndarray | None = None,
+                  lowrank: LowRank | None = None) -> LoopWorkspace:
     """Work arrays of :func:`advance` for the free coordinates ``perm`` in arrowhead order
-    (structure ``arrow``): ``(ws, hist, guess, no_guess, qn, qdn, qddn, auxn)`` with ``ws``
-    that of :func:`newton_step` (``A`` zeroed, factors marked invalid).
+    (structure ``arrow``; ``A`` zeroed, factors marked invalid).
     ``leftover``: :func:`kernels.arrow_leftover` of ``perm`` if known; ``lowrank``: its
     :func:`kernels.lowrank_structure` if known (the low-rank arrowhead where
     :func:`kernels.use_lowrank`; the scratch's ``lr_on`` then tells the assembly)."""
-    nq = lay[0].shape[1]
-    nf, n_int = perm.size, arrow[4]
+    nq = lay.B.shape[1]
+    nf = perm.size
     lr = lowrank_structure(lay, perm, arrow) if lowrank is None else lowrank
-    fac = new_factors(nf, n_int)[:5] + (lr,)
     sc = new_scratch(lay)
-    sc[27][0] = 1.0 if lr[0].size else 0.0
-    ws = (np.empty(nq), np.zeros((nq, nq)), np.empty(nf), np.empty((nf, nf)), fac,
-          np.zeros(3), sc, np.empty(nf), np.empty(nq), np.empty(nq), np.empty(nf),
-          arrow_leftover(lay, perm, arrow) if leftover is None else leftover)
-    return ws, np.zeros((3, nq)), np.empty(nq), np.empty(0), np.empty(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq)
+    sc.lr_on[0] = lr.link.size > 0
+    ws = NewtonWorkspace(R=np.empty(nq), A=np.zeros((nq, nq)), Rf=np.empty(nf), Af=np.empty((nf, nf)),
+                         factors=new_factors(nf, arrow.n_int, lr), factors_valid=np.zeros(1, dtype=np.bool_),
+                         factors_h=np.zeros(1), pause_steps=np.zeros(1, dtype=np.int64), scratch=sc,
+                         x=np.empty(nf), q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf),
+                         leftover=arrow_leftover(lay, perm, arrow) if leftover is None else leftover)
+    return LoopWorkspace(newton=ws, hist=np.zeros((3, nq)), guess=np.empty(nq), no_guess=np.empty(0),
+                         qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq))
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -296,8 +335,7 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
     ``lockable``: joints that can lock (indices), with ``theta_lock``, ``direction``;
     ``every``: record the state after step ``k`` when ``k % every == 0`` into ``out_t``,
     ``out_q``, ``out_qd`` and ``out_w`` (joint-torque work and damping dissipation so far);
-    ``tally``: ``[work, dissipation, iterations, factorizations, steps, max |w_tip| of each
-    link ...]``, accumulated.
+    ``tally``: a :class:`LoopTally`, accumulated.
 
     ``wk``: :func:`new_workspace` (fresh: the first step evaluates the Newton matrix).
 
@@ -307,10 +345,10 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
 
     Compiled without reference counting (``kernels.NO_REFCOUNT``), as is everything it
     calls: it allocates nothing, every array belongs to the caller."""
-    B, tc, tcy = lay[0], lay[10], lay[11]
-    K_ptr, K_idx, C_val, joint = lay[18], lay[19], lay[21], lay[22]
+    B, tc, tcy = lay.B, lay.tc, lay.tcy
+    K_ptr, K_idx, C_val, joint = lay.K_ptr, lay.K_idx, lay.C_val, lay.joint
     n, nq = B.shape
-    ws, hist, guess, no_guess, qn, qdn, qddn, auxn = wk
+    ws, hist, guess, no_guess, qn, qdn, qddn, auxn = wk  # (a LoopWorkspace)
     damped = False
     for v in C_val:
         if v != 0.0:
@@ -331,8 +369,8 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
         st, its, nfa = newton_step(lay, perm, arrow, ws, q, qd, qdd, aux, guess if n_hist >= 3 else no_guess, h,
                                    beta, gamma, alpha_m, alpha_f, x_rtol, x_atol, max_iter, reuse, THETA_MAX,
                                    THETA_CHORD, KAPPA, qn, qdn, qddn, auxn)
-        tally[2] += its
-        tally[3] += nfa
+        tally.iterations[0] += its
+        tally.factorizations[0] += nfa
         if st != 0:
             return k, t, rows, NEWTON, n_hist
         for j in lockable:
@@ -345,7 +383,7 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
         work = 0.0
         for j in range(n):
             work += 0.5 * (_joint_torque(joint, j, qd[j]) + _joint_torque(joint, j, qdn[j])) * (qn[j] - q[j])
-        tally[0] += work
+        tally.work[0] += work
         if damped:
             dis = 0.0
             for r in range(nq):
@@ -353,7 +391,7 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
                 for m in range(K_ptr[r], K_ptr[r + 1]):
                     f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
                 dis += 0.5 * f * (qn[r] - q[r])
-            tally[1] += dis
+            tally.dissipation[0] += dis
         # (element loops: a slice assignment may allocate a copy of its source, which a
         # kernel without reference counting cannot)
         for r in range(nq):
@@ -364,18 +402,52 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
             aux[r] = auxn[r]
         n_hist += 1
         t = t + h
-        tally[4] += 1
+        tally.steps[0] += 1
         for i in range(n):
-            tally[5 + i] = max(tally[5 + i], abs(tip_w(tc, tcy, i, q)))
+            tally.max_tip[i] = max(tally.max_tip[i], abs(tip_w(tc, tcy, i, q)))
         if k % every == 0:
             out_t[rows] = t
             for r in range(nq):
                 out_q[rows, r] = q[r]
                 out_qd[rows, r] = qd[r]
-            out_w[rows, 0] = tally[0]
-            out_w[rows, 1] = tally[1]
+            out_w[rows, 0] = tally.work[0]
+            out_w[rows, 1] = tally.dissipation[0]
             rows += 1
     return k1 + 1, t, rows, OK, n_hist
+
+
+class LoopTally(NamedTuple):
+    """What :func:`advance` accumulates over its steps (one-element arrays, so that the
+    compiled loop adds to them in place)."""
+
+    work: np.ndarray  # (1,) work of the joint torques [J], from the run's start
+    dissipation: np.ndarray  # (1,) energy dissipated by damping [J], from the run's start
+    iterations: np.ndarray  # (1,) int: Newton iterations (linear solves) of this call
+    factorizations: np.ndarray  # (1,) int: Newton-matrix factorizations of this call
+    steps: np.ndarray  # (1,) int: steps taken by this call
+    max_tip: np.ndarray  # (n,) the largest |tip deflection| of each link in this call [m]
+
+
+class LoopRows(NamedTuple):
+    """The output rows a call of :meth:`CompiledLoop.run` recorded (views into buffers)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    work: np.ndarray
+    dissipation: np.ndarray
+
+
+class LoopRun(NamedTuple):
+    """What a call of :meth:`CompiledLoop.run` returns: the state reached, the next step
+    to take, why it stopped (``OK``, ``CROSSING``, ``NEWTON``, ``BUFFER_FULL``), the rows
+    recorded and the tally."""
+
+    state: StepState
+    k_next: int
+    code: int
+    rows: LoopRows
+    tally: LoopTally
 
 
 class _Continuation(NamedTuple):
@@ -417,9 +489,8 @@ class CompiledLoop:
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
             work: float, dissipation: float, every: int, out: tuple | None = None):
-        """Steps ``k0 .. k1`` from ``state``; returns ``(state, k_next, code, rows, tally)``
-        with ``rows = (t, q, qd, work, dissipation)`` (views into the buffers: copy or use
-        them before the next call) and ``tally`` the accumulator of :func:`advance`.
+        """Steps ``k0 .. k1`` from ``state``: a :class:`LoopRun` (its rows are views into
+        the buffers: copy or use them before the next call).
 
         ``out = (q, qd)``: C-contiguous arrays of at most ``rows_per_call`` rows to record
         the states into (the recorder's own storage); else buffers of this object. The
@@ -437,9 +508,9 @@ class CompiledLoop:
             raise ValueError(f"out: two C-contiguous arrays of the same 1..{self.rows_per_call} rows expected")
         perm, arrow = ch.arrow_order(free)
         q, qd, qdd, aux = (np.array(a, dtype=float) for a in (state.q, state.qd, state.qdd, state.aux))
-        tally = np.zeros(5 + ch.n_links)
-        tally[0] = work
-        tally[1] = dissipation
+        tally = LoopTally(work=np.array([work]), dissipation=np.array([dissipation]),
+                          iterations=np.zeros(1, dtype=np.int64), factorizations=np.zeros(1, dtype=np.int64),
+                          steps=np.zeros(1, dtype=np.int64), max_tip=np.zeros(ch.n_links))
         key = perm.tobytes()
         cont = self._continuation
         if cont is not None and cont.state is state and cont.key == key:
@@ -456,7 +527,7 @@ class CompiledLoop:
                                          np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock,
                                          self.direction, int(every), self.out_t[:m], out_q, out_qd,
                                          self.out_w[:m], tally, int(n_hist))
-        rows = (self.out_t[:nr], out_q[:nr], out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])
+        rows = LoopRows(self.out_t[:nr], out_q[:nr], out_qd[:nr], self.out_w[:nr, 0], self.out_w[:nr, 1])
         new = StepState(t, q, qd, qdd, aux)
         self._continuation = _Continuation(new, key, wk, int(n_hist)) if code in (OK, BUFFER_FULL) else None
-        return new, int(k), int(code), rows, tally
+        return LoopRun(new, int(k), int(code), rows, tally)

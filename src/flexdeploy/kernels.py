@@ -37,6 +37,8 @@ of an evaluation (docs/performance.md, session 3).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from llvmlite import ir
 from numba import njit
@@ -56,132 +58,168 @@ from numba.np.linalg import F_INT_nbtype, F_INT_nptype
 # plain njit.
 NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {}
 
-# layout tuple (built by build_layout), in this order:
-#  0 B (n, nq)           frame-angle rows beta = B q
-#  1 L (n,)              link lengths
-#  2 pt_lo, 3 pt_hi (n,) mass-point range of each link
-#  4 x_p, 5 y_p, 6 m_p (P,)
-#  7 pc (P, nc) int      own columns of each point (global index, -1 = unused)
-#  8 pcx, 9 pcy (P, nc)  C_p rows: c_p = [x_p, y_p] + [pcx, pcy] . q[pc]
-# 10 tc (n, nt) int      tip columns of each link (-1 = unused), 11 tcy (n, nt): w_i(l_i) = tcy . q[tc]
-# 12 fc (n, nf) int      frame columns of each link (-1 = unused)
-# 13 sl_lo, 14 sl_hi (n,) elastic DOF range of each link
-# 15 rc (nr, nrc) int, 16 rv (nr, nrc), 17 rJ (nr,)   rotary inertias: angle = rv . q[rc], inertia rJ
-# 18 K_ptr, 19 K_idx, 20 K_val, 21 C_val             CSR of K and of the Rayleigh damping C
-#                          (the pattern 18-19 is shared with 27-28: the union of the four)
-# 22 joint (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
-# 23 gravity (2,)
-# 24 mtot (n,), 25 MCx, 26 MCy (n, nq)                sum m, sum m C of each link
-# 27 E_ptr, 28 E_idx, 29 E_M, 30 E_G, 31 E_link       CSR of sum m C^T C, sum m C^T S C
-# 32 Cd, 33 CSd (n, nq)    sum m C^T d, sum m C^T S d of each link (d_p = [x_p, y_p])
-# 34 md (n, 2), 35 Id (n,) sum m d, sum m |d|^2 of each link
-# 36 Z_ptr, 37 Z_idx       CSR pattern of the Newton matrix: every entry the assembly adds
-#                          to (the rest of A stays zero; A must start zeroed, see _assemble_inv)
-# 38 D_off (nd,) int, 39 D_val (4, nd, nq)   M_E, G_E, K, C by diagonals (DIA):
-#                          D_val[s, d, r] = X_s[r, r + D_off[d]]; empty (nd = 0) where the
-#                          chain is too small for it to pay (DIA_MIN_ROWS), see _band_products
+class Arrow(NamedTuple):
+    """The block structure of the free coordinates in arrowhead order (:func:`arrow_order`):
+    interior block ``b`` is rows ``blk_lo[b] .. blk_hi[b]`` with half-bandwidth
+    ``blk_hb[b]``, coupled with the first ``blk_nb[b]`` border coordinates; the border
+    starts at ``n_int``."""
+
+    blk_lo: np.ndarray
+    blk_hi: np.ndarray
+    blk_hb: np.ndarray
+    blk_nb: np.ndarray
+    n_int: int
+
+
+class Layout(NamedTuple):
+    """The constant arrays the kernels need, built once per chain by :func:`build_layout`
+    (``n`` links, ``nq`` coordinates, ``P`` mass points; int arrays pad with -1)."""
+
+    B: np.ndarray  # (n, nq) frame-angle rows: beta = B q
+    L: np.ndarray  # (n,) link lengths
+    pt_lo: np.ndarray  # (n,) int: first mass point of each link
+    pt_hi: np.ndarray  # (n,) int: one past its last
+    x_p: np.ndarray  # (P,) undeformed place of each mass point, x
+    y_p: np.ndarray  # (P,) y
+    m_p: np.ndarray  # (P,) mass
+    pc: np.ndarray  # (P, nc) int: own columns of each point (global index)
+    pcx: np.ndarray  # (P, nc) C_p rows: c_p = [x_p, y_p] + [pcx, pcy] . q[pc]
+    pcy: np.ndarray  # (P, nc)
+    tc: np.ndarray  # (n, nt) int: tip columns of each link
+    tcy: np.ndarray  # (n, nt): w_i(l_i) = tcy . q[tc]
+    fc: np.ndarray  # (n, nf) int: frame columns of each link
+    sl_lo: np.ndarray  # (n,) int: elastic DOF range of each link, start
+    sl_hi: np.ndarray  # (n,) int: stop
+    rc: np.ndarray  # (nr, nrc) int: rotary inertias: angle = rv . q[rc]
+    rv: np.ndarray  # (nr, nrc)
+    rJ: np.ndarray  # (nr,) their inertias
+    K_ptr: np.ndarray  # CSR of the stiffness K and the Rayleigh damping C (the pattern is
+    K_idx: np.ndarray  # shared with E_ptr, E_idx: the union of the four matrices)
+    K_val: np.ndarray
+    C_val: np.ndarray
+    joint: np.ndarray  # (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
+    grav: np.ndarray  # (2,) gravity
+    mtot: np.ndarray  # (n,) sum m of each link
+    MCx: np.ndarray  # (n, nq) sum m C of each link, x
+    MCy: np.ndarray  # (n, nq) y
+    E_ptr: np.ndarray  # CSR of M_E = sum m C^T C and G_E = sum m C^T S C
+    E_idx: np.ndarray
+    E_M: np.ndarray
+    E_G: np.ndarray
+    E_link: np.ndarray
+    Cd: np.ndarray  # (n, nq) sum m C^T d of each link (d_p = [x_p, y_p])
+    CSd: np.ndarray  # (n, nq) sum m C^T S d
+    md: np.ndarray  # (n, 2) sum m d
+    Id: np.ndarray  # (n,) sum m |d|^2
+    Z_ptr: np.ndarray  # CSR pattern of the Newton matrix: every entry the assembly adds to
+    Z_idx: np.ndarray  # (the rest of A stays zero; A must start zeroed, see _assemble_inv)
+    D_off: np.ndarray  # (nd,) int: M_E, G_E, K, C by diagonals (DIA):
+    D_val: np.ndarray  # (4, nd, nq): D_val[s, d, r] = X_s[r, r + D_off[d]]; empty where it does not pay
 
 
 @njit(cache=True)
-def assemble(lay, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
+def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
     """Fill ``R`` (nq), ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` (nq, nq) and, with
     ``want_M``, the mass matrix ``M`` (= ``A`` at ``c = (0, 0, 1)``). The terms of
-    ``Chain.residual_and_tangent``, by :func:`_assemble_inv` (one scratch workspace for
-    both)."""
-    sc = new_scratch(lay)
+    ``Chain.residual_and_tangent``, by :func:`_assemble_inv` in the work arrays ``sc``
+    (:func:`new_scratch`, reused from call to call)."""
     if want_M:
         _assemble_inv(lay, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, False)
     _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, True, False)
 
 
-@njit(cache=True)
-def new_scratch(lay):
-    """Work arrays of :func:`_assemble_inv` (allocated once per run, not per evaluation)."""
-    n, nq = lay[0].shape
-    nf = lay[12].shape[1]
-    return (np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(nq),
-            np.zeros((2, nq)), np.zeros((2, nq)), np.zeros((2, nq)), np.zeros(2),
-            np.zeros(nf, dtype=np.int64), np.zeros((2, nf)), np.zeros((2, nf)),
-            np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq),
-            np.zeros((n, 2)), np.zeros(n), np.zeros(nq), np.zeros(nq), np.zeros(nq), np.zeros(1),
-            np.zeros((n, max(nf, 1), 3)), np.zeros((n, max(nf, 1), 3)), np.zeros(1), *_own_border(lay),
-            np.zeros((n, max(nf, 1), 3)), _rotary_links(lay))
+class Scratch(NamedTuple):
+    """Work arrays of :func:`_assemble_inv` and the compiled Newton step (allocated once
+    per chain or workspace by :func:`new_scratch`, not per evaluation). ``n``: links,
+    ``nq``: coordinates, ``nf``: the widest set of frame columns of a link."""
+
+    yM: np.ndarray  # (nq,) M_E e
+    yG: np.ndarray  # (nq,) G_E e
+    yMd: np.ndarray  # (nq,) M_E e'
+    yGd: np.ndarray  # (nq,) G_E e'
+    yMdd: np.ndarray  # (nq,) M_E e''
+    yGdd: np.ndarray  # (nq,) G_E e''
+    JR: np.ndarray  # (2, nq) Jacobian of the current link's root position
+    ER: np.ndarray  # (2, nq) its c_q / c_qd derivative terms
+    DR: np.ndarray  # (2, nq)
+    AR: np.ndarray  # (2,) the root's acceleration
+    cols: np.ndarray  # (nf,) int: the current link's frame columns
+    JRl: np.ndarray  # (2, nf) JR on those columns
+    XRl: np.ndarray  # (2, nf)
+    ya: np.ndarray  # (n,)
+    yb: np.ndarray  # (n,)
+    betas: np.ndarray  # (n,) frame angles
+    v_own: np.ndarray  # (nq,) own-DOF factor vectors of the low-rank couplings
+    w_own: np.ndarray  # (nq,)
+    g_own: np.ndarray  # (nq,)
+    F_own: np.ndarray  # (n, 2) per-link force sums
+    s2_own: np.ndarray  # (n,)
+    v1v: np.ndarray  # (nq,)
+    f_int: np.ndarray  # (nq,) internal (elastic and damping) forces
+    fC: np.ndarray  # (nq,)
+    a_zero: np.ndarray  # (1,) bool: the caller left A all zero (the assembly skips its reset)
+    Pc: np.ndarray  # (n, nf, 3) low-rank factors of the frame couplings
+    Qc: np.ndarray  # (n, nf, 3)
+    lr_on: np.ndarray  # (1,) bool: assemble in the low-rank arrowhead form
+    ownb: np.ndarray  # (n, w) int: own border DOFs of each link (_own_border)
+    has_int: np.ndarray  # (n,) bool: the link has interior DOFs
+    Uc: np.ndarray  # (n, nf, 3) the frame-frame factor of each link
+    rc_link: np.ndarray  # (nr,) int: the link each rotary inertia turns with (_rotary_links)
 
 
-@njit(cache=True)
-def _rotary_links(lay):
+def new_scratch(lay) -> Scratch:
+    """A :class:`Scratch` for the chain of layout ``lay``, zeroed."""
+    n, nq = lay.B.shape
+    nf = lay.fc.shape[1]
+    nf1 = max(nf, 1)
+    ownb, has_int = _own_border(lay)
+    z = np.zeros
+    return Scratch(yM=z(nq), yG=z(nq), yMd=z(nq), yGd=z(nq), yMdd=z(nq), yGdd=z(nq), JR=z((2, nq)),
+                   ER=z((2, nq)), DR=z((2, nq)), AR=z(2), cols=z(nf, dtype=np.int64), JRl=z((2, nf)),
+                   XRl=z((2, nf)), ya=z(n), yb=z(n), betas=z(n), v_own=z(nq), w_own=z(nq), g_own=z(nq),
+                   F_own=z((n, 2)), s2_own=z(n), v1v=z(nq), f_int=z(nq), fC=z(nq), a_zero=z(1, dtype=np.bool_),
+                   Pc=z((n, nf1, 3)), Qc=z((n, nf1, 3)), lr_on=z(1, dtype=np.bool_), ownb=ownb, has_int=has_int,
+                   Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay))
+
+
+def _rotary_links(lay) -> np.ndarray:
     """``(nr,)`` int: for each rotary inertia (layout 15-17) the link ``i`` it turns with,
     if its angle is ``B_i q`` on link ``i``'s frame columns (a joint's, a tip's besides its
     own DOFs), else -1 (see :func:`_joints_and_internal`)."""
-    B, fc, sl_lo, sl_hi, rc, rv = lay[0], lay[12], lay[13], lay[14], lay[15], lay[16]
+    B, fc, sl_lo, sl_hi, rc, rv = lay.B, lay.fc, lay.sl_lo, lay.sl_hi, lay.rc, lay.rv
     n = B.shape[0]
     out = np.full(rc.shape[0], -1, dtype=np.int64)
     for r in range(rc.shape[0]):
-        i = -1
-        for a in range(rc.shape[1]):
-            c = rc[r, a]
-            if 0 <= c < n and rv[r, a] != 0.0:
-                i = max(i, c)
+        cols = [(int(c), float(v)) for c, v in zip(rc[r], rv[r]) if c >= 0]
+        i = max((c for c, v in cols if c < n and v != 0.0), default=-1)
         if i < 0:
             continue
-        ok = True
-        for a in range(rc.shape[1]):  # every column outside link i's own DOFs is a frame column of it
-            c = rc[r, a]
-            if c < 0 or sl_lo[i] <= c < sl_hi[i]:
-                continue
-            found = False
-            for b in range(fc.shape[1]):
-                if fc[i, b] == c:
-                    found = True
-            ok = ok and found and rv[r, a] == B[i, c]
-        for b in range(fc.shape[1]):  # and every nonzero of B_i is in the row
-            f = fc[i, b]
-            if f < 0 or B[i, f] == 0.0:
-                continue
-            found = False
-            for a in range(rc.shape[1]):
-                if rc[r, a] == f:
-                    found = True
-            ok = ok and found
+        frame = {int(f) for f in fc[i] if f >= 0}
+        # every column outside link i's own DOFs is a frame column of it, with B_i's weight
+        ok = all(c in frame and v == B[i, c] for c, v in cols if not sl_lo[i] <= c < sl_hi[i])
+        # and every nonzero of B_i is in the row
+        ok = ok and all(f in {c for c, _ in cols} for f in frame if B[i, f] != 0.0)
         if ok:
             out[r] = i
     return out
 
 
-@njit(cache=True)
-def _own_border(lay):
+def _own_border(lay) -> tuple[np.ndarray, np.ndarray]:
     """``(ownb, has_interior)``: ``(n, w)`` int, -1 padded, the own DOFs of each link that
     the low-rank arrowhead keeps in the border (:func:`arrow_order` with ``lowrank``):
     those that are frame columns of a later link (its tip) or in a rotary-inertia group
     (layout 15); and ``(n,)`` bool, whether the link has others (an interior block)."""
-    B, fc, sl_lo, sl_hi, rc = lay[0], lay[12], lay[13], lay[14], lay[15]
+    B, fc, sl_lo, sl_hi, rc = lay.B, lay.fc, lay.sl_lo, lay.sl_hi, lay.rc
     n, nq = B.shape
     mask = np.zeros(nq, dtype=np.bool_)
-    for i in range(n):
-        for a in range(fc.shape[1]):
-            if fc[i, a] >= 0:
-                mask[fc[i, a]] = True
-    for r in range(rc.shape[0]):
-        for a in range(rc.shape[1]):
-            if rc[r, a] >= 0:
-                mask[rc[r, a]] = True
-    w = 1
-    for i in range(n):
-        c = 0
-        for k in range(sl_lo[i], sl_hi[i]):
-            if mask[k]:
-                c += 1
-        w = max(w, c)
+    mask[fc[fc >= 0]] = True
+    mask[rc[rc >= 0]] = True
+    own = [np.arange(sl_lo[i], sl_hi[i])[mask[sl_lo[i]:sl_hi[i]]] for i in range(n)]
+    w = max([1] + [k.size for k in own])
     out = np.full((n, w), -1, dtype=np.int64)
-    has_int = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        c = 0
-        for k in range(sl_lo[i], sl_hi[i]):
-            if mask[k]:
-                out[i, c] = k
-                c += 1
-            else:
-                has_int[i] = True
+    for i, k in enumerate(own):
+        out[i, :k.size] = k
+    has_int = np.array([sl_hi[i] - sl_lo[i] > own[i].size for i in range(n)], dtype=np.bool_)
     return out, has_int
 
 
@@ -234,11 +272,11 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
     # gather_lowrank); the own DOFs in the border (ownb) are written as usual. For a link
     # with an interior block (has_int) the frame-frame block, rank 3 on the same Qc, is kept
     # as its other factor Uc too and added in that block's Schur update (lowrank_factor)
-    lowrank = tangent and lr_on[0] != 0.0
+    lowrank = tangent and lr_on[0]
     R[:] = 0.0
     JR[:, :] = 0.0
     AR[:] = 0.0
-    if tangent and a_zero[0] == 0.0:
+    if tangent and not a_zero[0]:
         # reset only the entries the assembly adds to (layout 36, 37); the others of A are
         # zero from its allocation and never written (a dense reset is n_q^2: 5 MB at 32 links)
         if pattern_is_sparse(lay):
@@ -248,7 +286,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
         else:  # a small chain: the pattern is most of A, a dense pass (a memset) is cheaper
             A[:, :] = 0.0
     if tangent:
-        a_zero[0] = 0.0  # (all call sites pass literal flags: one compiled assembly per value,
+        a_zero[0] = False  # (all call sites pass literal flags: one compiled assembly per value,
         # so the state of A is data here, not a third flag)
         ER[:, :] = 0.0
         DR[:, :] = 0.0
@@ -479,8 +517,8 @@ def pattern_is_sparse(lay):
     """Whether the Newton matrix's pattern (layout 36-37) is at most half of ``A``: then
     resetting it (``_assemble_inv``) or clearing it (``compiled_loop._refactor``) entry by
     entry is cheaper than one dense pass over ``A``."""
-    nq = lay[0].shape[1]
-    return 2 * lay[37].size <= nq * nq
+    nq = lay.B.shape[1]
+    return 2 * lay.Z_idx.size <= nq * nq
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -491,8 +529,8 @@ def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q,
     Y^T S c``, ``g_own = sum m C^T (-S u)`` on its DOFs, and returns ``(F0, F1, s_R, s2,
     Mz0, Mz1, Mc0, Mc1, s_zz)``: ``sum m (a_p - g)``, ``sum m (S c) . u``, ``sum m c . u``,
     ``sum m z``, ``sum m S c``, ``sum m (S c) . z`` (the last five 0 without ``tangent``)."""
-    sl_lo, sl_hi, mtot, MCx, MCy = lay[13], lay[14], lay[24], lay[25], lay[26]
-    Cd, CSd, md, Id = lay[32], lay[33], lay[34], lay[35]
+    sl_lo, sl_hi, mtot, MCx, MCy = lay.sl_lo, lay.sl_hi, lay.mtot, lay.MCx, lay.MCy
+    Cd, CSd, md, Id = lay.Cd, lay.CSd, lay.md, lay.Id
     w2 = w * w
     Ic = Id[i]  # sum m |c|^2
     s_cd = 0.0  # sum m c . c'
@@ -557,8 +595,9 @@ def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, 
     ``g_p = (al S - w^2 I) c_p + 2 w S c_p' + c_p''`` and ``u_p = T^T (AR + T g_p - g)``,
     ``z_p = c_q S g_p + c_qd (-2 w c_p + 2 S c_p') + c_qdd S c_p`` and
     ``Y^T S c_p = a_y S c_p + b_y c_p``."""
-    pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy = lay[2], lay[3], lay[4], lay[5], lay[6], lay[7], lay[8], lay[9]
-    sl_lo, sl_hi, grav = lay[13], lay[14], lay[23]
+    pt_lo, pt_hi, x_p, y_p, m_p = lay.pt_lo, lay.pt_hi, lay.x_p, lay.y_p, lay.m_p
+    pc, pcx, pcy = lay.pc, lay.pcx, lay.pcy
+    sl_lo, sl_hi, grav = lay.sl_lo, lay.sl_hi, lay.grav
     nc = pc.shape[1]
     for k in range(sl_lo[i], sl_hi[i]):
         v_own[k] = 0.0
@@ -687,7 +726,7 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent
     ``B_i q`` on link ``i``'s frame columns) adds ``c_qdd J B_f B_g`` to their block, which
     for a link with an interior block (``has_int``) goes into the third factor ``Uc`` of
     its frame-frame block; only its entries with the link's own DOFs go into ``A``."""
-    B, rc, rv, rJ, joint, fc, sl_lo, sl_hi = lay[0], lay[15], lay[16], lay[17], lay[22], lay[12], lay[13], lay[14]
+    B, rc, rv, rJ, joint, fc, sl_lo, sl_hi = lay.B, lay.rc, lay.rv, lay.rJ, lay.joint, lay.fc, lay.sl_lo, lay.sl_hi
     n, nq = B.shape
     # rotary inertias of joints and tips (angles linear in q)
     for r in range(rJ.size):
@@ -1087,14 +1126,33 @@ def arrow_factor(W, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     return 0 if border_lu_factor(S, piv) else 2
 
 
-@njit(cache=True)
-def empty_lowrank():
+class LowRank(NamedTuple):
+    """The low-rank arrowhead's arrays (:func:`lowrank_structure`; all empty for a
+    dense-coupled arrowhead): per interior block ``b`` its link, ``bslot[b, a]`` the frame
+    slot (index in ``Layout.fc``) of border coordinate ``a`` of its prefix (-1: not a frame
+    column of the link), ``tpos[b, j]`` the prefix positions of the link's own border DOFs
+    (-1 padded); and the factor arrays of :func:`gather_lowrank` and :func:`lowrank_factor`."""
+
+    link: np.ndarray  # (nblk,) int
+    bslot: np.ndarray  # (nblk, nbm) int
+    tpos: np.ndarray  # (nblk, nt) int
+    Xr: np.ndarray  # (n_int, nr) right factors of the couplings; overwritten by Z = A_II^-1 Xr
+    Xl: np.ndarray  # (n_int, nr) left factors
+    YrT: np.ndarray  # (nblk, nr, nbm)
+    Yl: np.ndarray  # (nblk, nbm, nr)
+    T: np.ndarray  # (nbm, nr)
+    core: np.ndarray  # (nr, nr)
+    u: np.ndarray  # (nr,)
+    Ul: np.ndarray  # (nblk, nbm, 3) the frame-frame factor of each block's link
+
+
+def empty_lowrank() -> LowRank:
     """The low-rank structure of a dense-coupled arrowhead (:func:`lowrank_structure`): none."""
     i1 = np.zeros(0, dtype=np.int64)
     i2 = np.zeros((0, 0), dtype=np.int64)
     f2 = np.zeros((0, 0))
     f3 = np.zeros((0, 0, 0))
-    return (i1, i2, i2, f2, f2.copy(), f3, f3.copy(), f2.copy(), f2.copy(), np.zeros(0), f3.copy())
+    return LowRank(i1, i2, i2.copy(), f2, f2.copy(), f3, f3.copy(), f2.copy(), f2.copy(), np.zeros(0), f3.copy())
 
 
 @njit(cache=True, **NO_REFCOUNT)
@@ -1115,10 +1173,10 @@ def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
     (``Ul = Uc`` on the frame columns among ``P``), added in the block's Schur update.
     ``clear`` as in :func:`gather_arrow` (each entry of ``A`` is read once)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    lr_link, bslot, tpos, Xr, Xl, YrT, Yl = lr[:7]
-    MCx, MCy = lay[25], lay[26]
-    v_own, w_own, Pc, Qc, Uc = sc[16], sc[17], sc[25], sc[26], sc[30]
-    Ul = lr[10]
+    lr_link, bslot, tpos, Xr, Xl, YrT, Yl = lr.link, lr.bslot, lr.tpos, lr.Xr, lr.Xl, lr.YrT, lr.Yl
+    MCx, MCy = lay.MCx, lay.MCy
+    v_own, w_own, Pc, Qc, Uc = sc.v_own, sc.w_own, sc.Pc, sc.Qc, sc.Uc
+    Ul = lr.Ul
     nt = tpos.shape[1]
     for b in range(blk_lo.size):
         lo = blk_lo[b]
@@ -1171,8 +1229,8 @@ def lowrank_factor(W, S, piv, arrow, lr):
     dense coupling costs ``O(n_I p (hb + p))``. Returns 0, 1 (a small band pivot: the
     caller falls back to a dense LU) or 2 (singular border)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    lr_link, bslot, tpos, Z, Xl, YrT, Yl, T, core = lr[:9]
-    Ul = lr[10]
+    tpos, Z, Xl, YrT, Yl, T, core = lr.tpos, lr.Xr, lr.Xl, lr.YrT, lr.Yl, lr.T, lr.core
+    Ul = lr.Ul
     nf = W.shape[0]
     nr = Z.shape[1]
     for b in range(blk_lo.size):
@@ -1245,8 +1303,8 @@ def lowrank_factor(W, S, piv, arrow, lr):
 def lowrank_apply_inplace(W, S, piv, x, arrow, lr):
     """Overwrite ``x`` with ``W^-1 x`` from the factors of :func:`lowrank_factor`."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    Z, Xl, YrT, Yl = lr[3], lr[4], lr[5], lr[6]
-    u = lr[9]
+    Z, Xl, YrT, Yl = lr.Xr, lr.Xl, lr.YrT, lr.Yl
+    u = lr.u
     nf = W.shape[0]
     nr = Z.shape[1]
     for b in range(blk_lo.size):
@@ -1343,7 +1401,7 @@ def arrow_solve(W, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int):
     return arrow_apply(W, S, piv, rhs, blk_lo, blk_hi, blk_hb, blk_nb, n_int), True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, arrow, Rf, Af, tangent):
     """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
     ``perm``, gathered in that order into ``Rf`` (``Af``: only the arrowhead pattern of
@@ -1424,7 +1482,7 @@ def factor_arrow(Af, arrow, fac):
     1 a small pivot: the dense fallback :func:`factor_dense` is needed, 2 singular)."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
     S, piv, Sd, pivd, mode, lr = fac
-    if lr[0].size:
+    if lr.link.size:
         st = lowrank_factor(Af, S, piv, arrow, lr)
         if st == 0:
             mode[0] = 2
@@ -1469,84 +1527,23 @@ def apply_free_inplace(Af, arrow, fac, x):
         lu_solve(Sd, pivd, x)
 
 
-@njit(cache=True)
-def new_factors(nf, n_int):
-    """Work arrays for :func:`factor_free`."""
+class Factors(NamedTuple):
+    """The factors of the free Newton matrix (:func:`factor_free`, :func:`factor_arrow`,
+    :func:`factor_dense`), for ``nf`` free coordinates of which ``n_int`` interior."""
+
+    S: np.ndarray  # (nb, nb) the border's Schur complement, LU-factored (nb = nf - n_int)
+    piv: np.ndarray  # (nb,) int: its pivots
+    Sd: np.ndarray  # (nf, nf) the dense LU of the fallback
+    pivd: np.ndarray  # (nf,) int: its pivots
+    mode: np.ndarray  # (1,) int: which factors hold: 0 the arrowhead, 1 the dense LU, 2 the low-rank arrowhead
+    lowrank: LowRank
+
+
+def new_factors(nf: int, n_int: int, lowrank: LowRank | None = None) -> Factors:
+    """Work arrays for :func:`factor_free` (``lowrank``: those of :func:`lowrank_structure`)."""
     nb = nf - n_int
-    return (np.empty((nb, nb)), np.empty(nb, dtype=np.int64), np.empty((nf, nf)), np.empty(nf, dtype=np.int64),
-            np.zeros(1, dtype=np.int64), empty_lowrank())
-
-
-@njit(cache=True)
-def newmark_newton(lay, sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, perm, arrow,
-                   x_rtol, x_atol, max_iter, max_backtracks):
-    """One generalized-alpha step by Newton on the free coordinates ``perm`` (listed in
-    arrowhead order; ``arrow = (blk_lo, blk_hi, blk_hb, blk_nb, n_int)``): the same
-    algorithm, tolerance, numbers and stopping rules as ``GeneralizedAlpha.step`` with
-    :func:`flexdeploy.integrate.newton.newton`, the Newton matrix evaluated at every
-    iterate.
-
-    Returns ``(q, qd, qdd, aux, iterations, residual_norm, increment_norm, reason)`` with
-    reason 0 converged, 1 max_iter, 2 diverged, 3 nonfinite, 4 singular."""
-    nq = sq.size
-    nf = perm.size
-    x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
-    c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
-    R = np.empty(nq)
-    A = np.zeros((nq, nq))
-    Rf = np.empty(nf)
-    Af = np.empty((nf, nf))
-    q = sq.copy()
-    qd = np.zeros(nq)
-    qdd = np.zeros(nq)
-    aux = np.zeros(nq)
-    if nf == 0:
-        return q, qd, qdd, aux, 0, 0.0, 0.0, 0
-    x, q_base, v_base = _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, np.empty(nf),
-                                   np.empty(nq), np.empty(nq))
-    fac = new_factors(nf, arrow[4])
-    sc = new_scratch(lay)
-    dx_norm = np.inf
-    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-    _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, True)
-    r2 = np.sqrt(np.sum(Rf * Rf))
-    first = -1.0
-    Rn = np.empty(nf)
-    An = np.empty((nf, nf))
-    for it in range(1, max_iter + 1):
-        r_norm = np.max(np.abs(Rf))
-        if not np.isfinite(r_norm):
-            return q, qd, qdd, aux, it, r_norm, dx_norm, 3
-        if not factor_free(Af, A, perm, arrow, fac):
-            return q, qd, qdd, aux, it, r_norm, dx_norm, 4
-        dx = apply_free(Af, arrow, fac, -Rf)
-        dx_norm = np.max(np.abs(dx))
-        if not np.isfinite(dx_norm):
-            return q, qd, qdd, aux, it, r_norm, dx_norm, 3
-        if dx_norm <= x_tol:
-            _unpack(x + dx, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-            return q, qd, qdd, aux, it, r_norm, dx_norm, 0
-        step = 1.0
-        x_new = x
-        r2_new = r2
-        for _ in range(max_backtracks + 1):
-            x_new = x + step * dx
-            _unpack(x_new, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rn, An, True)
-            r2_new = np.sqrt(np.sum(Rn * Rn))
-            if np.isfinite(r2_new) and r2_new <= r2:
-                break
-            step *= 0.5
-        x = x_new
-        Rf, Rn = Rn, Rf
-        Af, An = An, Af
-        r2 = r2_new
-        if first < 0.0:
-            first = dx_norm
-        elif it >= 4 and dx_norm > 1e3 * first:
-            return q, qd, qdd, aux, it, r_norm, dx_norm, 2
-    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
-    return q, qd, qdd, aux, max_iter, np.max(np.abs(Rf)), dx_norm, 1
+    return Factors(np.empty((nb, nb)), np.empty(nb, dtype=np.int64), np.empty((nf, nf)), np.empty(nf, dtype=np.int64),
+                   np.zeros(1, dtype=np.int64), empty_lowrank() if lowrank is None else lowrank)
 
 
 @njit(cache=True, inline="always")
@@ -1594,7 +1591,7 @@ def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_
     return x, q_base, v_base
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux):
     """The state at ``t + h`` from the free coordinates ``xf`` (locked ones keep ``q``,
     zero rate)."""
@@ -1611,7 +1608,7 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
 def point_outputs(lay, q, qd):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
     energy)`` of the state ``(q, qd)``: :func:`_point_outputs_into` with a new ``tips``."""
-    tips = np.empty((lay[0].shape[0], 2))
+    tips = np.empty((lay.B.shape[0], 2))
     ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips, np.empty((4, q.size)))
     return ke, pot, hm, tips, strain
 
@@ -1634,7 +1631,7 @@ def _point_outputs_into(lay, q, qd, tips, y):
     has them, as in :func:`_band_products`)."""
     (B, L, pt_lo, pt_hi, x_p, y_p, m_p, pc, pcx, pcy, tc, tcy, fc, sl_lo, sl_hi,
      rc, rv, rJ, K_ptr, K_idx, K_val, C_val, joint, grav,
-     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id) = lay[:36]
+     mtot, MCx, MCy, E_ptr, E_idx, E_M, E_G, E_link, Cd, CSd, md, Id, _, _, _, _) = lay
     n, nq = B.shape
     nf = fc.shape[1]
     R0 = 0.0
@@ -1645,7 +1642,7 @@ def _point_outputs_into(lay, q, qd, tips, y):
     pot = 0.0
     hm = 0.0
     strain = 0.0  # 0.5 q^T K q, on the pattern K shares with M_E, G_E (joint rows: none)
-    D_off, D_val = lay[38], lay[39]
+    D_off, D_val = lay.D_off, lay.D_val
     dia = D_off.size > 0
     if dia:
         for r in range(nq):
@@ -1740,7 +1737,7 @@ def _point_outputs_into(lay, q, qd, tips, y):
 def point_outputs_many(lay, Q, QD):
     """:func:`point_outputs` of each row of ``Q``, ``QD``: arrays ``(ke, pot, hm, tips, strain)``."""
     m = Q.shape[0]
-    n = lay[0].shape[0]
+    n = lay.B.shape[0]
     ke = np.empty(m)
     pot = np.empty(m)
     hm = np.empty(m)
@@ -1762,8 +1759,8 @@ def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, kappa_EI,
     without elastic DOFs; the tip deflections from the layout's tip columns, as
     :func:`tip_w`), in one pass instead of some twenty array operations per batch."""
     m, nq = Q.shape
-    n = lay[0].shape[0]
-    tc, tcy, joint = lay[10], lay[11], lay[22]
+    n = lay.B.shape[0]
+    tc, tcy, joint = lay.tc, lay.tcy, lay.joint
     tips = np.empty((n, 2))
     y = np.empty((4, nq))
     to_deg = 180.0 / np.pi
@@ -1800,9 +1797,6 @@ def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, kappa_EI,
         row[c0 + 6] = damped[r]
         row[c0 + 7] = ke + strain + spring + pot - work[r] + damped[r] + lost
         row[c0 + 8] = hm
-
-
-REASONS = ("converged", "max_iter", "diverged", "nonfinite", "singular")
 
 
 # ----------------------------------------------------------------- layout (python)
@@ -1860,7 +1854,7 @@ def build_layout(chain) -> tuple:
     joint[3] = chain.is_friction
     joint[4] = chain.omega_reg
     joint[5, 0] = 1.0 if chain.has_damping else 0.0
-    return (B, L, pt_lo, pt_hi,
+    return Layout(B, L, pt_lo, pt_hi,
             np.concatenate([fe.x_p for fe in chain.fe]), np.concatenate([fe.y_p for fe in chain.fe]),
             np.ascontiguousarray(chain.m_p),
             pc, pcx, pcy,
@@ -1998,7 +1992,7 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     is_free[free] = True
     border = _border_mask(lay)
     # structural pattern of the Newton matrix within a link: elements and stiffness
-    pc = lay[7]
+    pc = lay.pc
     pat = (chain.K != 0) | (chain.C_damp != 0)
     a = np.repeat(pc, pc.shape[1], axis=1).ravel()  # every (column, column) pair of a point
     b = np.tile(pc, (1, pc.shape[1])).ravel()
@@ -2026,8 +2020,8 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
         n_border += len(add)
         border_end.append(n_border)
     nb = [border_end[i] for i in owner]
-    arrow = (np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64), np.array(hb, dtype=np.int64),
-             np.array(nb, dtype=np.int64), n_int)
+    arrow = Arrow(np.array(lo, dtype=np.int64), np.array(hi, dtype=np.int64), np.array(hb, dtype=np.int64),
+                  np.array(nb, dtype=np.int64), n_int)
     return np.array(perm, dtype=np.int64), arrow
 
 
@@ -2040,8 +2034,8 @@ LOWRANK_MIN_BORDER = 8
 
 def _frame_border(lay) -> np.ndarray:
     """The joint angles and every link's frame columns (the dense arrowhead's border)."""
-    n, nq = lay[0].shape
-    fc = lay[12]
+    n, nq = lay.B.shape
+    fc = lay.fc
     border = np.zeros(nq, dtype=bool)
     border[fc[fc >= 0]] = True
     border[:n] = True
@@ -2063,7 +2057,7 @@ def _border_mask(lay) -> np.ndarray:
     coupling with the frame columns is not of the rank-3 form (``kernels._own_border``)."""
     border = _frame_border(lay)
     if use_lowrank(lay):
-        rc = lay[15]
+        rc = lay.rc
         border[rc[rc >= 0]] = True
     return border
 
@@ -2077,7 +2071,7 @@ def lowrank_structure(lay, perm: np.ndarray, arrow: tuple) -> tuple:
     if not use_lowrank(lay):
         return empty_lowrank()
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    fc, E_link = lay[12], lay[31]
+    fc, E_link = lay.fc, lay.E_link
     nblk = blk_lo.size
     nbm = int(blk_nb.max(initial=0))
     link = E_link[perm[blk_lo]].astype(np.int64) if nblk else np.zeros(0, dtype=np.int64)
@@ -2094,9 +2088,10 @@ def lowrank_structure(lay, perm: np.ndarray, arrow: tuple) -> tuple:
     if tpos.shape[1] < nt:
         tpos = np.pad(tpos, ((0, 0), (0, nt - tpos.shape[1])), constant_values=-1)
     nr = 3 + nt
-    return (np.ascontiguousarray(link), bslot, np.ascontiguousarray(tpos), np.zeros((max(n_int, 1), nr)),
-            np.zeros((max(n_int, 1), nr)), np.zeros((nblk, nr, max(nbm, 1))), np.zeros((nblk, max(nbm, 1), nr)),
-            np.zeros((max(nbm, 1), nr)), np.zeros((nr, nr)), np.zeros(nr), np.zeros((nblk, max(nbm, 1), 3)))
+    return LowRank(np.ascontiguousarray(link), bslot, np.ascontiguousarray(tpos), np.zeros((max(n_int, 1), nr)),
+                   np.zeros((max(n_int, 1), nr)), np.zeros((nblk, nr, max(nbm, 1))),
+                   np.zeros((nblk, max(nbm, 1), nr)), np.zeros((max(nbm, 1), nr)), np.zeros((nr, nr)), np.zeros(nr),
+                   np.zeros((nblk, max(nbm, 1), 3)))
 
 
 def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
@@ -2105,8 +2100,8 @@ def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
     locked coordinates; none when every coordinate is free): what it must zero besides, with
     ``clear``, for ``A`` to be all zero after it."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
-    Z_ptr, Z_idx = lay[36], lay[37]
-    nq = lay[0].shape[1]
+    Z_ptr, Z_idx = lay.Z_ptr, lay.Z_idx
+    nq = lay.B.shape[1]
     read = np.zeros((nq, nq), dtype=bool)
     nf = perm.size
     for lo, hi, hb, nb in zip(blk_lo, blk_hi, blk_hb, blk_nb):
@@ -2118,7 +2113,7 @@ def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
     if use_lowrank(lay):
         # the interior DOFs' couplings with their link's frame columns are never written
         # (their rank-3 factors are), so they need no clearing either
-        fc, E_link = lay[12], lay[31]
+        fc, E_link = lay.fc, lay.E_link
         interior = ~_border_mask(lay)
         for i in range(fc.shape[0]):
             own = np.flatnonzero(interior & (E_link == i))

@@ -339,19 +339,19 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 # a run of ordinary steps, compiled; it stops before any step that needs more
                 k1 = min(n_steps - 1, k + (n_steps // 50 + 1 if bar is not None else n_steps))
                 dest = rec.reserve(min(fast.rows_per_call, (k1 - k) // every + 1))
-                state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
-                                                          tally.damped, every, out=dest)
+                run = fast.run(state, k, k1, free, lockable(), tally.work_torque, tally.damped, every, out=dest)
+                state, k_next, code, rows, acc = run
                 if dest is None:
-                    rec.record_batch(*rows, tally)
+                    rec.record_batch(rows.t, rows.q, rows.qd, rows.work, rows.dissipation, tally)
                 else:
-                    rec.commit(rows[0], rows[3], rows[4], tally)
-                tally.work_torque, tally.damped = float(acc[0]), float(acc[1])
-                tally.newton_iterations += int(acc[2])
-                tally.factorizations += int(acc[3])
-                tally.steps += int(acc[4])
+                    rec.commit(rows.t, rows.work, rows.dissipation, tally)
+                tally.work_torque, tally.damped = float(acc.work[0]), float(acc.dissipation[0])
+                tally.newton_iterations += int(acc.iterations[0])
+                tally.factorizations += int(acc.factorizations[0])
+                tally.steps += int(acc.steps[0])
                 for i in range(n):
                     key = (tally.phase, i)
-                    tally.max_tip[key] = max(tally.max_tip.get(key, 0.0), float(acc[5 + i]))
+                    tally.max_tip[key] = max(tally.max_tip.get(key, 0.0), float(acc.max_tip[i]))
                 if bar is not None:
                     bar.update(k_next - k)
                 k = k_next

@@ -1,4 +1,4 @@
-"""``flexdeploy modes [CONFIG] [--set ...] [--deployed] [--locked | --at-time T RESULT_DIR] [--n N] [--json] [--out DIR]``.
+"""``flexdeploy modes [CONFIG] [--set ...] [--deployed] [--locked | --at-time T DIR] [--n N] [--json] [--out DIR]``.
 
 Natural frequencies and mode shapes linearized about a configuration at rest (see
 :mod:`flexdeploy.modes`): by default CONFIG's initial (stowed) configuration with every
@@ -50,7 +50,8 @@ def _cmd_modes(args: argparse.Namespace) -> int:
         raise ConfigError("--n", args.n, "must be an integer >= 1")
     if args.at_time is not None:
         if args.deployed:
-            raise ConfigError("--deployed", "given", "cannot be combined with --at-time (the state comes from RESULT_DIR)")
+            raise ConfigError("--deployed", "given",
+                              "cannot be combined with --at-time (the state comes from RESULT_DIR)")
         if args.config is not None or args.preset is not None or args.set:
             bad = "CONFIG" if args.config is not None else "--preset" if args.preset else "--set"
             raise ConfigError(bad, args.config or args.preset or args.set[0],

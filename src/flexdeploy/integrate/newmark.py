@@ -67,13 +67,6 @@ class GeneralizedAlpha:
     def step(self, system: MechanicalSystem, s: StepState, h: float, free
              ) -> tuple[StepState, NewtonStatus]:
         b, g, am, af = self.beta, self.gamma, self.alpha_m, self.alpha_f
-        compiled = getattr(system, "newmark_newton", None)
-        if compiled is not None:
-            # the same iteration as below (and the same tolerance), in one compiled call
-            q, qd, qdd, aux, it, r_norm, dx_norm, reason = compiled(
-                s.q, s.qd, s.qdd, s.aux, h, b, g, am, af, free, self.x_rtol, self.x_atol, self.max_iter)
-            status = NewtonStatus(reason == "converged", it, r_norm, dx_norm, reason)
-            return StepState(s.t + h, q, qd, qdd, aux), status
         scale = float(np.max(np.abs(s.q))) if s.q.size else 1.0
         tol = self.x_rtol * (scale + h * float(np.max(np.abs(s.qd), initial=0.0))) + self.x_atol
         q_base = s.q + h * s.qd + h * h * (0.5 - b) * s.aux
