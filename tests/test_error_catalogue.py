@@ -74,7 +74,7 @@ CASES = [
     # --set overrides: wrong type, out of range, non-finite, unknown keys, bad paths
     (RUN + ["--set", "links.1.shear_coefficient=0"], "links[1].shear_coefficient", "0"),
     (RUN + ["--set", "links.2.width_m=true"], "links[2].width_m", "True"),
-    (RUN + ["--set", "links.1.area_m2=1e-4"], "links[1].inertia_m4", "None"),
+    (RUN + ["--set", "links.1.area_m2=1e-4"], "links[1].inertia_m4", "is missing"),
     (RUN + ["--set", "links.1.shear_modulus_pa=2e10"], "links[1].shear_modulus_pa", "20000000000.0"),
     (RUN + ["--set", "links.1.tip_rotary_inertia_kg_m2=-1"], "links[1].tip_rotary_inertia_kg_m2", "-1"),
     (RUN + ["--set", "links.1.length_m=1e400"], "links[1].length_m", "inf"),
@@ -123,7 +123,7 @@ CASES = [
     # files: unreadable, wrong structure, unknown keys, inconsistent counts
     (["run", "{W}/nonutf.toml", "--out", "{O}"], "CONFIG", "nonutf.toml"),
     (["run", "{W}/a_dir.toml", "--out", "{O}"], "CONFIG", "a_dir.toml"),
-    (["run", "{W}/empty.toml", "--out", "{O}"], "links", "None"),
+    (["run", "{W}/empty.toml", "--out", "{O}"], "links", "is missing"),
     (["run", "{W}/links_not_tables.toml", "--out", "{O}"], "links", "3"),
     (["run", "{W}/solver_not_table.toml", "--out", "{O}"], "solver", "5"),
     (["run", "{W}/typo_section.toml", "--out", "{O}"], 'did you mean "solver"', "sovler"),

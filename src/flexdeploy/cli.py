@@ -15,9 +15,30 @@ import sys
 from .commands import COMMANDS
 from .model import ConfigError
 
+DESCRIPTION = ("Simulate the deployment of planar multi-link flexible structures with latching hinges, "
+               "and plot, animate and analyse the results. Run 'flexdeploy COMMAND --help' for a command's "
+               "options.")
+EPILOG = ("exit codes: 0 success; 1 the simulation failed (the message says where and why); "
+          "2 bad input (one line naming the field, the value and what is allowed; nothing is written).")
+
+
+class _PlainTextFormatter(argparse.HelpFormatter):
+    """Help in plain text: the reStructuredText literal marks of docstrings (````x````) dropped."""
+
+    def _format_text(self, text: str) -> str:
+        return super()._format_text(text.replace("``", ""))
+
+    def _expand_help(self, action) -> str:
+        return super()._expand_help(action).replace("``", "")
+
 
 class _OneLineParser(argparse.ArgumentParser):
-    """Bad command-line usage exits 2 with one line (no usage block), like bad input."""
+    """Bad command-line usage exits 2 with one line (no usage block), like bad input; help in
+    plain text (the sub-command parsers are of this class too)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _PlainTextFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -26,7 +47,7 @@ class _OneLineParser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    p = _OneLineParser(prog="flexdeploy", description=__doc__.splitlines()[0])
+    p = _OneLineParser(prog="flexdeploy", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"flexdeploy {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for name in COMMANDS:

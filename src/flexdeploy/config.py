@@ -29,7 +29,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .model import ConfigError, Joint, Link, Mesh, Model, Output, Solver
+from .model import MISSING, ConfigError, Joint, Link, Mesh, Model, Output, Solver
 
 _SECTIONS = {"model": None, "mesh": Mesh, "solver": Solver, "output": Output}
 _MODEL_KEYS = ("beam_theory", "gravity_m_s2", "rayleigh_mass_1_s", "rayleigh_stiffness_s",
@@ -46,18 +46,22 @@ def _keys(cls) -> tuple[str, ...]:
     return tuple(f.name for f in fields(cls) if f.name != "name")
 
 
-def _unknown(path: str, key: str, allowed: tuple[str, ...]) -> ConfigError:
+def _hint(key: str, allowed: tuple[str, ...]) -> str:
     near = difflib.get_close_matches(key, allowed, n=1)
-    hint = f'; did you mean "{near[0]}"?' if near else f"; allowed: {', '.join(allowed)}"
-    return ConfigError(path, key, "unknown key" + hint)
+    return f'did you mean "{near[0]}"?' if near else f"allowed: {', '.join(allowed)}"
+
+
+def _unknown(path: str, key: str, value: Any, allowed: tuple[str, ...], what: str = "key") -> ConfigError:
+    """``path = value: unknown key; did you mean ...`` (the value as given, the nearest allowed key)."""
+    return ConfigError(path, value, f"unknown {what}; {_hint(key, allowed)}")
 
 
 def _check_table(path: str, table: Any, allowed: tuple[str, ...]) -> dict:
     if not isinstance(table, dict):
         raise ConfigError(path, table, "must be a table")
-    for k in table:
+    for k, v in table.items():
         if k not in allowed:
-            raise _unknown(f"{path}.{k}", k, allowed)
+            raise _unknown(f"{path}.{k}", k, v, allowed)
     return table
 
 
@@ -65,9 +69,9 @@ def model_from_dict(data: dict) -> Model:
     """Validate a parsed configuration and build the :class:`Model`."""
     if not isinstance(data, dict):
         raise ConfigError("config", data, "must be a TOML document")
-    for k in data:
+    for k, v in data.items():
         if k not in _TOP:
-            raise _unknown(k, k, _TOP)
+            raise _unknown(k, k, v, _TOP, "section" if isinstance(v, (dict, list)) else "key")
     if "title" in data and not isinstance(data["title"], str):
         raise ConfigError("title", data["title"], "must be a string")
     model_tab = _check_table("model", data.get("model", {}), _MODEL_KEYS)
@@ -77,9 +81,9 @@ def model_from_dict(data: dict) -> Model:
     links_raw = data.get("links")
     joints_raw = data.get("joints")
     if links_raw is None:
-        raise ConfigError("links", None, "at least one [[links]] table is required")
+        raise ConfigError("links", MISSING, "at least one [[links]] table is required")
     if joints_raw is None:
-        raise ConfigError("joints", None, "one [[joints]] table per link is required")
+        raise ConfigError("joints", MISSING, "one [[joints]] table per link is required")
     if not isinstance(links_raw, list):
         raise ConfigError("links", links_raw, "must be an array of tables ([[links]])")
     if not isinstance(joints_raw, list):
@@ -89,7 +93,7 @@ def model_from_dict(data: dict) -> Model:
         _check_table(f"links[{i}]", t, _keys(Link))
         for req in ("length_m", "density_kg_m3", "youngs_modulus_pa"):
             if req not in t:
-                raise ConfigError(f"links[{i}].{req}", None, "is required")
+                raise ConfigError(f"links[{i}].{req}", MISSING, "it is required (a finite number > 0)")
         links.append(Link(**t, name=f"links[{i}]"))
     joints = []
     for i, t in enumerate(joints_raw, start=1):
@@ -142,25 +146,47 @@ def read_toml(path: str | Path) -> dict:
         raise ConfigError("CONFIG", str(p), "cannot be read (permission denied)") from None
     except UnicodeDecodeError:
         raise ConfigError("CONFIG", str(p), "is not UTF-8 text") from None
+    except OSError as exc:
+        raise ConfigError("CONFIG", str(p), f"cannot be read ({exc.strerror or type(exc).__name__})") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("CONFIG", str(p), f"is not valid TOML ({exc})") from None
+    except ValueError as exc:  # an integer of more digits than Python converts
+        raise ConfigError("CONFIG", str(p), f"is not usable TOML ({_first_line(exc)})") from None
+    except RecursionError:
+        raise ConfigError("CONFIG", str(p), "is not usable TOML (arrays or tables nested too deeply)") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def preset_dict(name: str) -> dict:
     """The configuration of a named preset (see :data:`PRESETS`)."""
     if name not in PRESETS:
-        raise _unknown("--preset", name, tuple(PRESETS))
+        raise _unknown("--preset", name, name, tuple(PRESETS), "preset")
     text = resources.files("flexdeploy.benchmarks").joinpath(PRESETS[name]).read_text("utf-8")
     return tomllib.loads(text)
 
 
-def _parse_value(text: str) -> Any:
+def _parse_value(path: str, text: str) -> Any:
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text  # bare word: a string
+    except ValueError as exc:  # an integer of more digits than Python converts
+        raise ConfigError(path, text, f"cannot be read ({_first_line(exc)})") from None
+    except RecursionError:
+        raise ConfigError(path, text, "cannot be read (arrays or tables nested too deeply)") from None
+
+
+def _table_of(data: dict, path: str) -> dict:
+    """``data[path]`` as a table to set a key in (created when absent)."""
+    table = data.setdefault(path, {})
+    if not isinstance(table, dict):
+        raise ConfigError(path, table, "must be a table")
+    return table
 
 
 def apply_overrides(data: dict, overrides: list[str]) -> dict:
@@ -171,7 +197,9 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
             raise ConfigError("--set", item, "must look like section.key=value")
         path, _, text = item.partition("=")
         parts = path.strip().split(".")
-        value = _parse_value(text.strip())
+        value = _parse_value(path.strip(), text.strip())
+        if parts[0] not in _TOP:
+            raise ConfigError("--set", item, f'unknown section "{parts[0]}"; {_hint(parts[0], _TOP)}')
         if parts[0] in ("links", "joints"):
             if len(parts) != 3:
                 raise ConfigError("--set", item, f"must look like {parts[0]}.N.key=value (N from 1, or *)")
@@ -189,9 +217,12 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
                     raise ConfigError("--set", item, f"{parts[0]} index must be from 1 to {len(arr)}")
                 targets = [arr[idx - 1]]
             for t in targets:
+                if not isinstance(t, dict):
+                    i = next(k for k, x in enumerate(arr, start=1) if x is t)
+                    raise ConfigError(f"{parts[0]}[{i}]", t, "must be a table")
                 t[parts[2]] = value
         elif len(parts) == 2 and parts[0] in _SECTIONS:
-            data.setdefault(parts[0], {})[parts[1]] = value
+            _table_of(data, parts[0])[parts[1]] = value
         elif len(parts) == 1 and parts[0] == "title":
             data["title"] = value
         else:

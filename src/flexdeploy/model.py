@@ -20,6 +20,7 @@ Units: SI throughout; angles that cross the configuration interface are in degre
 from __future__ import annotations
 
 import math
+from dataclasses import MISSING as MISSING_FIELD
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -31,20 +32,52 @@ SHEAR_INTEGRATIONS = ("reduced", "full")
 REDUCTIONS = ("none", "modes")
 
 
+class _Missing:
+    """The value of a key that is not given (shown as "is missing" in messages)."""
+
+    def __repr__(self) -> str:
+        return "MISSING"
+
+
+MISSING = _Missing()
+#: the longest value repr a message shows (longer ones are cut, the message stays one line)
+SHOWN_VALUE_CHARS = 100
+#: the most time steps a run may take (``t_end_s / dt_s``), and the smallest step [s]:
+#: a smaller step squares to values (dt^2 in the Newmark update) that leave double precision
+#: once the step has been cut ``max_step_cuts`` times
+MAX_STEPS = 10**9
+MIN_DT_S = 1e-12
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    if len(text) > SHOWN_VALUE_CHARS:
+        text = text[: SHOWN_VALUE_CHARS - 5] + " ...)"
+    return text
+
+
 class ConfigError(ValueError):
-    """A bad input value: names the field, the value and what is allowed."""
+    """A bad input value: names the field, the value and what is allowed.
+
+    ``value = MISSING``: the key is not given; the message says "is missing"."""
 
     def __init__(self, field_name: str, value: Any, allowed: str):
         self.field = field_name
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{field_name} = {value!r}: {allowed}")
+        if value is MISSING:
+            super().__init__(f"{field_name} is missing: {allowed}")
+        else:
+            super().__init__(f"{field_name} = {_shown(value)}: {allowed}")
 
 
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(name, value, "must be a number")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise ConfigError(name, value, "must be a finite number (out of the floating-point range)") from None
     if not math.isfinite(v):
         raise ConfigError(name, value, "must be a finite number")
     return v
@@ -123,16 +156,16 @@ class Link:
                 _positive(f"{n}.thickness_m", self.thickness_m)
         elif has_ai:
             missing = "inertia_m4" if self.inertia_m4 is None else "area_m2"
-            raise ConfigError(f"{n}.{missing}", None, "area_m2 and inertia_m4 must be given together")
+            raise ConfigError(f"{n}.{missing}", MISSING, "area_m2 and inertia_m4 must be given together")
         elif has_bt:
             if self.width_m is None:
-                raise ConfigError(f"{n}.width_m", None, "width_m and thickness_m must be given together")
+                raise ConfigError(f"{n}.width_m", MISSING, "width_m and thickness_m must be given together")
             if self.thickness_m is None:
-                raise ConfigError(f"{n}.thickness_m", None, "width_m and thickness_m must be given together")
+                raise ConfigError(f"{n}.thickness_m", MISSING, "width_m and thickness_m must be given together")
             _positive(f"{n}.width_m", self.width_m)
             _positive(f"{n}.thickness_m", self.thickness_m)
         else:
-            raise ConfigError(f"{n}.width_m", None,
+            raise ConfigError(f"{n}.width_m", MISSING,
                               "the section is missing: give width_m + thickness_m or area_m2 + inertia_m4")
         if self.poisson_ratio is not None and self.shear_modulus_pa is not None:
             raise ConfigError(f"{n}.shear_modulus_pa", self.shear_modulus_pa,
@@ -327,6 +360,11 @@ class Solver:
         _positive("solver.t_end_s", self.t_end_s)
         if self.dt_s > self.t_end_s:
             raise ConfigError("solver.dt_s", self.dt_s, f"must not exceed solver.t_end_s = {self.t_end_s}")
+        if self.dt_s < MIN_DT_S:
+            raise ConfigError("solver.dt_s", self.dt_s, f"must be at least {MIN_DT_S:g} s")
+        if self.t_end_s / self.dt_s > MAX_STEPS:
+            raise ConfigError("solver.dt_s", self.dt_s, f"gives {self.t_end_s / self.dt_s:.3g} steps to solver.t_end_s"
+                              f" = {self.t_end_s}: at most {MAX_STEPS:.0e} steps are allowed")
         _choice("solver.scheme", self.scheme, SCHEMES)
         r = _finite("solver.rho_inf", self.rho_inf)
         if not 0.0 <= r <= 1.0:
@@ -356,7 +394,7 @@ class Output:
     stream: bool = False
 
     def __post_init__(self) -> None:
-        _int_range("output.every", self.every, 1)
+        _int_range("output.every", self.every, 1, MAX_STEPS)
         if not isinstance(self.stream, bool):
             raise ConfigError("output.stream", self.stream, "must be true or false")
 
@@ -412,6 +450,46 @@ class Model:
     @property
     def n_links(self) -> int:
         return len(self.links)
+
+    def unused_options(self) -> list[str]:
+        """One line for each option set away from its default that has no effect on this model
+        (for example Rayleigh damping of rigid links, ``rho_inf`` with Newmark's rule)."""
+        notes = []
+        defaults = {f.name: f.default for f in fields(Model) if f.default is not MISSING_FIELD}
+        rigid = self.beam_theory == "rigid"
+        if rigid:
+            for key in ("rayleigh_mass_1_s", "rayleigh_stiffness_s"):
+                if getattr(self, key) != 0.0:
+                    notes.append(f"model.{key} = {getattr(self, key)} has no effect: rigid links have no "
+                                 "elastic coordinates to damp")
+            if self.reduction != "none":
+                notes.append(f'model.reduction = "{self.reduction}" has no effect: rigid links have no elastic '
+                             "coordinates to reduce")
+            if self.mesh != Mesh():
+                notes.append("[mesh] has no effect: rigid links are not discretized")
+        else:
+            if self.beam_theory == "euler-bernoulli":
+                for key in ("element_order", "shear_integration"):
+                    if getattr(self.mesh, key) != getattr(Mesh(), key):
+                        notes.append(f"mesh.{key} = {getattr(self.mesh, key)!r} has no effect: Euler-Bernoulli "
+                                     "links use cubic Hermite elements")
+            if self.reduction == "none" and self.modes_per_link != defaults["modes_per_link"]:
+                notes.append(f"model.modes_per_link = {self.modes_per_link} has no effect without "
+                             'model.reduction = "modes"')
+        if self.solver.scheme == "newmark" and self.solver.rho_inf != Solver().rho_inf:
+            notes.append(f'solver.rho_inf = {self.solver.rho_inf} has no effect with solver.scheme = "newmark" '
+                         '(it sets the damping of "generalized-alpha")')
+        if (self.friction_rate_deg_s != defaults["friction_rate_deg_s"]
+                and all(j.torque_model != "friction" for j in self.joints)):
+            notes.append(f"model.friction_rate_deg_s = {self.friction_rate_deg_s} has no effect: no joint has "
+                         'torque_model = "friction"')
+        if all(j.lock_angle_deg is None for j in self.joints):
+            if self.solver.stop_at_lock:
+                notes.append("solver.stop_at_lock = true has no effect: no joint has a lock_angle_deg")
+            if self.solver.lock_tol_rad != Solver().lock_tol_rad:
+                notes.append(f"solver.lock_tol_rad = {self.solver.lock_tol_rad} has no effect: no joint has "
+                             "a lock_angle_deg")
+        return notes
 
     def replace(self, **changes: Any) -> Model:
         """A copy with some top-level fields changed (validated again)."""

@@ -1,4 +1,8 @@
-"""``flexdeploy run [CONFIG] [--out DIR] [--set section.key=value ...] [--preset NAME]``."""
+"""``flexdeploy run [CONFIG] [--out DIR] [--set section.key=value ...] [--preset NAME]``.
+
+Simulate a deployment and write its result directory; print a summary (the events, the tip
+deflections of flexible links, the energy balance, and a note for each option that has no
+effect on the model, which summary.json also lists under "notes")."""
 
 from __future__ import annotations
 
@@ -31,7 +35,9 @@ def _summary_lines(result, out: Path | None) -> list[str]:
         th = ", ".join(f"theta_{i + 1} = {e[f'theta_{i + 1}_deg']:.3f} deg" for i in range(s["n_links"]))
         lines.append(f"  t = {e['t_s']:.5f} s: joint {e['joint']} {e['kind']} ({th}); "
                      f"energy lost {e['energy_lost_j']:.4g} J")
-    for phase, links in s["max_abs_tip_deflection_m"].items():
+    # rigid links do not deflect: their tip deflections are zero by construction
+    tips = {} if result.model.beam_theory == "rigid" else s["max_abs_tip_deflection_m"]
+    for phase, links in tips.items():
         parts = []
         for k, v in links.items():
             i = int(k.split("_")[1])
@@ -39,12 +45,15 @@ def _summary_lines(result, out: Path | None) -> list[str]:
         lines.append(f"  max |tip w| {phase.replace('_', ' ')}: " + ", ".join(parts))
     lines.append(f"  energy balance residual: max {s['energy_residual_max_j']:.3e} J")
     lines += [f"  WARNING: {w}" for w in s.get("warnings", [])]
+    lines += [f"  note: {n}" for n in s.get("notes", [])]
     if out is not None:
         lines.append(f"  results in {out}/")
     return lines
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..simulate import SimulationError, simulate
 
     out = Path(args.out)
@@ -58,11 +67,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print("flexdeploy: compiling the numerical kernels (first run after installing only; "
                   "one to three minutes) ...", file=sys.stderr, flush=True)
     try:
-        result = simulate(model, progress=progress)
+        # a state that overflows is diagnosed by the simulation itself (SimulationError):
+        # numpy's floating-point warnings on the way would only add lines to the message
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            result = simulate(model, progress=progress)
     except SimulationError as exc:
         print(f"flexdeploy: simulation failed: {exc}", file=sys.stderr)
         return 1
     result.title = title
+    notes = model.unused_options()
+    if notes:
+        result.summary["notes"] = notes
     result.write(out)
     if not args.quiet:
         print("\n".join(_summary_lines(result, out)))
@@ -70,7 +85,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
-    r = sub.add_parser("run", help="simulate a deployment (default: the paper's Table 1 benchmark)")
+    r = sub.add_parser("run", help="simulate a deployment (default: the paper's Table 1 benchmark)",
+                       description="Simulate a deployment: read CONFIG (or a preset; default: the paper's "
+                       "Table 1 benchmark), apply the --set overrides, run, and write config.toml, "
+                       "timeseries.csv, events.csv, summary.json and results.nc (q.npy and qd.npy when "
+                       "streamed) into --out. The keys: docs/config-reference.md.")
     r.add_argument("config", nargs="?", help="TOML configuration file (default: embedded benchmark)")
     r.add_argument("--out", default="results", help="output directory (default: ./results)")
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
