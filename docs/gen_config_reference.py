@@ -48,7 +48,8 @@ MEANING = {
         "reduction": f"{_one_of(REDUCTIONS)}: `\"modes\"` replaces each link's elastic DOFs by its "
                      "lowest clamped-free modes (component-mode reduction of the same FE model)",
         "modes_per_link": "number of clamped-free modes kept per link with `reduction = \"modes\"`, >= 1 "
-                          "(at most the link's elastic DOFs)",
+                          "(at most the link's elastic DOFs minus 2: `2 elements_per_link element_order` "
+                          "for Timoshenko, `2 elements_per_link` for Euler-Bernoulli)",
     },
     "links": {
         "length_m": "length `l` [m], > 0 (required)",
@@ -88,7 +89,7 @@ MEANING = {
                              "energy (no shear locking) or `order + 1` (locking-prone, for studies)",
     },
     "solver": {
-        "dt_s": "time step [s], > 0, at most `t_end_s`",
+        "dt_s": "time step [s], at least 1e-12 s and at most `t_end_s`; `t_end_s / dt_s` at most 1e9 steps",
         "t_end_s": "end time [s], > 0",
         "scheme": f"{_one_of(SCHEMES)}: average acceleration (no numerical damping) or "
                   "Chung-Hulbert generalized-alpha",
@@ -105,7 +106,7 @@ MEANING = {
                          "step, amplified ~2/dt in the rates; see performance.md)",
     },
     "output": {
-        "every": "keep every k-th step in the time series (events and the last step always), >= 1",
+        "every": "keep every k-th step in the time series (events and the last step always), 1 to 1e9",
         "stream": "`true`: write the time series to disk as the run goes (memory-mapped files) instead of "
                   "holding it in memory, for very long runs",
     },
@@ -159,9 +160,12 @@ def generate() -> str:
            "A configuration is a TOML file (see `src/flexdeploy/benchmarks/paper_natural.toml`, the default, "
            "and `examples/`). Every key below may also be overridden on the command line with "
            "`--set section.key=value` (TOML values; bare words are strings), `--set links.N.key=value` "
-           "(N from 1) or `--set joints.*.key=value` (every joint). Unknown keys are errors with a "
-           '"did you mean" suggestion; bad values exit with code 2 and one line naming the field, '
-           "the value and what is allowed.", "",
+           "(N from 1) or `--set joints.*.key=value` (every joint). Unknown keys and sections are errors "
+           'with a "did you mean" suggestion; bad values exit with code 2 and one line naming the field, '
+           "the value and what is allowed (a key that must be given and is not: `is missing`). An option "
+           "that has no effect on the model at hand (Rayleigh damping or `[mesh]` of rigid links, "
+           "`rho_inf` with Newmark's rule, ...) is noted in the run's summary and in summary.json "
+           '`"notes"`.', "",
            "Top level: `title` (string, optional) and the sections below; `[[links]]` and `[[joints]]` "
            "are arrays of tables, one joint per link (joint `i` drives link `i`).", ""]
     for section, header, cls, note in SECTIONS:

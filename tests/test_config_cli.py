@@ -191,3 +191,47 @@ def test_console_entry_exits_with_the_code_of_main_and_freezes_the_collector(mon
 
 def test_presets_exist():
     assert preset_dict("paper-natural")["mesh"]["element_order"] == 3
+
+
+def test_a_missing_required_key_says_missing(tmp_path, capsys):
+    good = (Path(__file__).parents[1] / "src/flexdeploy/benchmarks/paper_natural.toml").read_text()
+    p = _write(tmp_path, good.replace("youngs_modulus_pa = 0.7e11\n", "", 1))
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "flexdeploy: error: links[1].youngs_modulus_pa is missing: it is required (a finite number > 0)"
+
+
+def test_an_unknown_key_shows_its_value_and_the_nearest_key(capsys):
+    assert main(["run", "--out", "unused", "--quiet", "--set", "links.1.lenght_m=1.5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == 'flexdeploy: error: links[1].lenght_m = 1.5: unknown key; did you mean "length_m"?'
+
+
+def test_help_is_plain_text_and_run_has_a_description(capsys):
+    for argv in (["--help"], ["run", "--help"], ["modes", "--help"], ["plot", "--help"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        text = capsys.readouterr().out
+        assert "``" not in text, argv
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = capsys.readouterr().out
+    assert "Simulate a deployment" in text and "summary.json" in text
+
+
+def test_options_without_effect_are_noted_once_and_rigid_runs_print_no_tip_deflection(tmp_path, capsys):
+    m = load_model(overrides=['model.beam_theory="rigid"', "model.rayleigh_mass_1_s=0.5",
+                              "solver.rho_inf=0.5", "mesh.elements_per_link=2"])[0]
+    notes = m.unused_options()
+    assert [n.split(" ")[0] for n in notes] == ["model.rayleigh_mass_1_s", "[mesh]", "solver.rho_inf"]
+    assert load_model()[0].unused_options() == []  # the benchmark sets nothing in vain
+    flexible = load_model(overrides=QUICK + ['model.beam_theory="euler-bernoulli"', "model.modes_per_link=3"])[0]
+    assert [n.split(" ")[0] for n in flexible.unused_options()] == ["mesh.element_order", "model.modes_per_link"]
+    out = tmp_path / "rigid"
+    assert main(["run", "--out", str(out), "--set", 'model.beam_theory="rigid"', "--set", "model.rayleigh_mass_1_s=0.5",
+                 "--set", "solver.t_end_s=0.5"]) == 0
+    cap = capsys.readouterr()
+    assert cap.out.count("note: model.rayleigh_mass_1_s = 0.5 has no effect: rigid links") == 1
+    assert "max |tip w|" not in cap.out and "energy balance residual" in cap.out
+    assert json.loads((out / "summary.json").read_text())["notes"] == [
+        "model.rayleigh_mass_1_s = 0.5 has no effect: rigid links have no elastic coordinates to damp"]

@@ -42,6 +42,9 @@ FILES = {
 # a top-level key must come before the tables; drop the [solver] table
 _NO_SOLVER = GOOD[: GOOD.index("[solver]")] + GOOD[GOOD.index("[output]"):]
 FILES["solver_not_table.toml"] = ("solver = 5\n" + _NO_SOLVER).encode()
+FILES["links_not_tables_items.toml"] = b"links = [1, 2]\njoints = [1, 2]\n"
+FILES["huge_int.toml"] = GOOD.replace("length_m = 1.0064", "length_m = 1" + "0" * 5000).encode()
+FILES["no_modulus.toml"] = GOOD.replace("youngs_modulus_pa = 0.7e11\n", "", 1).encode()
 
 
 @pytest.fixture(scope="module")
@@ -119,6 +122,26 @@ CASES = [
     (RUN + ["--set", "model.friction_rate_deg_s=0"], "model.friction_rate_deg_s", "0"),
     (RUN + ["--set", "model.beam_theory=Timoshenko"], "model.beam_theory", "'Timoshenko'"),
     (RUN + ["--set", "title=3"], "title", "3"),
+    # found by tests/test_fuzz_input.py: values beyond the float range, digits, step counts
+    (RUN + ["--set", "links.1.length_m=1" + "0" * 400], "links[1].length_m", "floating-point range"),
+    (RUN + ["--set", "links.1.length_m=1" + "0" * 5000], "links.1.length_m", "more than 4300 digits"),
+    (RUN + ["--set", "solver.dt_s=1e-300", "--set", "solver.t_end_s=1e-299"], "solver.dt_s", "1e-300"),
+    (RUN + ["--set", "solver.dt_s=5e-324", "--set", "solver.t_end_s=1e300"], "solver.dt_s", "5e-324"),
+    (RUN + ["--set", "solver.dt_s=1e-6", "--set", "solver.t_end_s=1e4"], "solver.dt_s", "1e+10 steps"),
+    (RUN + ["--set", "output.every=1180591620717411303424"], "output.every", "1180591620717411303424"),
+    (RUN + ["--set", "model.gravity_m_s2=[]"], "model.gravity_m_s2 = []", "two numbers"),
+    (RUN + ["--set", "solver.dt_s=1e-3\nfoo = 2"], "solver.dt_s", "one TOML value"),
+    (RUN + ["--set", 'model.reduction="modes"', "--set", "mesh.elements_per_link=1", "--set", "mesh.element_order=1"],
+     "model.modes_per_link = 4", "2 elastic DOFs"),
+    (["run", "{W}/solver_not_table.toml", "--set", "solver.dt_s=1", "--out", "{O}"], "solver = 5", "table"),
+    (["run", "{W}/links_not_tables_items.toml", "--set", "links.2.length_m=1", "--out", "{O}"], "links[2] = 2",
+     "must be a table"),
+    (["run", "{W}/huge_int.toml", "--out", "{O}"], "CONFIG", "more than 4300 digits"),
+    # messages: the value shown is the value, missing says so, did-you-mean for sections
+    (RUN + ["--set", "links.1.lenght_m=1.5"], 'links[1].lenght_m = 1.5: unknown key; did you mean "length_m"', ""),
+    (["run", "{W}/no_modulus.toml", "--out", "{O}"], "links[1].youngs_modulus_pa is missing", "required"),
+    (RUN + ["--set", "solvr.dt_s=1e-3"], "--set", 'unknown section "solvr"; did you mean "solver"?'),
+    (RUN + ["--set", "SOLVER.dt_s=1e-3"], "--set", 'did you mean "solver"?'),
     (RUN + ["--preset", "nope"], "--preset", "'nope'"),
     # files: unreadable, wrong structure, unknown keys, inconsistent counts
     (["run", "{W}/nonutf.toml", "--out", "{O}"], "CONFIG", "nonutf.toml"),
@@ -126,11 +149,12 @@ CASES = [
     (["run", "{W}/empty.toml", "--out", "{O}"], "links", "is missing"),
     (["run", "{W}/links_not_tables.toml", "--out", "{O}"], "links", "3"),
     (["run", "{W}/solver_not_table.toml", "--out", "{O}"], "solver", "5"),
-    (["run", "{W}/typo_section.toml", "--out", "{O}"], 'did you mean "solver"', "sovler"),
+    (["run", "{W}/typo_section.toml", "--out", "{O}"], "sovler = (a table): unknown section",
+     'did you mean "solver"'),
     (["run", "{W}/typo_mesh_key.toml", "--out", "{O}"], "mesh.elements_per_lnk", 'did you mean "elements_per_link"'),
-    (["run", "{W}/one_joint.toml", "--out", "{O}"], "joints", "one [[joints]] table per link (2 links)"),
+    (["run", "{W}/one_joint.toml", "--out", "{O}"], "joints = 1 table", "one [[joints]] table per link (2 links)"),
     (["run", "{W}/string_length.toml", "--out", "{O}"], "links[1].length_m", "'1.0064'"),
-    (["run", "{W}/no_links.toml", "--out", "{O}"], "links", "0"),
+    (["run", "{W}/no_links.toml", "--out", "{O}"], "links = 0 tables", "at least one"),
     (["run", "{W}/links_table.toml", "--out", "{O}"], "links", "array of tables"),
     (["run", "{W}/typo_mesh_key.toml", "--preset", "paper-natural", "--out", "{O}"], "--preset", "paper-natural"),
     # output not writable

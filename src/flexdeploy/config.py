@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import sys
 import tomllib
 from dataclasses import fields
 from importlib import resources
@@ -36,6 +37,9 @@ _MODEL_KEYS = ("beam_theory", "gravity_m_s2", "rayleigh_mass_1_s", "rayleigh_sti
                "friction_rate_deg_s", "reduction", "modes_per_link")
 _TOP = ("title", "model", "links", "joints", "mesh", "solver", "output")
 
+# Python reads integers of at most this many digits (sys.get_int_max_str_digits)
+_TOO_MANY_DIGITS = f"an integer of more than {sys.get_int_max_str_digits()} digits"
+
 PRESETS = {
     "paper-natural": "paper_natural.toml",
     "paper-fitted": "paper_fitted.toml",
@@ -47,13 +51,19 @@ def _keys(cls) -> tuple[str, ...]:
 
 
 def _hint(key: str, allowed: tuple[str, ...]) -> str:
-    near = difflib.get_close_matches(key, allowed, n=1)
+    near = [a for a in allowed if a.lower() == key.lower()] or difflib.get_close_matches(key, allowed, n=1)
     return f'did you mean "{near[0]}"?' if near else f"allowed: {', '.join(allowed)}"
 
 
 def _unknown(path: str, key: str, value: Any, allowed: tuple[str, ...], what: str = "key") -> ConfigError:
-    """``path = value: unknown key; did you mean ...`` (the value as given, the nearest allowed key)."""
-    return ConfigError(path, value, f"unknown {what}; {_hint(key, allowed)}")
+    """``path = value: unknown key; did you mean ...`` (the value as given, the nearest allowed
+    key); a table or an array of tables is an unknown section, named by its kind."""
+    shown = None
+    if isinstance(value, dict):
+        what, shown = "section", "(a table)"
+    elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        what, shown = "section", "(an array of tables)"
+    return ConfigError(path, value, f"unknown {what}; {_hint(key, allowed)}", shown=shown)
 
 
 def _check_table(path: str, table: Any, allowed: tuple[str, ...]) -> dict:
@@ -71,7 +81,7 @@ def model_from_dict(data: dict) -> Model:
         raise ConfigError("config", data, "must be a TOML document")
     for k, v in data.items():
         if k not in _TOP:
-            raise _unknown(k, k, v, _TOP, "section" if isinstance(v, (dict, list)) else "key")
+            raise _unknown(k, k, v, _TOP)
     if "title" in data and not isinstance(data["title"], str):
         raise ConfigError("title", data["title"], "must be a string")
     model_tab = _check_table("model", data.get("model", {}), _MODEL_KEYS)
@@ -105,10 +115,7 @@ def model_from_dict(data: dict) -> Model:
             continue
         tab = _check_table(sec, data.get(sec, {}), _keys(cls))
         parts[sec] = cls(**tab)
-    kw = dict(model_tab)
-    if "gravity_m_s2" in kw and isinstance(kw["gravity_m_s2"], list):
-        kw["gravity_m_s2"] = tuple(kw["gravity_m_s2"])
-    return Model(links=tuple(links), joints=tuple(joints), **kw, **parts)
+    return Model(links=tuple(links), joints=tuple(joints), **model_tab, **parts)
 
 
 def model_to_dict(model: Model, title: str | None = None) -> dict:
@@ -152,14 +159,10 @@ def read_toml(path: str | Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("CONFIG", str(p), f"is not valid TOML ({exc})") from None
-    except ValueError as exc:  # an integer of more digits than Python converts
-        raise ConfigError("CONFIG", str(p), f"is not usable TOML ({_first_line(exc)})") from None
+    except ValueError:  # the one ValueError of tomllib
+        raise ConfigError("CONFIG", str(p), f"is not usable TOML ({_TOO_MANY_DIGITS})") from None
     except RecursionError:
         raise ConfigError("CONFIG", str(p), "is not usable TOML (arrays or tables nested too deeply)") from None
-
-
-def _first_line(exc: BaseException) -> str:
-    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def preset_dict(name: str) -> dict:
@@ -172,13 +175,16 @@ def preset_dict(name: str) -> dict:
 
 def _parse_value(path: str, text: str) -> Any:
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError:
         return text  # bare word: a string
-    except ValueError as exc:  # an integer of more digits than Python converts
-        raise ConfigError(path, text, f"cannot be read ({_first_line(exc)})") from None
+    except ValueError:  # the one ValueError of tomllib
+        raise ConfigError(path, text, f"cannot be read ({_TOO_MANY_DIGITS})") from None
     except RecursionError:
         raise ConfigError(path, text, "cannot be read (arrays or tables nested too deeply)") from None
+    if list(doc) != ["v"]:  # a line break and more keys after the value
+        raise ConfigError(path, text, "must be one TOML value")
+    return doc["v"]
 
 
 def _table_of(data: dict, path: str) -> dict:

@@ -52,23 +52,29 @@ MIN_DT_S = 1e-12
 def _shown(value: Any) -> str:
     text = repr(value)
     if len(text) > SHOWN_VALUE_CHARS:
-        text = text[: SHOWN_VALUE_CHARS - 5] + " ...)"
+        text = text[: SHOWN_VALUE_CHARS - 4] + " ..."
     return text
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 class ConfigError(ValueError):
     """A bad input value: names the field, the value and what is allowed.
 
-    ``value = MISSING``: the key is not given; the message says "is missing"."""
+    ``value = MISSING``: the key is not given; the message says "is missing". ``shown``: how
+    to show the value when its repr would not say it well (a count of tables)."""
 
-    def __init__(self, field_name: str, value: Any, allowed: str):
+    def __init__(self, field_name: str, value: Any, allowed: str, shown: str | None = None):
         self.field = field_name
         self.value = value
         self.allowed = allowed
+        self.shown = shown
         if value is MISSING:
             super().__init__(f"{field_name} is missing: {allowed}")
         else:
-            super().__init__(f"{field_name} = {_shown(value)}: {allowed}")
+            super().__init__(f"{field_name} = {_shown(value) if shown is None else shown}: {allowed}")
 
 
 def _finite(name: str, value: Any) -> float:
@@ -325,6 +331,15 @@ class Mesh:
         _int_range("mesh.element_order", self.element_order, 1, 3)
         _choice("mesh.shear_integration", self.shear_integration, SHEAR_INTEGRATIONS)
 
+    def elastic_dofs_per_link(self, beam_theory: str) -> int:
+        """Elastic coordinates of one link (root clamped): 2 per node beyond the root, cubic
+        Hermite nodes for Euler-Bernoulli, ``element_order`` Lagrange intervals per element
+        for Timoshenko; rigid links have none."""
+        if beam_theory == "rigid":
+            return 0
+        per_element = 1 if beam_theory == "euler-bernoulli" else self.element_order
+        return 2 * self.elements_per_link * per_element
+
 
 @dataclass(frozen=True)
 class Solver:
@@ -431,21 +446,33 @@ class Model:
         object.__setattr__(self, "links", tuple(self.links))
         object.__setattr__(self, "joints", tuple(self.joints))
         if len(self.links) < 1:
-            raise ConfigError("links", len(self.links), "at least one [[links]] table is required")
+            raise ConfigError("links", len(self.links), "at least one [[links]] table is required",
+                              shown="0 tables")
         if len(self.joints) != len(self.links):
             raise ConfigError("joints", len(self.joints),
-                              f"there must be one [[joints]] table per link ({len(self.links)} links)")
+                              f"there must be one [[joints]] table per link ({_count(len(self.links), 'link')})",
+                              shown=_count(len(self.joints), "table"))
         _choice("model.beam_theory", self.beam_theory, BEAM_THEORIES)
         g = self.gravity_m_s2
         if not isinstance(g, (tuple, list)) or len(g) != 2:
             raise ConfigError("model.gravity_m_s2", g, "must be a list of two numbers [gx, gy]")
-        object.__setattr__(self, "gravity_m_s2",
-                           tuple(_finite("model.gravity_m_s2", v) for v in g))
+        try:
+            object.__setattr__(self, "gravity_m_s2", tuple(_finite("model.gravity_m_s2", v) for v in g))
+        except ConfigError:  # the whole list shown, not the element
+            raise ConfigError("model.gravity_m_s2", g, "must be a list of two finite numbers [gx, gy]") from None
         _nonneg("model.rayleigh_mass_1_s", self.rayleigh_mass_1_s)
         _nonneg("model.rayleigh_stiffness_s", self.rayleigh_stiffness_s)
         _positive("model.friction_rate_deg_s", self.friction_rate_deg_s)
         _choice("model.reduction", self.reduction, REDUCTIONS)
         _int_range("model.modes_per_link", self.modes_per_link, 1, 10000)
+        if self.reduction == "modes" and self.beam_theory != "rigid":
+            n_dof = self.mesh.elastic_dofs_per_link(self.beam_theory)
+            if self.modes_per_link + 2 > n_dof:
+                allowed = (f"must be at most {n_dof - 2}" if n_dof > 2 else
+                           "cannot be met (use more mesh.elements_per_link)")
+                raise ConfigError("model.modes_per_link", self.modes_per_link,
+                                  f"{allowed}: the mesh has {n_dof} elastic DOFs per link and the "
+                                  "reduced basis adds two static tip shapes")
 
     @property
     def n_links(self) -> int:

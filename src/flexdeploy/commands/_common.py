@@ -31,7 +31,7 @@ def load_result_dir(path: str | Path, need_q: bool = False):
     except ConfigError as exc:
         if exc.field == "CONFIG":  # already names the file
             raise
-        raise ConfigError(f"{d / 'config.toml'}: {exc.field}", exc.value, exc.allowed) from None
+        raise ConfigError(f"{d / 'config.toml'}: {exc.field}", exc.value, exc.allowed, exc.shown) from None
     except (OSError, ValueError, KeyError, IndexError, TypeError, RuntimeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ConfigError("RESULT_DIR", str(d), f"cannot be read ({msg})") from None
