@@ -131,6 +131,7 @@ CASES = [
     (RUN + ["--set", "output.every=1180591620717411303424"], "output.every", "1180591620717411303424"),
     (RUN + ["--set", "model.gravity_m_s2=[]"], "model.gravity_m_s2 = []", "two numbers"),
     (RUN + ["--set", "solver.dt_s=1e-3\nfoo = 2"], "solver.dt_s", "one TOML value"),
+    (RUN + ["--set", "solver.dt_s=" + "[" * 100000 + "]" * 100000], "solver.dt_s", "nested too deeply"),
     (RUN + ["--set", 'model.reduction="modes"', "--set", "mesh.elements_per_link=1", "--set", "mesh.element_order=1"],
      "model.modes_per_link = 4", "2 elastic DOFs"),
     (["run", "{W}/solver_not_table.toml", "--set", "solver.dt_s=1", "--out", "{O}"], "solver = 5", "table"),

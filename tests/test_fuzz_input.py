@@ -312,9 +312,13 @@ SETTINGS = dict(deadline=None, derandomize=True, database=None,
 def _cheap(dt_s, t_end_s) -> bool:
     """False for a time grid that is valid but too long to run here (more than 1000 steps)."""
     nums = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (dt_s, t_end_s))
-    if not nums or not (0 < dt_s <= t_end_s < math.inf):
+    try:
+        if not nums or not (0 < dt_s <= t_end_s < math.inf):
+            return True
+        steps = t_end_s / dt_s
+    except OverflowError:  # an integer beyond the float range: invalid anyway
         return True
-    return t_end_s / dt_s > 1e9 or t_end_s / dt_s <= 1000 or dt_s < 1e-12
+    return steps > 1e9 or steps <= 1000 or dt_s < 1e-12
 
 
 TIME_GRIDS = st.tuples(st.one_of(VALID["solver"]["dt_s"], EDGE),
@@ -328,8 +332,14 @@ def single_values(draw) -> tuple[dict, list[str], bool, tuple]:
     n_links = draw(st.integers(1, 3))
     cfg = _base(n_links)
     cfg["model"]["beam_theory"] = draw(st.sampled_from(["rigid", "rigid", "timoshenko", "euler-bernoulli"]))
-    if draw(st.integers(0, 9)) == 0:
+    which = draw(st.integers(0, 19))
+    if which < 2:
         changes = list(zip([("solver", "dt_s"), ("solver", "t_end_s")], draw(TIME_GRIDS)))
+    elif which == 2:  # the title: any string, or not a string
+        title = draw(st.one_of(st.text(max_size=30), WILD))
+        if draw(st.booleans()):
+            return cfg, [f"title={_literal(title)}"], draw(st.booleans()), []
+        return {**cfg, "title": title}, [], draw(st.booleans()), []
     else:
         section, key = draw(st.sampled_from(PLACES))
         changes = [((section, key), draw(st.one_of(VALID[section][key], WILD)))]
