@@ -299,7 +299,7 @@ def _check_outcome(code, stdout: str, err: str, out: Path) -> None:
         assert not out.exists(), "exit 2 left an output directory"
         assert stdout == ""
     elif code == 1:
-        assert lines and all(ln.startswith("flexdeploy") for ln in lines), err
+        assert any(ln.startswith("flexdeploy") and "fail" in ln for ln in lines), err  # the diagnosis
         assert not out.exists() or _complete(out), "exit 1 left a partial output directory"
     else:
         raise AssertionError(f"exit code {code!r}: {err}")

@@ -47,6 +47,9 @@ SHOWN_VALUE_CHARS = 100
 #: once the step has been cut ``max_step_cuts`` times
 MAX_STEPS = 10**9
 MIN_DT_S = 1e-12
+#: the range of a link's l, A, I, rho A, rho I, E I and k G A (SI units): far wider than any
+#: structure, narrow enough that no matrix entry built from them leaves double precision
+DERIVED_RANGE = (1e-100, 1e100)
 
 
 def _shown(value: Any) -> str:
@@ -87,6 +90,15 @@ def _finite(name: str, value: Any) -> float:
     if not math.isfinite(v):
         raise ConfigError(name, value, "must be a finite number")
     return v
+
+
+def _as_floats(obj: Any, *attrs: str) -> None:
+    """Keep validated numbers as floats (an integer from TOML, of any size, would otherwise
+    reach the numerical code as a Python int); after validation, so messages show the value given."""
+    for attr in attrs:
+        value = getattr(obj, attr)
+        if value is not None:
+            object.__setattr__(obj, attr, float(value))
 
 
 def _positive(name: str, value: Any) -> float:
@@ -183,13 +195,16 @@ class Link:
         if self.shear_modulus_pa is not None:
             _positive(f"{n}.shear_modulus_pa", self.shear_modulus_pa)
         self._check_derived()
+        _as_floats(self, "length_m", "density_kg_m3", "youngs_modulus_pa", "width_m", "thickness_m", "area_m2",
+                   "inertia_m4", "poisson_ratio", "shear_modulus_pa", "shear_coefficient", "tip_mass_kg",
+                   "tip_rotary_inertia_kg_m2")
 
     def _check_derived(self) -> None:
-        """Every value finite, yet a product (l^3, b t^3, E I, ...) may overflow or vanish."""
+        """Every value finite, yet a product (l^3, b t^3, E I, ...) may overflow or vanish, and
+        a quantity far outside ``DERIVED_RANGE`` (rho I = 3e-310, say) leaves matrices whose
+        factorization underflows to exactly singular."""
         n = self.name
-
-        def bad(*values: float) -> bool:
-            return not all(math.isfinite(v) and v > 0 for v in values)
+        lo, hi = DERIVED_RANGE
 
         def guard(fn):
             try:
@@ -198,17 +213,24 @@ class Link:
                 return (math.inf,)
 
         l = float(self.length_m)
-        hint = "overflows or vanishes in floating point: check the units (SI: m, kg/m^3, Pa)"
-        if bad(*guard(lambda: (l**3, 1.0 / l**3))):
-            raise ConfigError(f"{n}.length_m", self.length_m, f"is out of range: l^3 {hint}")
+        units = "check the units (SI: m, kg/m^3, Pa)"
         sec = "inertia_m4" if self.inertia_m4 is not None else "thickness_m"
-        if bad(*guard(lambda: (self.area, self.inertia, 1.0 / self.inertia))):
-            raise ConfigError(f"{n}.{sec}", getattr(self, sec), f"is out of range: the section (A, I) {hint}")
-        if bad(*guard(lambda: (self.rhoA, self.rhoI, self.rhoA * l**3, self.tip_mass_kg + self.rhoA * l))):
-            raise ConfigError(f"{n}.density_kg_m3", self.density_kg_m3, f"is out of range: the mass {hint}")
-        if bad(*guard(lambda: (self.EI, self.kGA, self.EI / l**3, self.kGA / l, self.EI * self.kGA))):
-            raise ConfigError(f"{n}.youngs_modulus_pa", self.youngs_modulus_pa,
-                              f"is out of range: the stiffness E I or k G A {hint}")
+        checks = [  # field, what, (quantities in range), (products that must stay finite and > 0)
+            ("length_m", "l", lambda: (l,), lambda: (l**3, 1.0 / l**3)),
+            (sec, "the section (A, I)", lambda: (self.area, self.inertia), lambda: (1.0 / self.inertia,)),
+            ("density_kg_m3", "the mass (rho A, rho I)", lambda: (self.rhoA, self.rhoI),
+             lambda: (self.rhoA * l**3, self.tip_mass_kg + self.rhoA * l)),
+            ("youngs_modulus_pa", "the stiffness (E I, k G A)", lambda: (self.EI, self.kGA),
+             lambda: (self.EI / l**3, self.kGA / l, self.EI * self.kGA)),
+        ]
+        for key, what, ranged, products in checks:
+            values = guard(ranged)
+            if not all(lo <= v <= hi for v in values):
+                raise ConfigError(f"{n}.{key}", getattr(self, key),
+                                  f"is out of range: {what} lies outside {lo:g} to {hi:g}; {units}")
+            if not all(math.isfinite(v) and v > 0 for v in guard(products)):
+                raise ConfigError(f"{n}.{key}", getattr(self, key),
+                                  f"is out of range: {what} overflows or vanishes in floating point; {units}")
 
     @property
     def area(self) -> float:
@@ -291,6 +313,8 @@ class Joint:
                 raise ConfigError(f"{n}.initial_angle_deg", self.initial_angle_deg,
                                   f"must be below lock_angle_deg = {self.lock_angle_deg} (a joint unfolds "
                                   "towards larger angles in its sense; flip sense to approach from the other side)")
+        _as_floats(self, "rotary_inertia_kg_m2", "spring_stiffness_nm_per_rad", "pre_rotation_deg", "torque_nm",
+                   "initial_angle_deg", "initial_rate_deg_s", "lock_angle_deg")
 
     @property
     def theta_init(self) -> float:
@@ -392,6 +416,7 @@ class Solver:
         if not isinstance(self.stop_at_lock, bool):
             raise ConfigError("solver.stop_at_lock", self.stop_at_lock, "must be true or false")
         _choice("solver.newton_matrix", self.newton_matrix, NEWTON_MATRIX)
+        _as_floats(self, "dt_s", "t_end_s", "rho_inf", "newton_rtol", "newton_atol", "lock_tol_rad")
 
     @property
     def n_steps_nominal(self) -> int:
@@ -463,6 +488,7 @@ class Model:
         _nonneg("model.rayleigh_mass_1_s", self.rayleigh_mass_1_s)
         _nonneg("model.rayleigh_stiffness_s", self.rayleigh_stiffness_s)
         _positive("model.friction_rate_deg_s", self.friction_rate_deg_s)
+        _as_floats(self, "rayleigh_mass_1_s", "rayleigh_stiffness_s", "friction_rate_deg_s")
         _choice("model.reduction", self.reduction, REDUCTIONS)
         _int_range("model.modes_per_link", self.modes_per_link, 1, 10000)
         if self.reduction == "modes" and self.beam_theory != "rigid":

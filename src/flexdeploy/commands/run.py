@@ -74,6 +74,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except SimulationError as exc:
         print(f"flexdeploy: simulation failed: {exc}", file=sys.stderr)
         return 1
+    except (np.linalg.LinAlgError, ArithmeticError) as exc:  # valid inputs, numerically out of reach
+        print(f"flexdeploy: simulation failed: {type(exc).__name__} ({exc}) in the numerical solution: the "
+              "inputs are valid one by one but numerically extreme together (for example masses or "
+              "stiffnesses many orders of magnitude apart)", file=sys.stderr)
+        return 1
     result.title = title
     notes = model.unused_options()
     if notes:
