@@ -235,3 +235,24 @@ def test_options_without_effect_are_noted_once_and_rigid_runs_print_no_tip_defle
     assert "max |tip w|" not in cap.out and "energy balance residual" in cap.out
     assert json.loads((out / "summary.json").read_text())["notes"] == [
         "model.rayleigh_mass_1_s = 0.5 has no effect: rigid links have no elastic coordinates to damp"]
+
+
+def test_validated_numbers_are_floats():
+    """A TOML integer (of any size) reaches the numerical code as a float."""
+    m = load_model(overrides=["links.1.length_m=1", "links.1.density_kg_m3=2700", "joints.1.torque_nm=0",
+                              "solver.t_end_s=3", "model.rayleigh_mass_1_s=0"])[0]
+    values = (m.links[0].length_m, m.links[0].density_kg_m3, m.joints[0].torque_nm, m.solver.t_end_s,
+              m.rayleigh_mass_1_s)
+    assert all(type(v) is float for v in values)
+    assert type(load_model(overrides=["links.1.length_m=" + "1" + "0" * 30])[0].links[0].length_m) is float
+
+
+def test_a_singular_numerical_solution_exits_1_with_one_line(tmp_path, capsys):
+    """Valid one by one, extreme together (30-digit lengths on a one-element mesh): the mass
+    matrix is singular to working precision; exit 1 and a diagnosis, not a traceback."""
+    out = tmp_path / "o"
+    code = main(["run", "--out", str(out), "--quiet", "--set", "links.*.length_m=1e30", "--set", "solver.t_end_s=0.05",
+                 "--set", "mesh.elements_per_link=1", "--set", "mesh.element_order=1"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and len(err.splitlines()) == 1 and "simulation failed" in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())

@@ -129,6 +129,8 @@ CASES = [
     (RUN + ["--set", "solver.dt_s=5e-324", "--set", "solver.t_end_s=1e300"], "solver.dt_s", "5e-324"),
     (RUN + ["--set", "solver.dt_s=1e-6", "--set", "solver.t_end_s=1e4"], "solver.dt_s", "1e+10 steps"),
     (RUN + ["--set", "output.every=1180591620717411303424"], "output.every", "1180591620717411303424"),
+    (RUN + ["--set", "links.1.density_kg_m3=1e-300"], "links[1].density_kg_m3 = 1e-300", "outside 1e-100 to 1e+100"),
+    (RUN + ["--set", "links.2.length_m=1e101"], "links[2].length_m = 1e+101", "outside 1e-100 to 1e+100"),
     (RUN + ["--set", "model.gravity_m_s2=[]"], "model.gravity_m_s2 = []", "two numbers"),
     (RUN + ["--set", "solver.dt_s=1e-3\nfoo = 2"], "solver.dt_s", "one TOML value"),
     (RUN + ["--set", "solver.dt_s=" + "[" * 100000 + "]" * 100000], "solver.dt_s", "nested too deeply"),
