@@ -137,7 +137,9 @@ class Link:
     Give the section either as ``width_m`` + ``thickness_m`` (rectangle: ``A = b t``,
     ``I = b t^3 / 12``) or as ``area_m2`` + ``inertia_m4`` (then ``thickness_m`` is
     optional and only reported). Shear modulus: ``shear_modulus_pa`` if given, else
-    ``E / (2 (1 + poisson_ratio))`` with ``poisson_ratio`` defaulting to 0.33.
+    ``E / (2 (1 + poisson_ratio))`` with ``poisson_ratio`` defaulting to 0.33. Each of
+    ``l``, ``A``, ``I``, ``rho A``, ``rho I``, ``E I`` and ``k G A`` must lie within 1e-100 to
+    1e100 (SI units), so that no matrix built from them leaves double precision.
     """
 
     length_m: float
