@@ -20,6 +20,7 @@ Units: SI throughout; angles that cross the configuration interface are in degre
 from __future__ import annotations
 
 import math
+from dataclasses import MISSING as MISSING_FIELD
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -31,23 +32,73 @@ SHEAR_INTEGRATIONS = ("reduced", "full")
 REDUCTIONS = ("none", "modes")
 
 
-class ConfigError(ValueError):
-    """A bad input value: names the field, the value and what is allowed."""
+class _Missing:
+    """The value of a key that is not given (shown as "is missing" in messages)."""
 
-    def __init__(self, field_name: str, value: Any, allowed: str):
+    def __repr__(self) -> str:
+        return "MISSING"
+
+
+MISSING = _Missing()
+#: the longest value repr a message shows (longer ones are cut, the message stays one line)
+SHOWN_VALUE_CHARS = 100
+#: the most time steps a run may take (``t_end_s / dt_s``), and the smallest step [s]:
+#: a smaller step squares to values (dt^2 in the Newmark update) that leave double precision
+#: once the step has been cut ``max_step_cuts`` times
+MAX_STEPS = 10**9
+MIN_DT_S = 1e-12
+#: the range of a link's l, A, I, rho A, rho I, E I and k G A (SI units): far wider than any
+#: structure, narrow enough that no matrix entry built from them leaves double precision
+DERIVED_RANGE = (1e-100, 1e100)
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    if len(text) > SHOWN_VALUE_CHARS:
+        text = text[: SHOWN_VALUE_CHARS - 4] + " ..."
+    return text
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+class ConfigError(ValueError):
+    """A bad input value: names the field, the value and what is allowed.
+
+    ``value = MISSING``: the key is not given; the message says "is missing". ``shown``: how
+    to show the value when its repr would not say it well (a count of tables)."""
+
+    def __init__(self, field_name: str, value: Any, allowed: str, shown: str | None = None):
         self.field = field_name
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{field_name} = {value!r}: {allowed}")
+        self.shown = shown
+        if value is MISSING:
+            super().__init__(f"{field_name} is missing: {allowed}")
+        else:
+            super().__init__(f"{field_name} = {_shown(value) if shown is None else shown}: {allowed}")
 
 
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(name, value, "must be a number")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise ConfigError(name, value, "must be a finite number (out of the floating-point range)") from None
     if not math.isfinite(v):
         raise ConfigError(name, value, "must be a finite number")
     return v
+
+
+def _as_floats(obj: Any, *attrs: str) -> None:
+    """Keep validated numbers as floats (an integer from TOML, of any size, would otherwise
+    reach the numerical code as a Python int); after validation, so messages show the value given."""
+    for attr in attrs:
+        value = getattr(obj, attr)
+        if value is not None:
+            object.__setattr__(obj, attr, float(value))
 
 
 def _positive(name: str, value: Any) -> float:
@@ -86,7 +137,9 @@ class Link:
     Give the section either as ``width_m`` + ``thickness_m`` (rectangle: ``A = b t``,
     ``I = b t^3 / 12``) or as ``area_m2`` + ``inertia_m4`` (then ``thickness_m`` is
     optional and only reported). Shear modulus: ``shear_modulus_pa`` if given, else
-    ``E / (2 (1 + poisson_ratio))`` with ``poisson_ratio`` defaulting to 0.33.
+    ``E / (2 (1 + poisson_ratio))`` with ``poisson_ratio`` defaulting to 0.33. Each of
+    ``l``, ``A``, ``I``, ``rho A``, ``rho I``, ``E I`` and ``k G A`` must lie within 1e-100 to
+    1e100 (SI units), so that no matrix built from them leaves double precision.
     """
 
     length_m: float
@@ -123,16 +176,16 @@ class Link:
                 _positive(f"{n}.thickness_m", self.thickness_m)
         elif has_ai:
             missing = "inertia_m4" if self.inertia_m4 is None else "area_m2"
-            raise ConfigError(f"{n}.{missing}", None, "area_m2 and inertia_m4 must be given together")
+            raise ConfigError(f"{n}.{missing}", MISSING, "area_m2 and inertia_m4 must be given together")
         elif has_bt:
             if self.width_m is None:
-                raise ConfigError(f"{n}.width_m", None, "width_m and thickness_m must be given together")
+                raise ConfigError(f"{n}.width_m", MISSING, "width_m and thickness_m must be given together")
             if self.thickness_m is None:
-                raise ConfigError(f"{n}.thickness_m", None, "width_m and thickness_m must be given together")
+                raise ConfigError(f"{n}.thickness_m", MISSING, "width_m and thickness_m must be given together")
             _positive(f"{n}.width_m", self.width_m)
             _positive(f"{n}.thickness_m", self.thickness_m)
         else:
-            raise ConfigError(f"{n}.width_m", None,
+            raise ConfigError(f"{n}.width_m", MISSING,
                               "the section is missing: give width_m + thickness_m or area_m2 + inertia_m4")
         if self.poisson_ratio is not None and self.shear_modulus_pa is not None:
             raise ConfigError(f"{n}.shear_modulus_pa", self.shear_modulus_pa,
@@ -144,13 +197,16 @@ class Link:
         if self.shear_modulus_pa is not None:
             _positive(f"{n}.shear_modulus_pa", self.shear_modulus_pa)
         self._check_derived()
+        _as_floats(self, "length_m", "density_kg_m3", "youngs_modulus_pa", "width_m", "thickness_m", "area_m2",
+                   "inertia_m4", "poisson_ratio", "shear_modulus_pa", "shear_coefficient", "tip_mass_kg",
+                   "tip_rotary_inertia_kg_m2")
 
     def _check_derived(self) -> None:
-        """Every value finite, yet a product (l^3, b t^3, E I, ...) may overflow or vanish."""
+        """Every value finite, yet a product (l^3, b t^3, E I, ...) may overflow or vanish, and
+        a quantity far outside ``DERIVED_RANGE`` (rho I = 3e-310, say) leaves matrices whose
+        factorization underflows to exactly singular."""
         n = self.name
-
-        def bad(*values: float) -> bool:
-            return not all(math.isfinite(v) and v > 0 for v in values)
+        lo, hi = DERIVED_RANGE
 
         def guard(fn):
             try:
@@ -159,17 +215,24 @@ class Link:
                 return (math.inf,)
 
         l = float(self.length_m)
-        hint = "overflows or vanishes in floating point: check the units (SI: m, kg/m^3, Pa)"
-        if bad(*guard(lambda: (l**3, 1.0 / l**3))):
-            raise ConfigError(f"{n}.length_m", self.length_m, f"is out of range: l^3 {hint}")
+        units = "check the units (SI: m, kg/m^3, Pa)"
         sec = "inertia_m4" if self.inertia_m4 is not None else "thickness_m"
-        if bad(*guard(lambda: (self.area, self.inertia, 1.0 / self.inertia))):
-            raise ConfigError(f"{n}.{sec}", getattr(self, sec), f"is out of range: the section (A, I) {hint}")
-        if bad(*guard(lambda: (self.rhoA, self.rhoI, self.rhoA * l**3, self.tip_mass_kg + self.rhoA * l))):
-            raise ConfigError(f"{n}.density_kg_m3", self.density_kg_m3, f"is out of range: the mass {hint}")
-        if bad(*guard(lambda: (self.EI, self.kGA, self.EI / l**3, self.kGA / l, self.EI * self.kGA))):
-            raise ConfigError(f"{n}.youngs_modulus_pa", self.youngs_modulus_pa,
-                              f"is out of range: the stiffness E I or k G A {hint}")
+        checks = [  # field, what, (quantities in range), (products that must stay finite and > 0)
+            ("length_m", "l", lambda: (l,), lambda: (l**3, 1.0 / l**3)),
+            (sec, "the section (A, I)", lambda: (self.area, self.inertia), lambda: (1.0 / self.inertia,)),
+            ("density_kg_m3", "the mass (rho A, rho I)", lambda: (self.rhoA, self.rhoI),
+             lambda: (self.rhoA * l**3, self.tip_mass_kg + self.rhoA * l)),
+            ("youngs_modulus_pa", "the stiffness (E I, k G A)", lambda: (self.EI, self.kGA),
+             lambda: (self.EI / l**3, self.kGA / l, self.EI * self.kGA)),
+        ]
+        for key, what, ranged, products in checks:
+            values = guard(ranged)
+            if not all(lo <= v <= hi for v in values):
+                raise ConfigError(f"{n}.{key}", getattr(self, key),
+                                  f"is out of range: {what} lies outside {lo:g} to {hi:g}; {units}")
+            if not all(math.isfinite(v) and v > 0 for v in guard(products)):
+                raise ConfigError(f"{n}.{key}", getattr(self, key),
+                                  f"is out of range: {what} overflows or vanishes in floating point; {units}")
 
     @property
     def area(self) -> float:
@@ -252,6 +315,8 @@ class Joint:
                 raise ConfigError(f"{n}.initial_angle_deg", self.initial_angle_deg,
                                   f"must be below lock_angle_deg = {self.lock_angle_deg} (a joint unfolds "
                                   "towards larger angles in its sense; flip sense to approach from the other side)")
+        _as_floats(self, "rotary_inertia_kg_m2", "spring_stiffness_nm_per_rad", "pre_rotation_deg", "torque_nm",
+                   "initial_angle_deg", "initial_rate_deg_s", "lock_angle_deg")
 
     @property
     def theta_init(self) -> float:
@@ -291,6 +356,15 @@ class Mesh:
         _int_range("mesh.elements_per_link", self.elements_per_link, 1, 10000)
         _int_range("mesh.element_order", self.element_order, 1, 3)
         _choice("mesh.shear_integration", self.shear_integration, SHEAR_INTEGRATIONS)
+
+    def elastic_dofs_per_link(self, beam_theory: str) -> int:
+        """Elastic coordinates of one link (root clamped): 2 per node beyond the root, cubic
+        Hermite nodes for Euler-Bernoulli, ``element_order`` Lagrange intervals per element
+        for Timoshenko; rigid links have none."""
+        if beam_theory == "rigid":
+            return 0
+        per_element = 1 if beam_theory == "euler-bernoulli" else self.element_order
+        return 2 * self.elements_per_link * per_element
 
 
 @dataclass(frozen=True)
@@ -336,6 +410,11 @@ class Solver:
         _positive("solver.t_end_s", self.t_end_s)
         if self.dt_s > self.t_end_s:
             raise ConfigError("solver.dt_s", self.dt_s, f"must not exceed solver.t_end_s = {self.t_end_s}")
+        if self.dt_s < MIN_DT_S:
+            raise ConfigError("solver.dt_s", self.dt_s, f"must be at least {MIN_DT_S:g} s")
+        if self.t_end_s / self.dt_s > MAX_STEPS:
+            raise ConfigError("solver.dt_s", self.dt_s, f"gives {self.t_end_s / self.dt_s:.3g} steps to solver.t_end_s"
+                              f" = {self.t_end_s}: at most {MAX_STEPS:.0e} steps are allowed")
         _choice("solver.scheme", self.scheme, SCHEMES)
         r = _finite("solver.rho_inf", self.rho_inf)
         if not 0.0 <= r <= 1.0:
@@ -350,6 +429,8 @@ class Solver:
         _choice("solver.newton_matrix", self.newton_matrix, NEWTON_MATRIX)
         _positive("solver.max_energy_residual_ratio", self.max_energy_residual_ratio)
         _positive("solver.max_tip_deflection_ratio", self.max_tip_deflection_ratio)
+        _as_floats(self, "dt_s", "t_end_s", "rho_inf", "newton_rtol", "newton_atol", "lock_tol_rad",
+                   "max_energy_residual_ratio", "max_tip_deflection_ratio")
 
     @property
     def n_steps_nominal(self) -> int:
@@ -367,7 +448,7 @@ class Output:
     stream: bool = False
 
     def __post_init__(self) -> None:
-        _int_range("output.every", self.every, 1)
+        _int_range("output.every", self.every, 1, MAX_STEPS)
         if not isinstance(self.stream, bool):
             raise ConfigError("output.stream", self.stream, "must be true or false")
 
@@ -404,25 +485,78 @@ class Model:
         object.__setattr__(self, "links", tuple(self.links))
         object.__setattr__(self, "joints", tuple(self.joints))
         if len(self.links) < 1:
-            raise ConfigError("links", len(self.links), "at least one [[links]] table is required")
+            raise ConfigError("links", len(self.links), "at least one [[links]] table is required",
+                              shown="0 tables")
         if len(self.joints) != len(self.links):
             raise ConfigError("joints", len(self.joints),
-                              f"there must be one [[joints]] table per link ({len(self.links)} links)")
+                              f"there must be one [[joints]] table per link ({_count(len(self.links), 'link')})",
+                              shown=_count(len(self.joints), "table"))
         _choice("model.beam_theory", self.beam_theory, BEAM_THEORIES)
         g = self.gravity_m_s2
         if not isinstance(g, (tuple, list)) or len(g) != 2:
             raise ConfigError("model.gravity_m_s2", g, "must be a list of two numbers [gx, gy]")
-        object.__setattr__(self, "gravity_m_s2",
-                           tuple(_finite("model.gravity_m_s2", v) for v in g))
+        try:
+            object.__setattr__(self, "gravity_m_s2", tuple(_finite("model.gravity_m_s2", v) for v in g))
+        except ConfigError:  # the whole list shown, not the element
+            raise ConfigError("model.gravity_m_s2", g, "must be a list of two finite numbers [gx, gy]") from None
         _nonneg("model.rayleigh_mass_1_s", self.rayleigh_mass_1_s)
         _nonneg("model.rayleigh_stiffness_s", self.rayleigh_stiffness_s)
         _positive("model.friction_rate_deg_s", self.friction_rate_deg_s)
+        _as_floats(self, "rayleigh_mass_1_s", "rayleigh_stiffness_s", "friction_rate_deg_s")
         _choice("model.reduction", self.reduction, REDUCTIONS)
         _int_range("model.modes_per_link", self.modes_per_link, 1, 10000)
+        if self.reduction == "modes" and self.beam_theory != "rigid":
+            n_dof = self.mesh.elastic_dofs_per_link(self.beam_theory)
+            if self.modes_per_link + 2 > n_dof:
+                allowed = (f"must be at most {n_dof - 2}" if n_dof > 2 else
+                           "cannot be met (use more mesh.elements_per_link)")
+                raise ConfigError("model.modes_per_link", self.modes_per_link,
+                                  f"{allowed}: the mesh has {n_dof} elastic DOFs per link and the "
+                                  "reduced basis adds two static tip shapes")
 
     @property
     def n_links(self) -> int:
         return len(self.links)
+
+    def unused_options(self) -> list[str]:
+        """One line for each option set away from its default that has no effect on this model
+        (for example Rayleigh damping of rigid links, ``rho_inf`` with Newmark's rule)."""
+        notes = []
+        defaults = {f.name: f.default for f in fields(Model) if f.default is not MISSING_FIELD}
+        rigid = self.beam_theory == "rigid"
+        if rigid:
+            for key in ("rayleigh_mass_1_s", "rayleigh_stiffness_s"):
+                if getattr(self, key) != 0.0:
+                    notes.append(f"model.{key} = {getattr(self, key)} has no effect: rigid links have no "
+                                 "elastic coordinates to damp")
+            if self.reduction != "none":
+                notes.append(f'model.reduction = "{self.reduction}" has no effect: rigid links have no elastic '
+                             "coordinates to reduce")
+            if self.mesh != Mesh():
+                notes.append("[mesh] has no effect: rigid links are not discretized")
+        else:
+            if self.beam_theory == "euler-bernoulli":
+                for key in ("element_order", "shear_integration"):
+                    if getattr(self.mesh, key) != getattr(Mesh(), key):
+                        notes.append(f"mesh.{key} = {getattr(self.mesh, key)!r} has no effect: Euler-Bernoulli "
+                                     "links use cubic Hermite elements")
+            if self.reduction == "none" and self.modes_per_link != defaults["modes_per_link"]:
+                notes.append(f"model.modes_per_link = {self.modes_per_link} has no effect without "
+                             'model.reduction = "modes"')
+        if self.solver.scheme == "newmark" and self.solver.rho_inf != Solver().rho_inf:
+            notes.append(f'solver.rho_inf = {self.solver.rho_inf} has no effect with solver.scheme = "newmark" '
+                         '(it sets the damping of "generalized-alpha")')
+        if (self.friction_rate_deg_s != defaults["friction_rate_deg_s"]
+                and all(j.torque_model != "friction" for j in self.joints)):
+            notes.append(f"model.friction_rate_deg_s = {self.friction_rate_deg_s} has no effect: no joint has "
+                         'torque_model = "friction"')
+        if all(j.lock_angle_deg is None for j in self.joints):
+            if self.solver.stop_at_lock:
+                notes.append("solver.stop_at_lock = true has no effect: no joint has a lock_angle_deg")
+            if self.solver.lock_tol_rad != Solver().lock_tol_rad:
+                notes.append(f"solver.lock_tol_rad = {self.solver.lock_tol_rad} has no effect: no joint has "
+                             "a lock_angle_deg")
+        return notes
 
     def replace(self, **changes: Any) -> Model:
         """A copy with some top-level fields changed (validated again)."""

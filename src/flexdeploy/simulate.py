@@ -435,6 +435,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
         "max_abs_tip_deflection_m": _max_tip_table(tally, n),
         "energy_residual_max_j": tally.max_residual,
         "warnings": warnings,
+        "notes": model.unused_options(),
         "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
         "run_id": run_id(rows),
     }
