@@ -226,7 +226,8 @@ def test_options_without_effect_are_noted_once_and_rigid_runs_print_no_tip_defle
     notes = m.unused_options()
     assert [n.split(" ")[0] for n in notes] == ["model.rayleigh_mass_1_s", "[mesh]", "solver.rho_inf"]
     assert load_model()[0].unused_options() == []  # the benchmark sets nothing in vain
-    flexible = load_model(overrides=QUICK + ['model.beam_theory="euler-bernoulli"', "model.modes_per_link=3"])[0]
+    flexible = load_model(overrides=QUICK + ['model.beam_theory="euler-bernoulli"', "mesh.element_order=1",
+                                            "model.modes_per_link=3"])[0]
     assert [n.split(" ")[0] for n in flexible.unused_options()] == ["mesh.element_order", "model.modes_per_link"]
     out = tmp_path / "rigid"
     assert main(["run", "--out", str(out), "--set", 'model.beam_theory="rigid"', "--set", "model.rayleigh_mass_1_s=0.5",

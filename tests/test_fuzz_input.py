@@ -105,6 +105,8 @@ VALID = {
         "lock_tol_rad": _num(1e-12, 1e-3),
         "stop_at_lock": st.booleans(),
         "newton_matrix": st.sampled_from(["fresh", "reuse"]),
+        "max_energy_residual_ratio": _num(1e-3, 10),
+        "max_tip_deflection_ratio": _num(1e-3, 10),
     },
     "output": {
         "every": st.one_of(st.integers(1, 5), st.just(10**9)),

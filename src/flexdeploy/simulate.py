@@ -290,7 +290,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
     direction = np.array([j.lock_direction for j in model.joints])
     q0, v0 = chain.initial_state()
     free = np.arange(chain.n_q)
-    state = stepper.start(chain, 0.0, q0, v0, free)
+    state = _singular_is_failure(stepper.start, 0.0, chain, 0.0, q0, v0, free)
     tally = _Tally()
     every = model.output.every
     # the rows of a run on the grid, and a few for the lock instants (np.empty: the pages
@@ -389,14 +389,14 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 state = new
                 _track_tips(chain, state, tally)
                 if latch_j is not None:
-                    state, ev = _lock(chain, stepper, state, latch_j, free, theta_lock, tally, rec,
-                                      stop_only=sv.stop_at_lock)
+                    state, ev = _singular_is_failure(_lock, state.t, chain, stepper, state, latch_j, free, theta_lock,
+                                                     tally, rec, stop_only=sv.stop_at_lock)
                     events.append(ev)
                     if sv.stop_at_lock:
                         stop = True
                     else:
                         free = free[free != latch_j]
-                        state = stepper.restart(chain, state, free)
+                        state = _singular_is_failure(stepper.restart, state.t, chain, state, free)
                         tally.phase += 1
                         rec.record(state, tally)
             if bar is not None:
@@ -490,6 +490,17 @@ def _verdict(model: Model, tally: _Tally, rows: np.ndarray, names: list[str]) ->
     if failed:
         return "failed", failed, warnings
     return ("warning" if warnings else "ok"), warnings, warnings
+
+
+def _singular_is_failure(fn, t: float, *args, **kwargs):
+    """``fn(*args, **kwargs)``, a singular mass matrix (valid inputs that are numerically
+    extreme together) raised as the :class:`SimulationError` it is."""
+    try:
+        return fn(*args, **kwargs)
+    except np.linalg.LinAlgError as exc:
+        raise SimulationError(f"the mass matrix is singular at t = {t:.6f} s ({exc}): the inputs are valid one "
+                              "by one but numerically extreme together (masses or stiffnesses many orders of "
+                              "magnitude apart?)") from None
 
 
 def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, direction):
