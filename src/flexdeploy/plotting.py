@@ -92,8 +92,9 @@ def _phase_spans(result) -> list[tuple[int, float, float]]:
     return spans
 
 
-def _decorate_time_axes(axes, results, labels, legend: bool = True) -> None:
-    """Shade the first result's phases, mark every result's locks, label the x axis."""
+def _decorate_time_axes(axes, results, labels) -> list[list]:
+    """Shade the first result's phases, mark every result's locks, label the x axis; returns the
+    label bands above the top panel (lock labels, phase labels) for :func:`_stack_labels`."""
     spans = _phase_spans(results[0])
     for ax in axes:
         for phase, a, b in spans:
@@ -103,21 +104,83 @@ def _decorate_time_axes(axes, results, labels, legend: bool = True) -> None:
                 ax.axvline(float(e["t_s"]), color=_COLORS[k % len(_COLORS)], ls=(0, (4, 2)), lw=0.9, zorder=1)
     top = axes[0]
     trans = top.get_xaxis_transform()
+    above = {"xycoords": trans, "xytext": (0, 0), "textcoords": "offset points", "ha": "center", "va": "bottom"}
+    lock_labels = [top.annotate(f"J{int(e['joint'])} {e['kind']}", (float(e["t_s"]), 1.0), fontsize=7,
+                                color=_COLORS[k % len(_COLORS)], **above)
+                   for k, r in enumerate(results) for e in r.lock_events]
+    phase_labels = []
     if len(spans) > 1:
-        for phase, a, b in spans:
-            top.text(0.5 * (a + b), 1.01, f"phase {phase}", transform=trans, ha="center", va="bottom",
-                     fontsize=7.5, color="0.35")
-    for k, r in enumerate(results):
-        for e in r.lock_events:
-            top.annotate(f"J{int(e['joint'])} {e['kind']}", (float(e["t_s"]), 0.97), xycoords=trans,
-                         xytext=(2, 0), textcoords="offset points", ha="left", va="top", fontsize=7,
-                         color=_COLORS[k % len(_COLORS)], rotation=90)
+        phase_labels = [top.annotate(f"phase {phase}", (0.5 * (a + b), 1.0), fontsize=7.5, color="0.35", **above)
+                        for phase, a, b in spans]
     t0 = min(float(r.t[0]) for r in results)
     t1 = max(float(r.t[-1]) for r in results)
     axes[-1].set_xlim(t0, t1 if t1 > t0 else t0 + 1.0)
     axes[-1].set_xlabel("time $t$ [s]")
-    if legend and len(results) > 1:
-        axes[0].legend(loc="best", frameon=False)
+    return [lock_labels, phase_labels]
+
+
+_LABEL_GAP_PT = 3.0  # least horizontal gap between two labels in one row [pt]
+
+
+def _stack_labels(fig, bands: list[list], base_pt: float = 2.0) -> None:
+    """Lift the labels above the top panel into rows so that no two overlap: each band (a list
+    of annotations at ``y = 1`` of the axes, offset in points) gets as many rows as it needs,
+    the first band lowest; a label goes into the lowest row of its band where it clears the
+    labels already there by :data:`_LABEL_GAP_PT`."""
+    if not any(bands):
+        return
+    fig.canvas.draw()  # the layout: where the labels fall and how wide they are
+    renderer = fig.canvas.get_renderer()
+    px_per_pt = fig.dpi / 72.0
+    level = base_pt
+    for band in bands:
+        if not band:
+            continue
+        boxes = [(lab.get_window_extent(renderer), lab) for lab in band]
+        row_ends: list[float] = []  # right edge [px] of the last label in each row
+        height = max(bb.height for bb, _ in boxes) / px_per_pt
+        for bb, lab in sorted(boxes, key=lambda item: item[0].x0):
+            row = next((i for i, end in enumerate(row_ends) if bb.x0 >= end + _LABEL_GAP_PT * px_per_pt),
+                       len(row_ends))
+            if row == len(row_ends):
+                row_ends.append(bb.x1)
+            row_ends[row] = bb.x1
+            lab.xyann = (0.0, level + row * (height + 1.0))
+        level += len(row_ends) * (height + 1.0) + 2.0
+
+
+def _results_legend(fig, handles) -> None:
+    """The legend of several results, below the panels (never on the data)."""
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), frameon=False)
+
+
+# (least |value|, scale, prefix): the first row the largest |value| reaches is used
+_PREFIXES = ((1e4, 1e-3, "k"), (1.0, 1.0, ""), (1e-3, 1e3, "m"), (1e-6, 1e6, "\u00b5"), (1e-9, 1e9, "n"),
+             (1e-12, 1e12, "p"), (0.0, 1e15, "f"))
+
+
+def _prefixed(values, unit: str) -> tuple[float, str]:
+    """``(scale, prefix + unit)`` that brings the largest ``|value|`` to between 1 and 10 000
+    (``unit`` itself when every value is zero), so that no axis needs a common factor."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    big = float(np.max(np.abs(v))) if v.size else 0.0
+    if big == 0.0:
+        return 1.0, unit
+    scale, prefix = next((sc, pre) for least, sc, pre in _PREFIXES if big >= least)
+    return scale, prefix + unit
+
+
+def _plain_tick_labels(fig) -> None:
+    """Plain numbers on every axis: no offset (``+2.9``) and no common factor (``1e-8``)."""
+    from matplotlib.ticker import ScalarFormatter
+
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            fmt = axis.get_major_formatter()
+            if isinstance(fmt, ScalarFormatter):
+                fmt.set_useOffset(False)
+                fmt.set_scientific(False)
 
 
 def _series_figure(results, labels, pattern: str, ylabel: str, scale: float = 1.0, title: str = ""):
@@ -132,9 +195,13 @@ def _series_figure(results, labels, pattern: str, ylabel: str, scale: float = 1.
             else:  # keep the legend order when a result has fewer links
                 ax.plot([], [], color=_COLORS[k % len(_COLORS)], label=labels[k])
         ax.set_ylabel(ylabel.format(i=i))
-    _decorate_time_axes(axes, results, labels)
+    bands = _decorate_time_axes(axes, results, labels)
+    if len(results) > 1:
+        _results_legend(fig, axes[0].lines[: len(results)])
     fig.suptitle(title if len(results) > 1 or not results[0].title else f"{title}\n{results[0].title}",
                  fontsize=9.5)
+    _plain_tick_labels(fig)
+    _stack_labels(fig, bands)
     return fig
 
 
@@ -156,28 +223,35 @@ def _energy_figure(results, labels):
         if not any(col in r.columns and np.any(np.asarray(r[col]) != 0) for r in results):
             continue
         shown.append((col, name, _COLORS[c % len(_COLORS)]))
+    scale, unit = _prefixed(np.concatenate([np.asarray(r[col], float) for r in results for col, _n, _c in shown
+                                            if col in r.columns] + [np.zeros(1)]), "J")
+    rscale, runit = _prefixed(np.concatenate([np.asarray(r["energy_residual_j"], float) for r in results]), "J")
     for k, r in enumerate(results):
         ls = _LINESTYLES[k % len(_LINESTYLES)]
         for col, _name, color in shown:
-            ax.plot(r.t, r[col], color=color, ls=ls)
-        axr.plot(r.t, r["energy_residual_j"], color="0.2", ls=ls)
+            if col in r.columns:
+                ax.plot(r.t, scale * np.asarray(r[col], float), color=color, ls=ls)
+        axr.plot(r.t, rscale * np.asarray(r["energy_residual_j"], float), color="0.2", ls=ls)
     from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color=color, label=name) for _c, name, color in shown]
-    leg = ax.legend(handles=handles, loc="upper left", frameon=False, ncols=2)
     if len(results) > 1:
-        ax.add_artist(leg)
-        rh = [Line2D([], [], color="0.2", ls=_LINESTYLES[k % len(_LINESTYLES)], label=labels[k])
-              for k in range(len(results))]
-        ax.legend(handles=rh, loc="upper right", frameon=False)
-    ax.set_ylabel("energy [J]")
-    axr.set_ylabel("balance residual [J]")
-    axr.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
-    _decorate_time_axes([ax, axr], results, labels, legend=False)
+        handles += [Line2D([], [], color="0.2", ls=_LINESTYLES[k % len(_LINESTYLES)], label=labels[k])
+                    for k in range(len(results))]
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), frameon=False)
+    ax.set_ylabel(f"energy [{unit}]")
+    axr.set_ylabel(f"balance residual [{runit}]")
+    bands = _decorate_time_axes([ax, axr], results, labels)
     title = "Energies"
     fig.suptitle(title if len(results) > 1 or not results[0].title else f"{title}\n{results[0].title}",
                  fontsize=9.5)
+    _plain_tick_labels(fig)
+    _stack_labels(fig, bands)
     return fig
+
+
+_EVENT_QUANTITIES = (("t_s", "lock time", "s"), ("energy_lost_j", "energy lost", "J"),
+                     ("latch_angular_impulse_nms", "latch impulse", "N m s"))
 
 
 def _events_figure(results, labels):
@@ -189,16 +263,21 @@ def _events_figure(results, labels):
         return fig
     fig, axes = _new_figure(3, 1.6)
     width = 0.8 / len(results)
-    quantities = (("t_s", "lock time [s]", 1.0), ("energy_lost_j", "energy lost [mJ]", 1e3),
-                  ("latch_angular_impulse_nms", "latch impulse [mN m s]", 1e3))
     from matplotlib.patches import Patch
 
+    def values(r, key):
+        return np.array([float(e[key]) if e.get(key) is not None else np.nan for e in r.lock_events])
+
+    scales = {}
+    for key, name, unit in _EVENT_QUANTITIES:
+        scale, pre_unit = (1.0, unit) if key == "t_s" else _prefixed(
+            np.concatenate([values(r, key) for r in results]), unit)
+        scales[key] = (scale, f"{name} [{pre_unit}]")
     for k, r in enumerate(results):
-        ev = r.lock_events
         color = _COLORS[k % len(_COLORS)]
-        x = np.arange(len(ev)) - 0.4 + width * (k + 0.5)
-        for ax, (key, _lab, scale) in zip(axes, quantities):
-            vals = np.array([scale * float(e[key]) if e.get(key) is not None else np.nan for e in ev])
+        x = np.arange(len(r.lock_events)) - 0.4 + width * (k + 0.5)
+        for ax, (key, _name, _unit) in zip(axes, _EVENT_QUANTITIES):
+            vals = scales[key][0] * values(r, key)
             if key == "t_s":  # a time is a position, not an amount: a marker, not a bar
                 ax.plot(x, vals, "o", color=color, ms=5)
                 for xi, v in zip(x, vals):
@@ -209,9 +288,9 @@ def _events_figure(results, labels):
                 ax.bar_label(bars, labels=[f"{v:.3g}" for v in vals], fontsize=7, padding=1)
     ref = max(results, key=lambda r: len(r.lock_events))
     ticks = [f"lock {m + 1}: joint {int(e['joint'])}" for m, e in enumerate(ref.lock_events)]
-    for ax, (_key, lab, _s) in zip(axes, quantities):
-        ax.set_ylabel(lab)
-        if _key != "t_s":
+    for ax, (key, _name, _unit) in zip(axes, _EVENT_QUANTITIES):
+        ax.set_ylabel(scales[key][1])
+        if key != "t_s":
             ax.axhline(0.0, color="0.3", lw=0.6)
         ax.grid(axis="x", visible=False)
     for ax in axes:
@@ -220,10 +299,10 @@ def _events_figure(results, labels):
     axes[-1].set_xlabel("lock event (in order of occurrence)")
     axes[-1].set_xlim(-0.5, n_ev - 0.5)
     if len(results) > 1:
-        axes[0].legend(handles=[Patch(color=_COLORS[k % len(_COLORS)], label=labels[k]) for k in range(len(results))],
-                       frameon=False, loc="best")
+        _results_legend(fig, [Patch(color=_COLORS[k % len(_COLORS)], label=labels[k]) for k in range(len(results))])
     fig.suptitle("Lock events" if len(results) > 1 or not results[0].title
                  else f"Lock events\n{results[0].title}", fontsize=9.5)
+    _plain_tick_labels(fig)
     return fig
 
 
