@@ -9,7 +9,8 @@ from flexdeploy import load, load_model, simulate
 from flexdeploy.cli import main
 from flexdeploy.plotting import KINDS, figure
 
-QUICK = ["mesh.elements_per_link=1", "mesh.element_order=1", "solver.dt_s=0.02", "solver.t_end_s=3.2"]
+# coarse but sound (tip deflection and energy residual as in the full benchmark)
+QUICK = ["mesh.elements_per_link=4", "mesh.element_order=1", "solver.dt_s=0.002", "solver.t_end_s=3.2"]
 
 
 @pytest.fixture(scope="module")
@@ -95,3 +96,99 @@ def test_plot_rejects_bad_what():
         from flexdeploy.plotting import kinds
 
         kinds("bogus")
+
+
+# --- readability: labels, legends, tick labels ------------------------------------------------
+
+FOUR_QUICK = ["mesh.elements_per_link=2", "mesh.element_order=1", "solver.dt_s=0.002", "solver.t_end_s=2.0"]
+
+
+@pytest.fixture(scope="module")
+def four_link():
+    """The four-panel example, coarse: hinges 3 and 2 latch 0.04 s apart (a short phase 3)."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "four_link_zfold.toml"
+    model, title = load_model(example, overrides=FOUR_QUICK)
+    r = simulate(model)
+    r.title = title
+    times = [float(e["t_s"]) for e in r.lock_events]
+    assert len(times) == 3 and times[2] - times[1] < 0.06  # what the overlap tests rely on
+    return r
+
+
+@pytest.fixture(scope="module")
+def benchmark():
+    """The default benchmark at its own settings (its one lock loses about 3e-11 J)."""
+    model, title = load_model()
+    r = simulate(model)
+    r.title = title
+    return r
+
+
+def _overlap(a, b) -> bool:
+    """Whether two display boxes share an area (touching edges do not count)."""
+    return min(a.x1, b.x1) > max(a.x0, b.x0) and min(a.y1, b.y1) > max(a.y0, b.y0)
+
+
+def _top_labels(fig):
+    texts = [t for t in fig.axes[0].texts if t.get_text().startswith(("J", "phase "))]
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    return [(t.get_text(), t.get_window_extent(renderer)) for t in texts]
+
+
+@pytest.mark.parametrize("what", ["angles", "tips", "energy"])
+def test_lock_and_phase_labels_do_not_overlap(four_link, what):
+    for fig in (figure([four_link], what), figure([four_link, four_link], what, ["a", "b"])):
+        labels = _top_labels(fig)
+        names = [name for name, _ in labels]
+        assert "J3 lock" in names and "J2 lock" in names and "phase 3" in names
+        for i, (na, a) in enumerate(labels):
+            for nb, b in labels[i + 1:]:
+                assert not _overlap(a, b), f"{na!r} overlaps {nb!r}"
+        # the labels sit above the top panel, not on its curves
+        top = fig.axes[0].get_window_extent()
+        assert all(bb.y0 >= top.y1 - 1 for _, bb in labels)
+
+
+@pytest.mark.parametrize("what", KINDS)
+def test_legends_are_off_the_panels(runs, four_link, what):
+    a, b = load(runs[0]), load(runs[1])
+    for results in ([a, b], [four_link, a], [four_link]):
+        fig = figure(results, what, [f"r{k}" for k in range(len(results))])
+        fig.canvas.draw()
+        legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        if len(results) > 1 or what == "energy":
+            assert legends, "a legend is expected"
+        for leg in legends:
+            box = leg.get_window_extent()
+            for ax in fig.axes:
+                assert not _overlap(box, ax.get_window_extent()), f"{what}: the legend is on a panel"
+
+
+@pytest.mark.parametrize("what", KINDS)
+def test_no_offset_or_factor_on_any_axis(runs, four_link, benchmark, what):
+    for results in ([benchmark], [load(runs[1])], [four_link, load(runs[0])]):
+        fig = figure(results, what, [f"r{k}" for k in range(len(results))])
+        fig.canvas.draw()
+        for ax in fig.axes:
+            for axis in (ax.xaxis, ax.yaxis):
+                assert axis.get_offset_text().get_text() == "", (what, ax.get_ylabel())
+
+
+def test_event_units_are_prefixed_to_the_values(four_link):
+    from flexdeploy.plotting import _prefixed
+
+    assert _prefixed([2.623e-11], "J") == (1e12, "pJ")
+    assert _prefixed([1.75, -0.2], "J") == (1.0, "J")
+    assert _prefixed([0.0, 0.0], "J") == (1.0, "J")
+    assert _prefixed([-5.82e-10], "N m s") == (1e12, "pN m s")
+    assert _prefixed([2.5e5], "J") == (1e-3, "kJ")
+    fig = figure([four_link], "events")
+    lost = max(abs(float(e["energy_lost_j"])) for e in four_link.lock_events)
+    scale, unit = _prefixed([lost], "J")
+    assert fig.axes[1].get_ylabel() == f"energy lost [{unit}]"
+    bars = [p.get_height() for p in fig.axes[1].patches]
+    assert np.allclose(sorted(bars), sorted(scale * float(e["energy_lost_j"]) for e in four_link.lock_events))
+    assert 1.0 <= max(abs(h) for h in bars) < 1e4

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -411,6 +412,13 @@ class _Mp4Frames:
             raise RuntimeError(f"ffmpeg failed ({self.proc.returncode}): {err.decode(errors='replace').strip()}")
 
 
+def _bar_size() -> dict[str, int]:
+    """``ncols`` and ``nrows`` for tqdm: a terminal that reports a size of 0 x 0 (some
+    pseudo-terminals do) would otherwise get no bar at all."""
+    size = shutil.get_terminal_size()
+    return {"ncols": size.columns if size.columns >= 20 else 80, "nrows": size.lines if size.lines >= 2 else 24}
+
+
 def render(result, out: str | Path = "deploy.gif", exaggerate: float | str = "auto", fps: float = 25.0,
            speed: float = 1.0, dpi: int = 100, progress: bool = False) -> Path:
     """Write the animation of ``result`` (needs its ``q``) to ``out`` (``.gif`` or ``.mp4``),
@@ -435,12 +443,13 @@ def render(result, out: str | Path = "deploy.gif", exaggerate: float | str = "au
             first = sc.frame(0)
             sink = _Mp4Frames(tmp_path, fps, (first.shape[1], first.shape[0]))
         with tqdm(total=n_frames, desc="animate", unit="frame", disable=not progress, file=sys.stderr,
-                  leave=False) as bar:
+                  **_bar_size()) as bar:
             for k in range(n_frames):
                 sink.add(sc.frame(k))
                 bar.update(1)
-            bar.set_description("writing")
+            bar.set_postfix_str(f"writing {out.suffix[1:].upper()}")
             sink.close()
+            bar.set_postfix_str(f"written {out.name}")
         _make_readable(tmp_path)
         os.replace(tmp_path, out)
     finally:
