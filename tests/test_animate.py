@@ -190,3 +190,12 @@ def test_progress_bar_when_asked(run_dir, tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr("shutil.get_terminal_size", lambda *a: os.terminal_size((0, 0)))
     assert _bar_size() == {"ncols": 80, "nrows": 24}  # a pseudo-terminal reporting 0 x 0 still gets a bar
+
+
+@pytest.mark.skipif(not ffmpeg_available(), reason="needs ffmpeg (or the imageio-ffmpeg package)")
+def test_animate_mp4(run_dir, tmp_path):
+    out = tmp_path / "d.mp4"
+    assert main(["animate", str(run_dir), "--out", str(out), "--fps", "5", "--quiet"]) == 0
+    head = out.read_bytes()[:12]
+    assert head[4:8] == b"ftyp" and out.stat().st_size > 10_000
+    assert [p.name for p in tmp_path.iterdir()] == ["d.mp4"]

@@ -192,3 +192,13 @@ def test_event_units_are_prefixed_to_the_values(four_link):
     bars = [p.get_height() for p in fig.axes[1].patches]
     assert np.allclose(sorted(bars), sorted(scale * float(e["energy_lost_j"]) for e in four_link.lock_events))
     assert 1.0 <= max(abs(h) for h in bars) < 1e4
+
+
+def test_events_overlay_names_the_joint_of_each_lock(four_link, benchmark):
+    fig = figure([four_link, benchmark], "events", ["four", "two"])
+    ticks = [t.get_text() for t in fig.axes[-1].get_xticklabels()]
+    assert ticks == ["lock 1", "lock 2", "lock 3"]  # lock 1 is joint 4 in one run, joint 2 in the other
+    marks = [t.get_text() for t in fig.axes[0].texts]
+    assert marks[0].startswith("J4:") and marks[3].startswith("J2:")
+    same = figure([four_link, four_link], "events", ["a", "b"])
+    assert [t.get_text() for t in same.axes[-1].get_xticklabels()][0] == "lock 1: joint 4"

@@ -268,6 +268,9 @@ def _events_figure(results, labels):
     def values(r, key):
         return np.array([float(e[key]) if e.get(key) is not None else np.nan for e in r.lock_events])
 
+    # the m-th lock of every result at the same joint: the joint names the tick, else each marker
+    joints_at = [{int(r.lock_events[m]["joint"]) for r in results if m < len(r.lock_events)} for m in range(n_ev)]
+    same_joints = all(len(js) == 1 for js in joints_at)
     scales = {}
     for key, name, unit in _EVENT_QUANTITIES:
         scale, pre_unit = (1.0, unit) if key == "t_s" else _prefixed(
@@ -280,14 +283,13 @@ def _events_figure(results, labels):
             vals = scales[key][0] * values(r, key)
             if key == "t_s":  # a time is a position, not an amount: a marker, not a bar
                 ax.plot(x, vals, "o", color=color, ms=5)
-                for xi, v in zip(x, vals):
-                    ax.annotate(f"{v:.4f} s", (xi, v), xytext=(0, 5), textcoords="offset points",
-                                ha="center", fontsize=7)
+                for xi, v, e in zip(x, vals, r.lock_events):
+                    text = f"{v:.4f} s" if same_joints else f"J{int(e['joint'])}: {v:.4f} s"
+                    ax.annotate(text, (xi, v), xytext=(0, 5), textcoords="offset points", ha="center", fontsize=7)
             else:
                 bars = ax.bar(x, vals, width=0.92 * width, color=color)
                 ax.bar_label(bars, labels=[f"{v:.3g}" for v in vals], fontsize=7, padding=1)
-    ref = max(results, key=lambda r: len(r.lock_events))
-    ticks = [f"lock {m + 1}: joint {int(e['joint'])}" for m, e in enumerate(ref.lock_events)]
+    ticks = [f"lock {m + 1}: joint {min(js)}" if same_joints else f"lock {m + 1}" for m, js in enumerate(joints_at)]
     for ax, (key, _name, _unit) in zip(axes, _EVENT_QUANTITIES):
         ax.set_ylabel(scales[key][1])
         if key != "t_s":

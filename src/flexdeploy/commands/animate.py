@@ -46,8 +46,9 @@ def register(sub) -> None:
     p.add_argument("result_dir", metavar="RESULT_DIR", help="directory written by flexdeploy run")
     p.add_argument("--out", help="output file, .gif or .mp4 (default: RESULT_DIR/deploy.gif)")
     p.add_argument("--exaggerate", default="auto", metavar="K",
-                   help='deflection scale factor (1 = true scale; default "auto": a round factor that '
-                        "draws the largest tip deflection at about 10 %% of its link)")
+                   help='scale of the transverse deflection, the links keep their length (1 = true scale; '
+                        'default "auto": a round factor that draws the largest tip deflection at about '
+                        "10 %% of its link)")
     p.add_argument("--fps", type=float, default=25.0, metavar="N", help="frames per second (default: 25)")
     p.add_argument("--speed", type=float, default=1.0, metavar="S",
                    help="simulated seconds per second of video (default: 1)")
