@@ -139,7 +139,7 @@ def test_every_link_shows_in_the_stowed_frame(run_dir):
     from flexdeploy.animate import LINK_COLORS, scene
 
     sc = scene(load(run_dir), fps=4)
-    full = sc.frame(0)
+    full = sc.frame(0).copy()  # a view of the canvas otherwise
     for i, line in enumerate(sc.link_lines):
         others = [ln for ln in sc.link_lines if ln is not line]
         for ln in others:

@@ -220,7 +220,8 @@ class Scene:
     _backgrounds: dict = field(default_factory=dict)
 
     def frame(self, k: int) -> np.ndarray:
-        """RGBA pixels ``(height, width, 4)`` of frame ``k``."""
+        """RGBA pixels ``(height, width, 4)`` of frame ``k``: a view of the canvas, valid until
+        the next call (copy it to keep it)."""
         canvas = self.fig.canvas
         if not self._backgrounds:
             canvas.draw()  # layout and static artists; the animated ones are skipped
@@ -235,7 +236,7 @@ class Scene:
         canvas.restore_region(self._backgrounds[key])
         for artist in self._moving:
             self.fig.draw_artist(artist)
-        return np.array(canvas.buffer_rgba())
+        return np.asarray(canvas.buffer_rgba())
 
 
 def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: float = 1.0,
@@ -438,7 +439,7 @@ def render(result, out: str | Path = "deploy.gif", exaggerate: float | str = "au
         if out.suffix.lower() == ".gif":
             at_lock = [int(np.searchsorted(sc.times, te)) for te in lock_times(result)]
             picks = sorted({0, n_frames - 1, *[k for k in at_lock[:1] if k < n_frames]})
-            sink = _GifFrames(tmp_path, fps, [sc.frame(k) for k in picks])
+            sink = _GifFrames(tmp_path, fps, [sc.frame(k).copy() for k in picks])
         else:
             first = sc.frame(0)
             sink = _Mp4Frames(tmp_path, fps, (first.shape[1], first.shape[0]))
