@@ -13,7 +13,11 @@ Kinds (:data:`KINDS`):
 
 Every time plot shades the phases (phase ``k`` lies between lock ``k - 1`` and lock ``k``)
 of the first result and marks each result's lock instants with a dashed line in that
-result's colour; several results are overlaid (one colour each) with a legend.
+result's colour; the lock and phase labels above the top panel are stacked in rows where
+they would overlap (:func:`_stack_labels`). Several results are overlaid (one colour each)
+with a legend below the panels, never on the data. Energies and impulses are given in the
+SI prefix that suits their values and every axis has plain tick labels (no offset, no
+common factor).
 
 The figures are :class:`matplotlib.figure.Figure` objects on an Agg canvas, made without
 ``pyplot``: nothing global is touched, and in a notebook a returned figure displays itself.
