@@ -320,15 +320,17 @@ def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: fl
     def flash_text(te: float, j: int) -> str:
         return f"joint {j} locks (t = {te:.4f} s)"
 
-    top = {"transform": ax.transAxes, "va": "bottom"}
-    clock = moving(ax.text(0.0, 1.02, f"t = {times[-1]:6.3f} s\n", ha="left", fontsize=9.5, family="monospace",
-                           **top))
-    phase_line = moving(ax.text(0.0, 1.02, max((state_text(k) for k in (0, times.size - 1)), key=len),
-                                ha="left", fontsize=9.5, family="monospace", **top))
+    # two rows above the plot: clock | exaggeration, then phase | lock flash (one line each)
+    row1 = {"xycoords": ax.transAxes, "textcoords": "offset points", "va": "bottom", "xytext": (0, 15)}
+    row2 = {"xycoords": ax.transAxes, "textcoords": "offset points", "va": "bottom", "xytext": (0, 3)}
+    clock = moving(ax.annotate(f"t = {times[-1]:6.3f} s", (0.0, 1.0), ha="left", fontsize=9.5, family="monospace",
+                               **row1))
+    phase_line = moving(ax.annotate(max((state_text(k) for k in (0, times.size - 1)), key=len), (0.0, 1.0),
+                                    ha="left", fontsize=9.5, family="monospace", **row2))
     label = f"deflection \u00d7 {exaggerate:g}" + (" (auto)" if auto else "")
-    flash = moving(ax.text(1.0, 1.02, max([flash_text(te, j) for te, j in locks] + [""], key=len),
-                           ha="right", fontsize=10, color="#d62728", weight="bold", **top))
-    ax.text(1.0, 1.02, label + "\n", transform=ax.transAxes, ha="right", va="bottom", fontsize=9)
+    ax.annotate(label, (1.0, 1.0), ha="right", fontsize=9, **row1)
+    flash = moving(ax.annotate(max([flash_text(te, j) for te, j in locks] + [""], key=len), (1.0, 1.0),
+                               ha="right", fontsize=10, color="#d62728", weight="bold", **row2))
     if result.title:
         fig.suptitle(result.title, fontsize=8.5)
     handles = [Line2D([], [], lw=widths[i], color=LINK_COLORS[i % len(LINK_COLORS)], label=f"link {i + 1}")
@@ -350,7 +352,7 @@ def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: fl
         tips = np.array([s[k, -1] for s, h in zip(shapes, has_tip) if h]).reshape(-1, 2)
         tip_marks.set_data(tips[:, 0], tips[:, 1])
         trail.set_data(tx[: rows[k] + 1], ty[: rows[k] + 1])
-        clock.set_text(f"t = {tf:6.3f} s\n")
+        clock.set_text(f"t = {tf:6.3f} s")
         phase_line.set_text(state_text(k))
         recent = [(te, j) for (te, j) in locks if te <= tf < te + FLASH_S * speed]
         if recent:
