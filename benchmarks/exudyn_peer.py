@@ -15,7 +15,7 @@ benchmark, natural configuration), element by element:
 * joint 1: ``ObjectJointRevolute2D`` between the ground and the root node of link 1;
   joint 2: the same between the tip node of link 1 and the root node of link 2 (two nodes
   at one point), so ``theta_i`` is the rotation of link ``i``'s root section relative to
-  link ``i-1``'s tip section, times the sense ``s_i``, as in flexdeploy (SPEC §1);
+  link ``i-1``'s tip section, times the sense ``s_i``, as in flexdeploy (docs/theory.md §Kinematics);
 * hinge springs: ``ObjectConnectorCoordinateSpringDamper`` on the two rotation coordinates,
   offset from the pre-rotation; joint torques: ``LoadCoordinate`` pairs (``+s_i tau`` on the
   root rotation of link ``i``, ``-s_i tau`` on the tip rotation of link ``i-1``), i.e. the

@@ -33,12 +33,18 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-from numba import njit
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from flexdeploy import kernels as K
-from flexdeploy import load_model, simulate
-from flexdeploy.chain import Chain
+import testkit  # noqa: E402
+
+testkit.use_source_keyed_numba_cache()  # before numba is imported
+
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+from flexdeploy import kernels as K  # noqa: E402
+from flexdeploy import load_model, simulate  # noqa: E402
+from flexdeploy.chain import Chain  # noqa: E402
 
 
 @njit
@@ -267,10 +273,7 @@ def main() -> None:
     if args.output:
         return output_cost()
     if args.chain:
-        sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-        from conftest import chain_model
-
-        model = chain_model(args.chain, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
+        model = testkit.chain_model(args.chain, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
     else:
         over = [f'model.beam_theory="{args.theory}"'] if args.theory else []
         model, _ = load_model(overrides=over + args.set or None)

@@ -7,6 +7,7 @@
     python benchmarks/run_benchmarks.py --cold     # also: JIT compile and cold-start times
     python benchmarks/run_benchmarks.py --scaling  # chains of 2-32 links (+ --cold)
     python benchmarks/run_benchmarks.py --memory   # memory vs t_end, in memory and streamed
+    python benchmarks/run_benchmarks.py --compile-times   # compile time per kernel group, empty cache
 
 Every case runs in a fresh subprocess: one warm-up run of 20 steps (which pays the loading
 of the compiled kernels), then ``--repeat`` timed runs; the row gives the medians, the
@@ -21,12 +22,16 @@ same with the cache filled, ``import flexdeploy`` alone and ``flexdeploy run`` o
 default benchmark.
 
 ``--scaling`` runs accordion-folded chains of 2, 4, 8, 16 and 32 identical Timoshenko panels
-(``tests/conftest.py``'s ``chain_model``: 0.5 m x 4 mm panels, 4 cubic elements each, so
+(``testkit.chain_model``: 0.5 m x 4 mm panels, 4 cubic elements each, so
 25 DOFs per link; dt 1e-3, 1 s) and fits ``us/step ~ DOFs^p`` (log-log least squares).
 
 ``--memory`` runs the paper case with every step kept to 5 s and to 20 s, in memory and
 with ``output.stream = true``, each in a fresh subprocess, and prints the tracemalloc peak
 of the run (numpy buffers included) and the process's peak RSS.
+
+``--compile-times`` prints the compile time of each kernel group from an empty numba cache
+(the entry points the default benchmark uses, compiled explicitly, callees first) and the
+time to load them from the filled cache; see ``benchmarks/compile_times.py``.
 """
 
 from __future__ import annotations
@@ -46,10 +51,17 @@ import tracemalloc
 from pathlib import Path
 from unittest import mock
 
-import numpy as np
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from flexdeploy import load_model, simulate
-from flexdeploy.chain import Chain
+import testkit  # noqa: E402
+
+testkit.use_source_keyed_numba_cache()  # before numba is imported
+
+import numpy as np  # noqa: E402
+
+from flexdeploy import load_model, simulate  # noqa: E402
+from flexdeploy.chain import Chain  # noqa: E402
 
 
 def _paper_cases() -> dict[str, list[str]]:
@@ -150,14 +162,10 @@ def cold_start() -> None:
 
 
 SCALING_LINKS = (2, 4, 8, 16, 32)
-TESTS = Path(__file__).resolve().parent.parent / "tests"
 
 
 def scaling_model(n_links: int, t_end: float = 1.0):
-    sys.path.insert(0, str(TESTS))
-    from conftest import chain_model
-
-    return chain_model(n_links, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=t_end)
+    return testkit.chain_model(n_links, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=t_end)
 
 
 def _maxrss_mb() -> float:
@@ -233,6 +241,8 @@ def main() -> None:
     ap.add_argument("--cases", nargs="*", help="names (substrings) of the cases to run")
     ap.add_argument("--scaling", action="store_true", help="chains of 4-32 links instead of the paper cases")
     ap.add_argument("--memory", action="store_true", help="peak memory, paper case to 5 s and 20 s")
+    ap.add_argument("--compile-times", action="store_true",
+                    help="compile time of each kernel group from an empty numba cache")
     ap.add_argument("--case-child", help=argparse.SUPPRESS)
     ap.add_argument("--memory-case", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
@@ -241,6 +251,11 @@ def main() -> None:
         return case_child(args.case_child, args.repeat, args.backend)
     if args.memory_case:
         return memory_case(args.memory_case, args.stream)
+    if args.compile_times:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import compile_times
+
+        return compile_times.report()
     names = QUICK if args.quick else list(CASES)
     if args.cases:
         names = [n for n in names if any(c in n for c in args.cases)]

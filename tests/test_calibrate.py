@@ -1,4 +1,4 @@
-"""Calibration of the unknown initial angles (SPEC §5) and the presets."""
+"""Calibration of the unknown initial angles (docs/theory.md §The paper's benchmark) and the presets."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import pytest
 from flexdeploy import load_model
 from flexdeploy.calibrate import PAPER_RIGID, convention_model, rigid_lock
 
-# SPEC §5's independent rigid-body computation (natural start, folded flat)
-SPEC_TABLE = [(-1, "driving", 2.690, 64.6), (-1, "opposing", 2.916, 63.3), (-1, "none", 2.796, 64.0),
+# the independent rigid-body computation of docs/theory.md §The paper's benchmark (natural start, folded flat)
+RIGID_TABLE = [(-1, "driving", 2.690, 64.6), (-1, "opposing", 2.916, 63.3), (-1, "none", 2.796, 64.0),
               (1, "driving", 2.677, 14.4), (1, "opposing", 2.910, 13.3), (1, "none", 2.786, 13.9)]
 
 
-@pytest.mark.parametrize("sense2,torque,t_lock,theta1", SPEC_TABLE)
-def test_natural_start_reproduces_the_spec_table(sense2, torque, t_lock, theta1):
+@pytest.mark.parametrize("sense2,torque,t_lock,theta1", RIGID_TABLE)
+def test_natural_start_reproduces_the_independent_rigid_table(sense2, torque, t_lock, theta1):
     t, th = rigid_lock(convention_model(sense2, torque), (0.0, -180.0), dt_s=2e-3)
     assert t == pytest.approx(t_lock, abs=1.5e-3)
     assert th == pytest.approx(theta1, abs=0.06)

@@ -11,18 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import sys
-from pathlib import Path
 from unittest import mock
 
 import numpy as np
 import pytest
+import testkit  # the repository root's shared helpers (on sys.path by conftest.py)
 
 from flexdeploy import simulate
 from flexdeploy.chain import Chain
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import make_reference  # noqa: E402
 
 SIM = importlib.import_module("flexdeploy.simulate")
 
@@ -46,7 +42,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
 @pytest.mark.parametrize("name", ["paper_rigid", "paper_timoshenko_p3", "chain3_eb_kitchen_sink",
                                   "paper_timoshenko_galpha"])
 def test_compiled_loop_gives_the_python_loop_results(name):
-    """Tight tolerances (make_reference's cases): the same rows at the same times
+    """Tight tolerances (testkit's regression cases): the same rows at the same times
     (``output.every = 7``, so that the recording schedule matters); lock times to 1e-9 s;
     up to the first lock every output column to 1e-9 of its size (energies: of the
     largest kinetic energy; a flexible chain's phase 1 grows a round-off change to about
@@ -56,8 +52,8 @@ def test_compiled_loop_gives_the_python_loop_results(name):
     (tests/test_regression.py measures by how much: 1e-9 in q, 1e-6 in the elastic
     rates; more in the root moments, which weigh the high modes), so there the columns
     are held to 1e-5 of their size."""
-    model = dataclasses.replace(make_reference.cases()[name], output=dataclasses.replace(
-        make_reference.cases()[name].output, every=7))
+    model = dataclasses.replace(testkit.cases()[name], output=dataclasses.replace(
+        testkit.cases()[name].output, every=7))
     model = _with(model, t_end_s=min(model.solver.t_end_s, 1.5 if "galpha" in name else 3.0))
     fast, ref = simulate(model), _python_loop(model)
     assert [e["t_s"] for e in fast.events] == pytest.approx([e["t_s"] for e in ref.events], abs=1e-9)
@@ -88,7 +84,7 @@ def test_kept_newton_matrix_is_close_and_factors_rarely():
     phase 1): the lock time within 1e-6 s and the lock angle within 1e-6 rad of the full
     Newton's, with a factorization in fewer than half of the steps and fewer than half of
     the full Newton's (which factors about once per step: 0.36 of it here)."""
-    base = make_reference.cases()["paper_timoshenko_p3"]
+    base = testkit.cases()["paper_timoshenko_p3"]
     model = _with(base, newton_rtol=1e-10, newton_atol=1e-12, lock_tol_rad=1e-10, stop_at_lock=True, t_end_s=3.5)
     full = simulate(model)
     kept = simulate(_with(model, newton_matrix="reuse"))
@@ -104,7 +100,7 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
     round-off, on every reference case and for the residual-only evaluation too."""
     from flexdeploy import kernels
 
-    for name, model in make_reference.cases().items():
+    for name, model in testkit.cases().items():
         ch = Chain(model)
         rng = np.random.default_rng(3)
         q, qd, qdd = (rng.normal(0, 0.3, ch.n_q) for _ in range(3))
@@ -132,7 +128,7 @@ def test_newton_matrix_pattern_holds_every_entry_written():
     from conftest import chain_model
     from flexdeploy import kernels, load_model
 
-    models = dict(make_reference.cases())
+    models = dict(testkit.cases())
     models["chain8_timoshenko"] = chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
     models["paper_reduced"] = load_model(overrides=['model.reduction="modes"', "model.modes_per_link=4"])[0]
     sparse_reset = []
@@ -182,8 +178,8 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
         return real(model, progress)
 
     monkeypatch.setattr(SIM, "_simulate", spy)
-    model = dataclasses.replace(make_reference.cases()["paper_rigid"], solver=dataclasses.replace(
-        make_reference.cases()["paper_rigid"].solver, t_end_s=0.05))
+    model = dataclasses.replace(testkit.cases()["paper_rigid"], solver=dataclasses.replace(
+        testkit.cases()["paper_rigid"].solver, t_end_s=0.05))
     with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):
         before = blas_threads()
         simulate(model)
@@ -246,7 +242,7 @@ def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
     from conftest import chain_model
     from flexdeploy import kernels
 
-    kitchen = make_reference.cases()["chain3_eb_kitchen_sink"]
+    kitchen = testkit.cases()["chain3_eb_kitchen_sink"]
     base = chain_model(4, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
     damped = dataclasses.replace(base, links=tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=1e-4)
                                                    for lk in base.links),
@@ -465,7 +461,7 @@ def test_compiled_output_rows_are_the_numpy_rows():
     NaN), and the initial energy taken from the first row of the first batch."""
     from flexdeploy import load_model
 
-    cases = [make_reference.cases()["chain3_eb_kitchen_sink"], load_model()[0],
+    cases = [testkit.cases()["chain3_eb_kitchen_sink"], load_model()[0],
              load_model(overrides=['model.beam_theory="rigid"'])[0]]
     for model in cases:
         ch_fast, ch_ref = Chain(model), Chain(model, backend="numpy")
@@ -497,7 +493,7 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
     from flexdeploy import compiled_loop, kernels, load_model
 
     model = {"paper": lambda: load_model()[0], "chain8_lowrank": lambda: _lowrank_chain(8, t_end=0.03)}.get(
-        name, lambda: make_reference.cases()[name])()
+        name, lambda: testkit.cases()[name])()
     ch = Chain(model)
     # the low-rank arrowhead: its fallback assembles the couplings it does not keep in A
     assert kernels.use_lowrank(ch._layout) == (name == "chain8_lowrank")

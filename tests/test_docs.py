@@ -52,3 +52,34 @@ def test_readme_links_the_docs_and_images():
     for doc in DOCS.glob("*.md"):
         for target in re.findall(r"\]\(([^)#:]+)\)", doc.read_text()):
             assert (doc.parent / target).exists(), f"{doc.name}: {target}"
+
+
+def _project_texts():
+    root = DOCS.parent
+    for top in ("src", "tests", "benchmarks", "docs"):
+        for path in (root / top).rglob("*"):
+            if path.suffix in (".py", ".md", ".toml") and "__pycache__" not in path.parts:
+                yield path, path.read_text(encoding="utf-8")
+    for name in ("README.md", "CHANGELOG.md", "testkit.py", "pyproject.toml"):
+        yield root / name, (root / name).read_text(encoding="utf-8")
+
+
+def test_theory_sections_cited_by_the_code_exist():
+    """``docs/theory.md §<heading>`` (or ``theory.md §<heading>``) names a heading of
+    theory.md; the longest heading that the citation starts with must exist."""
+    headings = re.findall(r"^## (.+)$", (DOCS / "theory.md").read_text(), flags=re.M)
+    cited = 0
+    for path, text in _project_texts():
+        if path == Path(__file__):
+            continue
+        for tail in re.findall(r"theory\.md §([^\n]+)", text):
+            cited += 1
+            assert any(tail.startswith(h) for h in headings), f"{path.name}: theory.md §{tail[:40]}"
+    assert cited >= 15
+
+
+def test_docs_and_code_carry_no_development_diary():
+    """No work-period numbering or development-day times in src, tests, benchmarks, docs."""
+    pattern = re.compile(r"\bsessions? \d|\b\d{1,2}:\d{2}(:\d{2})? UTC\b", flags=re.I)
+    for path, text in _project_texts():
+        assert not pattern.search(text), f"{path}: {pattern.search(text).group(0)}"

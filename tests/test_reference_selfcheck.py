@@ -190,8 +190,9 @@ def test_lock_zfold_constant_paper():
 
 @pytest.mark.parametrize("sense,t_lock,theta1", [((1, 1), 2.910, 13.3), ((1, -1), 2.916, 63.3)])
 def test_lock_opposing_constant_torque_matches_spec_table(sense, t_lock, theta1):
-    """SPEC §5's "opposing" column is Eq. (10) with a *constant* negative torque: the same
-    sense case (where omega_1 changes sign) gives 2.910 s / 13.3 deg only that way; Coulomb
+    """The "opposing" column of the rigid table (docs/theory.md §The paper's benchmark) is
+    Eq. (10) with a *constant* negative torque: the same sense case (where omega_1 changes
+    sign) gives 2.910 s / 13.3 deg only that way; Coulomb
     friction (tanh model) gives 2.9176 s / 13.79 deg there (pinned below)."""
     p = ref.paper_params(sense=sense, torque_model="constant", tau=(-3.825e-2, -0.0225))
     r = ref.rigid_two_link(p, 4.0)

@@ -1,8 +1,8 @@
 """Optimized code gives the results of the code before optimizing, to round-off.
 
-``tests/data/reference_results.npz`` was written by ``benchmarks/make_reference.py`` from
-the numpy implementation before any performance work (the commit is stored in the file);
-the cases are defined there, with the Newton and lock tolerances tightened to round-off
+``tests/data/reference_results.npz`` was written by ``benchmarks/testkit.py`` from
+the numpy implementation before any performance work (its ``_origin`` entry says so); the
+cases are defined in ``testkit.py``, with the Newton and lock tolerances tightened to round-off
 so that the results do not depend on where an iteration happened to stop.
 
 Each case is compared on its lock times, lock energy losses, final coordinates and rates
@@ -17,23 +17,20 @@ in any other order of the same floating-point sums.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import testkit
+
+from flexdeploy.chain import Chain
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-
-import make_reference  # noqa: E402
-
-from flexdeploy.chain import Chain  # noqa: E402
 
 RTOL = 1e-10
 ROUNDOFF_FACTOR = 30.0
 REF = np.load(ROOT / "tests" / "data" / "reference_results.npz")
-CASES = make_reference.cases()
+CASES = testkit.cases()
 
 
 def _close(name: str, key: str, got, ref, scale: float, roundoff: float) -> None:
@@ -47,12 +44,12 @@ def _close(name: str, key: str, got, ref, scale: float, roundoff: float) -> None
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(CASES))
 def test_same_results_as_before_optimizing(name):
-    got = make_reference.run(CASES[name])
+    got = testkit.run(CASES[name])
     ref = {k.split("/", 1)[1]: REF[k] for k in REF.files if k.startswith(name + "/")}
     assert np.array_equal(got["lock_joint"], ref["lock_joint"])
     assert int(got["step_cuts"]) == int(ref["step_cuts"]) == 0
     e_scale = float(ref["energy_kinetic_max"])
-    for key in make_reference.COMPARED:
+    for key in testkit.COMPARED:
         scale = e_scale if key.startswith("energy") or key == "lock_energy_lost" else \
             float(np.max(np.abs(ref[key]), initial=0.0))
         _close(name, key, got[key], ref[key], scale, float(ref[key + "_roundoff"]))

@@ -73,7 +73,7 @@ def test_results_nc_is_the_file_xarray_writes(saved, tmp_path):
 
 
 def test_flexdeploy_run_imports_neither_xarray_nor_pandas(tmp_path):
-    """Their imports took 0.5-0.7 s of a cold ``flexdeploy run`` (docs/performance.md)."""
+    """Their imports took 0.5-0.7 s of a cold ``flexdeploy run`` (cProfile of one run)."""
     import subprocess
     import sys
 

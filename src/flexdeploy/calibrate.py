@@ -1,4 +1,4 @@
-"""Calibration of the paper's unknown initial angles (SPEC §5).
+"""Calibration of the paper's unknown initial angles (docs/theory.md §The paper's benchmark).
 
 The paper gives neither the initial joint angles, nor the fold sense of joint 2, nor the
 sign of the joint torques. For each fold sense and torque convention this module

@@ -17,7 +17,7 @@ The generalized inertia force is ``Q = sum_p m_p J_p^T (a_p - g) + M_rot qdd`` (
 joint and tip rotary inertias, whose angles are linear in q), so that ``M = dQ/dqdd``,
 ``C_t = dQ/dqd`` and ``K_t = dQ/dq`` are exact derivatives of one expression; the
 geometric part of ``K_t`` (from ``dJ_p/dq``) comes out symmetric. All of it follows
-from the kinetic energy of SPEC §1 without further approximation; the tests check it
+from the kinetic energy of docs/theory.md §Energies without further approximation; the tests check it
 against finite differences of the Lagrangian.
 
 The residual of the equations of motion is ``R(q, qd, qdd) = Q + f_int - f_ext`` with

@@ -40,8 +40,6 @@ neither in the converged state beyond far below the Newton tolerance
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from numba import njit
 
@@ -69,22 +67,12 @@ from .kernels import (
 )
 from .locking import HERMITE_SLOPE_BOUND
 
-
-def _drop_stale_cache() -> None:
-    """numba keys the cache of this module's kernels on this file alone, but they compile
-    in the kernels of ``kernels.py``: cached code older than ``kernels.py`` is stale (an
-    editable install after a pull) and is removed here so that it recompiles."""
-    here = Path(__file__)
-    try:
-        newest = here.with_name("kernels.py").stat().st_mtime
-        for f in (here.parent / "__pycache__").glob(here.stem + ".*.nb[ic]"):
-            if f.stat().st_mtime < newest:
-                f.unlink()
-    except OSError:
-        pass
-
-
-_drop_stale_cache()
+# numba checks a cached function against its own file only, and this module's cached code
+# inlines that of kernels.py: after an edit of kernels.py (a working tree, an editable
+# install) it is stale until this file changes too. numba has no public way to declare the
+# dependency; the tests and benchmarks use a cache directory keyed by the kernel sources
+# (testkit.use_source_keyed_numba_cache), and docs/performance.md ("Known limits") says what
+# to do elsewhere.
 
 THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
 THETA_CHORD = 1e-2  # fresh: keep the factors after an iteration that contracted this strongly
@@ -117,7 +105,7 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     # where the pattern is most of A (the smallest models) the assembly's dense reset, a
     # memset, is cheaper than clearing entry by entry: with a pattern of half of A the
     # paper case was 1.5 us per step slower cleared; with its pattern now 15 % of A it is
-    # 0.5 us faster, 32 links 80-100 us (docs/performance.md, session 5)
+    # 0.5 us faster, 32 links 80-100 us (simulate to the lock, medians of 7, alternating)
     clear = pattern_is_sparse(lay)
     lr = fac[5]
     if lr[0].size:

@@ -32,7 +32,7 @@ Padded index rows (``-1`` = unused, always at the end of a row) are skipped with
 ``continue``, never left with ``break``: a ``break`` in a loop of a numba-inlined helper
 keeps an NRT incref/decref pair per array argument in every call (35 ns against 1 ns per
 call, ``python benchmarks/profile_step.py --refcount``), which was most of the fixed cost
-of an evaluation (docs/performance.md, session 3).
+of an evaluation.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from numba.np.linalg import F_INT_nbtype, F_INT_nptype
 # Kernels that allocate nothing are compiled without numba's reference counting (its
 # private but long-standing ``_nrt`` option): every array they touch belongs to a caller
 # that holds it, and the incref/decref pairs numba's pruner leaves cost about 0.9 us per
-# call of the assembly (session 3) and half of a rigid step (session 4, docs/performance.md).
+# call of the assembly and half of a rigid step (perf: 51 % of the rigid case's samples).
 # The whole compiled step runs so (compiled_loop.advance and everything it calls; BLAS and
 # LAPACK through numba's entry points on pointers, _schur_gemm and _getrf_transposed). A
 # kernel compiled so cannot allocate (numba refuses to compile it). Without the option,
@@ -415,7 +415,7 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
 
 
 # the diagonal (DIA) products from this many coordinates on (layout 38-39). Measured
-# (docs/performance.md, session 5), us per residual / residual and Newton matrix, CSR
+# (one-off timing of both forms), us per residual / residual and Newton matrix, CSR
 # against DIA: 18 DOFs (6 modes per link) 0.91 / 2.15 against 1.07 / 2.52; 34 (the paper
 # case, Euler-Bernoulli) 1.15 / 2.30 against 0.97 / 2.31; 98 (Timoshenko) 3.75 / 8.79
 # against 2.60 / 8.45
@@ -2032,7 +2032,7 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
 
 
 # the low-rank arrowhead (gather_lowrank) from a border of this many coordinates on.
-# Measured (docs/performance.md, session 6; simulate, 0.3 s, medians of 9, alternating),
+# Measured (simulate, 0.3 s, medians of 9, the two forms alternating),
 # us per step dense-coupled against low-rank: 2 links (border 4) 36.8 against 37.9,
 # 4 links (border 10) 76.2 against 71.1
 LOWRANK_MIN_BORDER = 8
@@ -2131,8 +2131,15 @@ def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
 
 
 def cache_is_warm() -> bool:
-    """Whether compiled kernels are cached beside this module (numba's default cache place);
-    False means the next call compiles them (one to three minutes, once per installation)."""
-    from pathlib import Path
+    """Whether numba's cache holds compiled kernels of this module, in the directory numba
+    itself uses for them (``NUMBA_CACHE_DIR`` if set, else ``__pycache__`` beside the
+    module if writable, else the user-wide cache: numba's cache locator, as the dispatchers'
+    own ``FunctionCache`` finds it); False means the next call compiles them (one to three
+    minutes, once per installation)."""
+    import glob
+    import os
 
-    return any((Path(__file__).parent / "__pycache__").glob("kernels.*.nbi"))
+    from numba.core.caching import FunctionCache
+
+    path = FunctionCache(newmark_newton.py_func).cache_path
+    return bool(glob.glob(os.path.join(glob.escape(path), __name__.rsplit(".", 1)[-1] + ".*.nbi")))

@@ -8,7 +8,7 @@ end values and rates rises above 0). Location shortens the step (Illinois regula
 the step length, each trial a full implicit step from the same start) until
 ``|theta_j - theta_lock| <= tol``: lock times are not quantized to the step.
 
-The latch is a plastic impact (SPEC §2): ``q`` is continuous and
+The latch is a plastic impact (docs/theory.md §Locking): ``q`` is continuous and
 ``M(q) dqd = G^T lambda`` with ``G = e_j`` restricted to the coordinates still free,
 ``lambda`` chosen so that ``qd_j^+ = 0``. ``lambda`` is the angular impulse the latch
 carries [N m s]; the kinetic energy lost is ``0.5 dqd^T M dqd``.

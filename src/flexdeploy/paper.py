@@ -212,7 +212,8 @@ def summary_rows(res: dict[str, Result]) -> list[tuple[str, str, str, str, str]]
     for tag in ("", "fitted-"):
         start = "fitted start" if tag else "natural start"
         rig, flex = numbers(res[f"{tag}rigid"]), numbers(res[f"{tag}timoshenko"])
-        why_t = ("fitted to it" if tag else "initial angles not given by the paper (SPEC §5)")
+        why_t = ("fitted to it" if tag else
+                 "initial angles not given by the paper (docs/theory.md §The paper's benchmark)")
         rows += [
             (f"rigid lock time [s] ({start})", f"{PAPER['rigid_t']}", f"{rig.t_lock:.4f}",
              f"{rig.t_lock - PAPER['rigid_t']:+.4f}", why_t),
@@ -451,7 +452,7 @@ def convergence_findings() -> str:
 
 
 def latch_study(quick: bool = False, progress=print) -> str:
-    """Energy the latch dissipates vs mesh: the plastic momentum balance of SPEC §2 acts on
+    """Energy the latch dissipates vs mesh: the plastic momentum balance (docs/theory.md §Locking) acts on
     the coordinates the latch touches; in a beam model their inertia vanishes with h."""
     meshes = (1, 2, 4) if quick else (1, 2, 4, 8, 16)
     lines = ["## Energy dissipated by the latch, against the mesh\n",
@@ -518,7 +519,7 @@ ASSUMPTIONS = """\
 - **Kinematics** as Eqs. (1)-(2): theta_2 is measured from the *deformed* tip of link 1, linear
   section kinematics (u = -y psi), no axial stretch, linear strain energy (no centrifugal stiffening),
   section rotary inertia included (volume integral of Eq. 3), joint inertia J_i rotating with link i.
-- **Locking**: plastic latch by momentum balance, M dqd = e_j lambda with qd_j+ = 0 (SPEC §2).
+- **Locking**: plastic latch by momentum balance, M dqd = e_j lambda with qd_j+ = 0 (theory.md §Locking).
 - **Integration**: Newmark average acceleration (as the paper) unless a case says generalized-alpha.
 """
 

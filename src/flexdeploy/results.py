@@ -41,7 +41,7 @@ UNITS = {
 
 
 def column_names(n: int) -> list[str]:
-    """Time-series columns for ``n`` links (the public interface; SPEC §4)."""
+    """Time-series columns for ``n`` links (the public interface; docs/theory.md §Outputs)."""
     names = ["t_s", "phase"]
     for pat in ("theta_{i}_deg", "omega_{i}_deg_s", "tip_w_{i}_m", "tip_wdot_{i}_m_s",
                 "tip_x_{i}_m", "tip_y_{i}_m", "root_moment_{i}_nm"):

@@ -44,7 +44,7 @@ class _Tally:
 
 
 class _Recorder:
-    """Builds the output rows (SPEC §4) from states, a batch at a time, and keeps them in
+    """Builds the output rows (docs/theory.md §Outputs) from states, a batch at a time, and keeps them in
     memory or (``stream``) appends them to raw float64 files in a temporary directory,
     memory-mapped at the end.
 
@@ -52,7 +52,7 @@ class _Recorder:
     ``INITIAL_BYTES`` of them at first, grown by half when a batch does not fit), and the
     compiled loop writes its states straight into them
     (:meth:`reserve`, :meth:`commit`): no copy per batch and no concatenation at the end
-    (about 1 us per row of the paper case, docs/performance.md)."""
+    (about 1.1 us per row of the paper case, ``benchmarks/profile_step.py --split``)."""
 
     INITIAL_BYTES = 64 << 20
 
