@@ -168,10 +168,10 @@ def report() -> None:
         load = _child(["--compile", sigs], {"NUMBA_CACHE_DIR": cache})
     groups: dict[str, list] = {}
     for rc, rl in zip(comp["rows"], load["rows"]):
-        g = groups.setdefault(_group(rc["module"], rc["name"]), [0.0, 0.0, []])
+        g = groups.setdefault(_group(rc["module"], rc["name"]), [0.0, 0.0, {}])
         g[0] += rc["s"]
         g[1] += rl["s"]
-        g[2].append(f"{rc['name']} {rc['s']:.1f}")
+        g[2].setdefault(rc["name"], []).append(rc["s"])
     print("compile time per kernel group: the entry points the default benchmark compiles, from an empty "
           "numba cache, callees first (a caller's time includes the helpers it inlines); "
           f"collecting them took {t_collect:.1f} s")
@@ -179,7 +179,9 @@ def report() -> None:
     print(head)
     print("-" * len(head))
     for name, (c, lo, parts) in sorted(groups.items(), key=lambda kv: -kv[1][0]):
-        print(f"{name:38s} {c:9.1f} {lo:7.2f}  {', '.join(parts)}")
+        text = ", ".join(f"{fn} {sum(ts):.1f}" + (f" ({len(ts)} signatures)" if len(ts) > 1 else "")
+                         for fn, ts in parts.items())
+        print(f"{name:38s} {c:9.1f} {lo:7.2f}  {text}")
     total_c = sum(g[0] for g in groups.values())
     total_l = sum(g[1] for g in groups.values())
     print(f"{'numba start-up (first compilation)':38s} {comp['numba_start_s']:9.1f} {load['numba_start_s']:7.2f}")
