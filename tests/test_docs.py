@@ -79,7 +79,9 @@ def test_theory_sections_cited_by_the_code_exist():
 
 
 def test_docs_and_code_carry_no_development_diary():
-    """No work-period numbering or development-day times in src, tests, benchmarks, docs."""
-    pattern = re.compile(r"\bsessions? \d|\b\d{1,2}:\d{2}(:\d{2})? UTC\b", flags=re.I)
+    """No work-period numbering, development-day times or commit hashes (hexadecimal words
+    of 7-40 digits with both letters and numbers) in src, tests, benchmarks, docs."""
+    pattern = re.compile(r"\bsessions? \d|\b\d{1,2}:\d{2}(:\d{2})? UTC\b"
+                         r"|\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b", flags=re.I)
     for path, text in _project_texts():
         assert not pattern.search(text), f"{path}: {pattern.search(text).group(0)}"
