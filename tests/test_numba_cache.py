@@ -1,0 +1,60 @@
+"""Where the compiled kernels are cached: ``kernels.cache_is_warm`` asks numba's own cache
+locator, and the tests' cache directory is keyed by the kernel sources (``testkit``)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import testkit
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_PROBE = """
+from flexdeploy import kernels
+before = kernels.cache_is_warm()
+kernels.empty_lowrank()   # a small cached kernel: compiled, then written to the cache
+print(before, kernels.cache_is_warm())
+"""
+
+
+def _probe(env: dict) -> str:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]),
+           **env}
+    return subprocess.run([sys.executable, "-c", _PROBE], env=env, check=True, capture_output=True,
+                          text=True).stdout.split()
+
+
+def test_cache_is_warm_looks_where_numba_caches(tmp_path):
+    """With ``NUMBA_CACHE_DIR`` an empty directory, nothing is cached there until a kernel
+    compiles; then there is (whatever ``__pycache__`` beside the module holds)."""
+    assert _probe({"NUMBA_CACHE_DIR": str(tmp_path)}) == ["False", "True"]
+    assert any(tmp_path.rglob("kernels.empty_lowrank-*.nbi"))
+
+
+def test_source_keyed_cache_changes_with_a_kernel_source(tmp_path, monkeypatch):
+    """The directory's digest covers the files with numba code: a changed byte in one of
+    them names another directory; an unset ``NUMBA_CACHE_DIR`` is set, a set one is kept."""
+    sources = testkit._kernel_sources()
+    names = {p.name for p in sources}
+    assert {"kernels.py", "compiled_loop.py"} <= names
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    first = testkit.use_source_keyed_numba_cache()
+    assert os.environ["NUMBA_CACHE_DIR"] == str(first)
+    copy = tmp_path / "src" / "flexdeploy"
+    for p in sources:
+        dest = copy / p.relative_to(testkit.PACKAGE)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_bytes(p.read_bytes())
+    monkeypatch.setattr(testkit, "PACKAGE", copy)
+    monkeypatch.setattr(testkit, "ROOT", tmp_path)
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    same = testkit.use_source_keyed_numba_cache()
+    assert same.name == first.name
+    kernels = copy / "kernels.py"
+    kernels.write_text(kernels.read_text() + "\n# changed\n")
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    assert testkit.use_source_keyed_numba_cache().name != first.name
+    assert testkit.use_source_keyed_numba_cache() is None  # set now: kept
