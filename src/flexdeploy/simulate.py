@@ -52,7 +52,7 @@ class _Recorder:
     ``INITIAL_BYTES`` of them at first, grown by half when a batch does not fit), and the
     compiled loop writes its states straight into them
     (:meth:`reserve`, :meth:`commit`): no copy per batch and no concatenation at the end
-    (about 1.1 us per row of the paper case, ``benchmarks/profile_step.py --split``)."""
+    (the copies 0.65 and the concatenation 0.5 us per row of the paper case, by cProfile)."""
 
     INITIAL_BYTES = 64 << 20
 
