@@ -2,10 +2,12 @@
 
 Three fresh processes:
 
-1. *collect* (the usual cache): runs the default benchmark (what ``flexdeploy run`` runs)
-   and records every compiled (numba) function of the package with the signatures it was
-   compiled for, and which other compiled functions each one calls (through the helpers
-   it inlines, ``inline="always"``, whose code is compiled into each caller);
+1. *collect* (an empty cache of its own): runs the default benchmark (what ``flexdeploy
+   run`` runs) and records every compiled (numba) function of the package with the
+   signatures it was compiled for, and which other compiled functions each one calls
+   (through the helpers it inlines, ``inline="always"``, whose code is compiled into each
+   caller). The cache must be empty: a function loaded from it brings its callees' code
+   along, and the callees then record no signature;
 2. *compile* (``NUMBA_CACHE_DIR`` a new empty directory): compiles those entry points
    explicitly (``Dispatcher.compile(signature)``), callees before callers, and times each;
    a caller's time is then its own code and that of the helpers it inlines, not its
@@ -162,7 +164,7 @@ def report() -> None:
         sigs = str(Path(tmp) / "entries.pkl")
         cache = str(Path(tmp) / "numba_cache")
         t0 = time.perf_counter()
-        _child(["--collect", sigs], {})
+        _child(["--collect", sigs], {"NUMBA_CACHE_DIR": str(Path(tmp) / "collect_cache")})
         t_collect = time.perf_counter() - t0
         comp = _child(["--compile", sigs], {"NUMBA_CACHE_DIR": cache})
         load = _child(["--compile", sigs], {"NUMBA_CACHE_DIR": cache})
@@ -174,7 +176,7 @@ def report() -> None:
         g[2].setdefault(rc["name"], []).append(rc["s"])
     print("compile time per kernel group: the entry points the default benchmark compiles, from an empty "
           "numba cache, callees first (a caller's time includes the helpers it inlines); "
-          f"collecting them took {t_collect:.1f} s")
+          f"collecting them (a run that compiles them in the usual order) took {t_collect:.1f} s")
     head = f"{'group':38s} {'compile s':>9s} {'load s':>7s}  entry points (compile s)"
     print(head)
     print("-" * len(head))
@@ -191,10 +193,6 @@ def report() -> None:
 
 def main() -> None:
     if sys.argv[1:2] == ["--collect"]:
-        sys.path.insert(0, str(ROOT))
-        import testkit
-
-        testkit.use_source_keyed_numba_cache()
         return collect(sys.argv[2])
     if sys.argv[1:2] == ["--compile"]:
         return compile_all(sys.argv[2])
