@@ -69,6 +69,7 @@ from .kernels import (
     new_factors,
     new_scratch,
     pattern_is_sparse,
+    runtime,
     tip_w,
 )
 from .locking import HERMITE_SLOPE_BOUND
@@ -105,7 +106,7 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
     left = ws.leftover
     a_zero = sc.a_zero
-    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
+    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     # where the pattern is most of A (the smallest models) the assembly's dense reset, a
@@ -128,7 +129,7 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
         lr_on = sc.lr_on
         on = lr_on[0]
         lr_on[0] = False
-        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
+        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
         lr_on[0] = on
         ok = factor_dense(A, perm, fac)
     else:
