@@ -6,6 +6,7 @@ Public API::
     model, title = load_model()              # the embedded paper benchmark
     result = simulate(model)                 # -> Result (no files)
     result.write("out/")                     # timeseries.csv, events.csv, summary.json, ...
+    table = sweep("spring_sizing.toml", out="sweep/")   # many cases on Dask -> xarray Dataset
 """
 
 __version__ = "0.1.0"
@@ -16,8 +17,26 @@ from .model import ConfigError, Joint, Link, Mesh, Model, Output, Solver  # noqa
 from .results import Result, column_names, load  # noqa: E402
 from .simulate import SimulationError, simulate  # noqa: E402
 
+
+def sweep(path_or_dict, out="sweep", client=None, workers=None, scheduler=None, keep_series=False,
+          progress=False):
+    """Run a sweep file on Dask; the table of cases as an xarray Dataset (docs/sweeps.md,
+    :func:`flexdeploy.sweep_run.sweep`). Imports dask only when called."""
+    from .sweep_run import sweep as _sweep
+
+    return _sweep(path_or_dict, out=out, client=client, workers=workers, scheduler=scheduler,
+                  keep_series=keep_series, progress=progress)
+
+
+def load_sweep(directory, grid=False):
+    """A sweep directory's table (``sweep.nc``) as an xarray Dataset along ``case``;
+    ``grid=True``: one dimension per parameter (:func:`flexdeploy.sweep_run.load_sweep`)."""
+    from .sweep_run import load_sweep as _load_sweep
+
+    return _load_sweep(directory, grid=grid)
+
 __all__ = [
     "Chain", "ConfigError", "Joint", "Link", "Mesh", "Model", "Output", "PRESETS", "Result",
     "SimulationError", "Solver", "__version__", "apply_overrides", "column_names", "load",
-    "load_model", "model_from_dict", "model_to_dict", "simulate",
+    "load_model", "load_sweep", "model_from_dict", "model_to_dict", "simulate", "sweep",
 ]

@@ -6,4 +6,4 @@ lazily, so that ``flexdeploy run`` starts fast. Handlers raise
 :class:`~flexdeploy.model.ConfigError` for bad input (exit 2, one line).
 """
 
-COMMANDS = ("run", "plot", "animate", "modes", "calibrate", "paper")
+COMMANDS = ("run", "plot", "animate", "modes", "calibrate", "paper", "sweep")

@@ -1,0 +1,207 @@
+"""Sweep files: the cases each mode gives (values and order) and every malformed-file error
+(exit 2, one line, before any case runs). No cluster starts here."""
+
+from __future__ import annotations
+
+import itertools
+import tomllib
+
+import numpy as np
+import pytest
+from scipy import stats
+from scipy.stats import qmc
+
+from flexdeploy.cli import main
+from flexdeploy.model import ConfigError
+from flexdeploy.sweep_file import parse_sweep, read_sweep, toml_literal
+
+RIGID = 'set = ["model.beam_theory=rigid", "solver.t_end_s=0.05"]\n'
+
+
+def spec_of(text: str, tmp_path=None):
+    return parse_sweep(tomllib.loads(text), text, "t.toml", tmp_path or ".")
+
+
+def test_grid_is_the_cartesian_product_last_parameter_fastest():
+    spec = spec_of(RIGID + '''
+[[parameters]]
+key = "joints.2.spring_stiffness_nm_per_rad"
+values = [0.06, 0.0768, 0.09]
+[[parameters]]
+key = "joints.1.torque_nm"
+start = -0.04
+stop = -0.03
+num = 3
+''')
+    torques = np.linspace(-0.04, -0.03, 3)
+    assert spec.cases() == [(k, t) for k in (0.06, 0.0768, 0.09) for t in torques]
+    assert spec.cases()[:3] == [(0.06, torques[0]), (0.06, torques[1]), (0.06, torques[2])]
+    assert spec.keys == ["joints.2.spring_stiffness_nm_per_rad", "joints.1.torque_nm"]
+
+
+def test_grid_of_three_parameters_orders_like_nested_loops():
+    spec = spec_of(RIGID + '''
+[[parameters]]
+key = "joints.1.torque_nm"
+values = [-0.03, -0.04]
+[[parameters]]
+key = "mesh.elements_per_link"
+values = [2, 3]
+[[parameters]]
+key = "joints.2.torque_model"
+values = ["constant", "friction"]
+''')
+    assert spec.cases() == list(itertools.product([-0.03, -0.04], [2, 3], ["constant", "friction"]))
+    assert spec.overrides(spec.cases()[1]) == ["joints.1.torque_nm=-0.03", "mesh.elements_per_link=2",
+                                               'joints.2.torque_model="friction"']
+
+
+def test_zip_puts_the_lists_side_by_side():
+    spec = spec_of(RIGID + '''
+mode = "zip"
+[[parameters]]
+key = "links.1.tip_mass_kg"
+values = [1.0, 1.2, 1.4]
+[[parameters]]
+key = "links.2.tip_mass_kg"
+values = [0.3, 0.336, 0.4]
+''')
+    assert spec.cases() == [(1.0, 0.3), (1.2, 0.336), (1.4, 0.4)]
+
+
+MC = RIGID + '''
+mode = "{mode}"
+samples = 50
+seed = 7
+[[parameters]]
+key = "joints.1.spring_stiffness_nm_per_rad"
+distribution = "normal"
+mean = 0.0789
+std = 0.004
+[[parameters]]
+key = "joints.2.pre_rotation_deg"
+distribution = "uniform"
+low = 58.0
+high = 62.0
+[[parameters]]
+key = "joints.2.torque_nm"
+distribution = "truncnorm"
+mean = -0.0225
+std = 0.005
+low = -0.025
+high = -0.02
+'''
+
+
+def test_monte_carlo_draws_each_parameter_in_order_from_one_seeded_generator():
+    spec = spec_of(MC.format(mode="monte-carlo"))
+    cases = np.array(spec.cases())
+    rng = np.random.default_rng(7)
+    k1 = rng.normal(0.0789, 0.004, 50)
+    pre = rng.uniform(58.0, 62.0, 50)
+    a, b = (-0.025 + 0.0225) / 0.005, (-0.02 + 0.0225) / 0.005
+    tau = stats.truncnorm.rvs(a, b, loc=-0.0225, scale=0.005, size=50, random_state=rng)
+    np.testing.assert_array_equal(cases, np.column_stack([k1, pre, tau]))
+    assert cases[:, 2].min() >= -0.025 and cases[:, 2].max() <= -0.02
+    assert spec_of(MC.format(mode="monte-carlo")).cases() == spec.cases()  # same file, same cases
+    other = spec_of(MC.format(mode="monte-carlo").replace("seed = 7", "seed = 8"))
+    assert other.cases() != spec.cases()
+
+
+def test_latin_hypercube_maps_scipy_samples_through_the_inverse_cdfs():
+    spec = spec_of(MC.format(mode="latin-hypercube"))
+    cases = np.array(spec.cases())
+    u = qmc.LatinHypercube(d=3, seed=7).random(50)
+    np.testing.assert_allclose(cases[:, 0], stats.norm.ppf(u[:, 0], 0.0789, 0.004), rtol=1e-15)
+    np.testing.assert_allclose(cases[:, 1], 58.0 + 4.0 * u[:, 1], rtol=1e-15)
+    # one sample in each of the 50 equal-probability strata of every parameter
+    strata = np.floor(stats.norm.cdf(cases[:, 0], 0.0789, 0.004) * 50).astype(int)
+    assert sorted(strata) == list(range(50))
+    assert sorted(np.floor((cases[:, 1] - 58.0) / 4.0 * 50).astype(int)) == list(range(50))
+
+
+def test_override_values_round_trip_exactly():
+    for v in (0.1 + 0.2, 1e-300, -3.825e-2, 7, "friction", True):
+        assert tomllib.loads(f"v = {toml_literal(v)}")["v"] == v
+
+
+def test_nominal_is_the_base_value_of_each_parameter():
+    spec = spec_of(RIGID + '''
+[[parameters]]
+key = "joints.2.spring_stiffness_nm_per_rad"
+values = [0.06]
+[[parameters]]
+key = "solver.newton_max_iter"
+values = [5]
+''')
+    nominal = spec.nominal()
+    assert nominal["joints.2.spring_stiffness_nm_per_rad"] == 0.0768
+    assert isinstance(nominal["solver.newton_max_iter"], int)
+
+
+def test_base_may_be_a_config_file_relative_to_the_sweep_file(tmp_path):
+    (tmp_path / "cfg").mkdir()
+    run_cfg = tmp_path / "cfg" / "three.toml"
+    run_cfg.write_text(open("examples/three_link_zfold.toml").read())
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text('base = "cfg/three.toml"\n[[parameters]]\nkey = "links.3.tip_mass_kg"\nvalues = [0.1, 0.2]\n')
+    spec = read_sweep(sweep_file)
+    assert len(spec.base_config["links"]) == 3 and spec.cases() == [(0.1,), (0.2,)]
+
+
+BAD = {
+    "unknown top-level key": ('mod = "grid"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n',
+                              'mod', 'did you mean "mode"'),
+    "unknown parameter key": ('[[parameters]]\nkey = "joints.1.torque_nm"\nvalue = [0.0]\n',
+                              "parameters[1].value", 'did you mean "values"'),
+    "key --set rejects (unknown solver key)": ('[[parameters]]\nkey = "solver.dtt_s"\nvalues = [1e-3]\n',
+                                               "parameters[1].key", 'did you mean "dt_s"'),
+    "key --set rejects (link index)": ('[[parameters]]\nkey = "links.3.length_m"\nvalues = [1.0]\n',
+                                       "parameters[1].key", "links index must be from 1 to 2"),
+    "key --set rejects (section)": ('[[parameters]]\nkey = "beam.length_m"\nvalues = [1.0]\n',
+                                    "parameters[1].key", "path must be section.key"),
+    "zip of unequal lengths": ('mode = "zip"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0, 0.1]\n'
+                               '[[parameters]]\nkey = "joints.2.torque_nm"\nvalues = [0.0]\n',
+                               "parameters[2].values", "equal length (2 values in parameters[1], 1 here)"),
+    "distribution without its parameters": (
+        'mode = "monte-carlo"\nsamples = 4\nseed = 1\n[[parameters]]\nkey = "joints.1.torque_nm"\n'
+        'distribution = "normal"\nmean = -0.03\n', "parameters[1].std", 'is required by distribution "normal"'),
+    "truncnorm without bounds": (
+        'mode = "latin-hypercube"\nsamples = 4\nseed = 1\n[[parameters]]\nkey = "joints.1.torque_nm"\n'
+        'distribution = "truncnorm"\nmean = -0.03\nstd = 0.01\nlow = -0.05\n', "parameters[1].high", "is required"),
+    "unknown distribution": ('mode = "monte-carlo"\nsamples = 4\nseed = 1\n[[parameters]]\nkey = "joints.1.torque_nm"\n'
+                             'distribution = "gauss"\nmean = 0.0\nstd = 1.0\n', "parameters[1].distribution",
+                             '"normal", "uniform", "truncnorm"'),
+    "unknown mode": ('mode = "random"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n', "mode",
+                     '"grid", "zip", "monte-carlo", "latin-hypercube"'),
+    "monte carlo without samples": ('mode = "monte-carlo"\nseed = 1\n[[parameters]]\nkey = "joints.1.torque_nm"\n'
+                                    'distribution = "uniform"\nlow = 0.0\nhigh = 1.0\n', "samples", "is required"),
+    "negative std": ('mode = "monte-carlo"\nsamples = 3\nseed = 1\n[[parameters]]\nkey = "joints.1.torque_nm"\n'
+                     'distribution = "normal"\nmean = 0.0\nstd = -1.0\n', "parameters[1].std", "> 0"),
+    "values in monte-carlo mode": ('mode = "monte-carlo"\nsamples = 3\nseed = 1\n[[parameters]]\n'
+                                   'key = "joints.1.torque_nm"\nvalues = [0.0]\n', "parameters[1].values",
+                                   "applies to grid and zip"),
+    "no parameters": ('mode = "grid"\n', "parameters", "at least one [[parameters]] table"),
+    "empty values": ('[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = []\n', "parameters[1].values",
+                     "non-empty list"),
+    "bad fixed override": ('set = ["solver.dt_s=-1"]\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n',
+                           "set (on base paper-natural)", "dt_s"),
+    "unknown base": ('base = "paper-natrual"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n',
+                     "base", "neither a preset"),
+}
+
+
+@pytest.mark.parametrize("name", list(BAD))
+def test_malformed_sweep_file_exits_2_with_one_line_before_any_case(name, tmp_path, capsys):
+    text, field, allowed = BAD[name]
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    code = main(["sweep", str(f), "--out", str(out), "--workers", "1"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert f"bad.toml: {field}" in err and allowed in err, err
+    assert not out.exists()  # nothing written, no case ran
+    with pytest.raises(ConfigError):
+        read_sweep(f)

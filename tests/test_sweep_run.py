@@ -1,0 +1,275 @@
+"""Sweeps on Dask: a case equals the same ``flexdeploy run``, 2-worker LocalClusters, a
+scheduler and worker started here on localhost, failed cases, resume, a worker killed
+mid-sweep, the same seed on 1 and 2 workers, the outputs and the plots of a sweep directory.
+
+The cases are the paper benchmark with rigid links and short runs (milliseconds each)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flexdeploy
+from flexdeploy.cli import main
+
+SRC = str(Path(flexdeploy.__file__).resolve().parents[1])
+
+GRID = '''title = "spring sizing"
+base = "paper-natural"
+set = ["model.beam_theory=rigid", "solver.t_end_s=3.2"]
+mode = "grid"
+[[parameters]]
+key = "joints.2.spring_stiffness_nm_per_rad"
+values = [0.07, 0.0768, 0.09]
+[[parameters]]
+key = "joints.1.torque_nm"
+values = [-0.04, -0.03]
+'''
+
+MC = '''title = "tolerances"
+set = ["model.beam_theory=rigid", "solver.t_end_s=3.5"]
+mode = "monte-carlo"
+samples = 8
+seed = 11
+[[parameters]]
+key = "joints.2.spring_stiffness_nm_per_rad"
+distribution = "normal"
+mean = 0.0768
+std = 0.00384
+[[parameters]]
+key = "joints.2.pre_rotation_deg"
+distribution = "uniform"
+low = 58.0
+high = 62.0
+'''
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in table]
+
+
+@pytest.fixture(scope="module")
+def grid_dir(tmp_path_factory):
+    """The grid sweep through the CLI on a 2-worker LocalCluster, with --keep-series."""
+    d = tmp_path_factory.mktemp("grid")
+    (d / "grid.toml").write_text(GRID)
+    assert main(["sweep", str(d / "grid.toml"), "--out", str(d / "out"), "--workers", "2", "--keep-series"]) == 0
+    return d / "out"
+
+
+@pytest.fixture(scope="module")
+def mc_tables(tmp_path_factory):
+    """The Monte Carlo sweep on 1 and on 2 workers (API)."""
+    d = tmp_path_factory.mktemp("mc")
+    (d / "mc.toml").write_text(MC)
+    ds1 = flexdeploy.sweep(d / "mc.toml", out=d / "w1", workers=1)
+    ds2 = flexdeploy.sweep(d / "mc.toml", out=d / "w2", workers=2)
+    return d, ds1, ds2
+
+
+def test_grid_outputs_columns_order_and_files(grid_dir):
+    table = rows(grid_dir / "cases.csv")
+    assert list(table[0]) == [
+        "case", "joints.2.spring_stiffness_nm_per_rad", "joints.1.torque_nm", "status", "error", "lock_time_2_s",
+        "theta_1_final_deg", "theta_2_final_deg", "max_tip_w_1_m", "max_tip_w_2_m", "max_root_moment_1_nm",
+        "max_root_moment_2_nm", "energy_lost_j", "steps", "wall_s"]
+    assert [r["case"] for r in table] == [str(i) for i in range(6)]
+    assert [(float(r["joints.2.spring_stiffness_nm_per_rad"]), float(r["joints.1.torque_nm"])) for r in table] == \
+        [(k, t) for k in (0.07, 0.0768, 0.09) for t in (-0.04, -0.03)]
+    assert all(r["status"] == "ok" and r["error"] == "" for r in table)
+    lock = [float(r["lock_time_2_s"]) for r in table]
+    assert lock[0] > lock[2] > lock[4] > 2.0  # a stiffer spring latches joint 2 sooner
+    assert all(r["max_root_moment_1_nm"] == "" for r in table)  # rigid links: no root moment
+    summary = json.loads((grid_dir / "summary.json").read_text())
+    assert {k: summary[k] for k in ("cases", "ok", "failed", "skipped", "workers")} == \
+        {"cases": 6, "ok": 6, "failed": 0, "skipped": 0, "workers": 2}
+    assert summary["wall_s"] > 0 and summary["cases_per_minute"] > 0
+    assert (grid_dir / "sweep.toml").read_text() == GRID
+    assert sorted(p.name for p in (grid_dir / "cases").iterdir()) == [f"{i:04d}" for i in range(6)]
+
+
+def test_sweep_case_equals_the_same_run(grid_dir, tmp_path):
+    case = rows(grid_dir / "cases.csv")[3]  # k2 = 0.0768, tau1 = -0.03
+    run_dir = tmp_path / "run"
+    assert main(["run", "--out", str(run_dir), "--quiet", "--set", "model.beam_theory=rigid",
+                 "--set", "solver.t_end_s=3.2", "--set", "joints.2.spring_stiffness_nm_per_rad=0.0768",
+                 "--set", "joints.1.torque_nm=-0.03"]) == 0
+    run = flexdeploy.load(run_dir)
+    lock = [e for e in run.events if e["kind"] == "lock" and e["joint"] == 2][0]
+    assert float(case["lock_time_2_s"]) == pytest.approx(float(lock["t_s"]), rel=1e-12)
+    assert float(case["theta_1_final_deg"]) == pytest.approx(run["theta_1_deg"][-1], rel=1e-10)
+    assert int(case["steps"]) == run.summary["steps"]
+    kept = flexdeploy.load(grid_dir / "cases" / "0003")
+    np.testing.assert_allclose(kept["theta_1_deg"], run["theta_1_deg"], rtol=1e-12, atol=1e-12)
+    assert (grid_dir / "cases" / "0003" / "config.toml").read_text() == (run_dir / "config.toml").read_text()
+
+
+def test_grid_dataset_unstacks_to_one_dimension_per_parameter(grid_dir):
+    ds = flexdeploy.load_sweep(grid_dir)
+    assert ds.sizes["case"] == 6
+    assert ds["lock_time_2_s"].attrs["units"] == "s"
+    assert ds["joints.2.spring_stiffness_nm_per_rad"].attrs["units"] == "N m/rad"
+    assert ds["max_root_moment_1_nm"].attrs["units"] == "N m" and ds["steps"].attrs["units"] == "1"
+    assert ds.attrs["sweep_toml"] == GRID
+    grid = flexdeploy.load_sweep(grid_dir, grid=True)
+    assert dict(grid["lock_time_2_s"].sizes) == {"joints.2.spring_stiffness_nm_per_rad": 3, "joints.1.torque_nm": 2}
+    table = rows(grid_dir / "cases.csv")
+    assert float(grid["lock_time_2_s"].sel({"joints.2.spring_stiffness_nm_per_rad": 0.09,
+                                            "joints.1.torque_nm": -0.04})) == float(table[4]["lock_time_2_s"])
+
+
+def test_same_seed_gives_identical_tables_on_1_and_2_workers(mc_tables):
+    d, ds1, ds2 = mc_tables
+    t1, t2 = rows(d / "w1" / "cases.csv"), rows(d / "w2" / "cases.csv")
+    assert len(t1) == 8 and all(r["status"] == "ok" for r in t1)
+    assert without_wall(t1) == without_wall(t2)
+    assert json.loads((d / "w1" / "summary.json").read_text())["workers"] == 1
+    for name in ("lock_time_2_s", "energy_lost_j", "joints.2.pre_rotation_deg"):
+        np.testing.assert_array_equal(ds1[name].values, ds2[name].values)
+
+
+def test_resume_after_an_interruption_runs_only_the_rest(mc_tables):
+    d, _, _ = mc_tables
+    out = d / "w1"
+    full = rows(out / "cases.csv")
+    lines = (out / "cases.csv").read_text().splitlines(keepends=True)
+    # what an interrupted sweep leaves: the rows done so far, in finishing order, and a torn last line
+    (out / "cases.csv").write_text(lines[0] + lines[5] + lines[2] + lines[7][:20])
+    (out / "sweep.nc").unlink()
+    (out / "summary.json").unlink()
+    ds = flexdeploy.sweep(d / "mc.toml", out=out, workers=1)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["skipped"] == 2 and summary["cases"] == 8 and summary["ok"] == 8
+    assert without_wall(rows(out / "cases.csv")) == without_wall(full)
+    assert ds.sizes["case"] == 8
+    # run again: everything done, nothing runs
+    flexdeploy.sweep(d / "mc.toml", out=out, workers=1)
+    assert json.loads((out / "summary.json").read_text())["skipped"] == 8
+
+
+def test_a_different_sweep_into_a_non_empty_dir_exits_2(mc_tables, tmp_path, capsys):
+    d, _, _ = mc_tables
+    other = tmp_path / "other.toml"
+    other.write_text(MC.replace("seed = 11", "seed = 12"))
+    before = (d / "w2" / "cases.csv").read_text()
+    assert main(["sweep", str(other), "--out", str(d / "w2"), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "holds a different sweep" in err
+    assert (d / "w2" / "cases.csv").read_text() == before
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    (stray / "notes.txt").write_text("x")
+    assert main(["sweep", str(other), "--out", str(stray), "--workers", "1"]) == 2
+    assert "holds no sweep" in capsys.readouterr().err
+
+
+def test_a_failed_case_among_good_ones(tmp_path, capsys):
+    f = tmp_path / "zip.toml"
+    f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=0.5"]\nmode = "zip"\n'
+                 '[[parameters]]\nkey = "links.1.length_m"\nvalues = [1.0064, -0.5, 0.9]\n'
+                 '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [-0.03, -0.03, -0.04]\n')
+    assert main(["sweep", str(f), "--out", str(tmp_path / "out"), "--workers", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "1 failed" in printed
+    table = rows(tmp_path / "out" / "cases.csv")
+    assert [r["status"] for r in table] == ["ok", "failed", "ok"]
+    assert table[1]["error"] == "links[1].length_m = -0.5: must be a finite number > 0"
+    assert table[1]["theta_1_final_deg"] == "" and table[2]["theta_1_final_deg"] != ""
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert (summary["ok"], summary["failed"]) == (2, 1)
+
+
+def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
+    from distributed import Client, LocalCluster
+
+    f = tmp_path / "slow.toml"  # rigid, small steps: about 0.2 s a case
+    f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=3.2", "solver.dt_s=1e-4"]\n'
+                 '[[parameters]]\nkey = "joints.1.torque_nm"\nstart = -0.04\nstop = -0.03\nnum = 12\n')
+    killed: list[int] = []
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        pids = client.run(os.getpid)
+
+        def killer():
+            path = tmp_path / "out" / "cases.csv"
+            deadline = time.time() + 120
+            while time.time() < deadline:
+                if path.exists() and len(path.read_text().splitlines()) >= 3:
+                    busy = [w for w, tasks in client.processing().items() if tasks]
+                    if busy:
+                        os.kill(pids[busy[0]], signal.SIGKILL)
+                        killed.append(pids[busy[0]])
+                        return
+                time.sleep(0.01)
+
+        t = threading.Thread(target=killer)
+        t.start()
+        ds = flexdeploy.sweep(f, out=tmp_path / "out", client=client)
+        t.join()
+    assert killed, "no worker was killed while it held a case"
+    table = rows(tmp_path / "out" / "cases.csv")
+    assert [r["case"] for r in table] == [str(i) for i in range(12)]
+    assert all(r["status"] == "ok" for r in table), [r["error"] for r in table]
+    lock = ds["lock_time_2_s"].values
+    assert np.all(np.isfinite(lock)) and np.all(np.diff(lock) != 0)
+
+
+def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path):
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sched_file)], env=env, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.time() + 60
+        while not sched_file.exists() and time.time() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1",
+                                       "--nworkers", "1", "--no-dashboard"], env=env, cwd=tmp_path,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(1, timeout=60)
+        (tmp_path / "mc.toml").write_text(MC)
+        out = tmp_path / "out"
+        assert main(["sweep", str(tmp_path / "mc.toml"), "--out", str(out), "--scheduler", address, "--quiet"]) == 0
+        table = rows(out / "cases.csv")
+        assert len(table) == 8 and all(r["status"] == "ok" for r in table)
+        local = flexdeploy.sweep(tmp_path / "mc.toml", out=tmp_path / "local", workers=1)
+        assert without_wall(table) == without_wall(rows(tmp_path / "local" / "cases.csv"))
+        assert json.loads((out / "summary.json").read_text())["workers"] == 1
+        assert local.sizes["case"] == 8
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+
+
+def test_plot_on_a_sweep_directory(grid_dir, mc_tables, tmp_path, capsys):
+    assert main(["plot", str(grid_dir), "--out", str(tmp_path / "g"), "--dpi", "40", "--quiet"]) == 0
+    names = sorted(p.name for p in (tmp_path / "g").iterdir())
+    assert names == ["heatmap_joints_2_spring_stiffness_nm_per_rad__joints_1_torque_nm.png",
+                     "vs_joints_1_torque_nm.png", "vs_joints_2_spring_stiffness_nm_per_rad.png"]
+    d, _, _ = mc_tables
+    assert main(["plot", str(d / "w2"), "--out", str(tmp_path / "m"), "--dpi", "40", "--quiet"]) == 0
+    assert "distributions.png" in {p.name for p in (tmp_path / "m").iterdir()}
+    assert main(["plot", str(d / "w2"), "--what", "angles"]) == 2
+    assert "not to a sweep directory" in capsys.readouterr().err
