@@ -1,8 +1,10 @@
 """Sweeps on Dask: a case equals the same ``flexdeploy run``, 2-worker LocalClusters, a
-scheduler and worker started here on localhost, failed cases, resume, a worker killed
-mid-sweep, the same seed on 1 and 2 workers, the outputs and the plots of a sweep directory.
+scheduler and worker started here on localhost, failed cases among good ones, resume, a
+worker killed mid-sweep, the same seed on 1 and 2 workers, the outputs and the plots of a
+sweep directory.
 
-The cases are the paper benchmark with rigid links and short runs (milliseconds each)."""
+The cases are the paper benchmark with rigid links and short runs (milliseconds each);
+the LocalClusters are few (their start and warm-up are most of the time)."""
 
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ set = ["model.beam_theory=rigid", "solver.t_end_s=3.2"]
 mode = "grid"
 [[parameters]]
 key = "joints.2.spring_stiffness_nm_per_rad"
-values = [0.07, 0.0768, 0.09]
+values = [0.07, -0.01, 0.0768, 0.09]
 [[parameters]]
 key = "joints.1.torque_nm"
 values = [-0.04, -0.03]
@@ -64,21 +66,43 @@ def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
 
 
 @pytest.fixture(scope="module")
-def grid_dir(tmp_path_factory):
-    """The grid sweep through the CLI on a 2-worker LocalCluster, with --keep-series."""
+def grid_printed(tmp_path_factory):
+    """The grid sweep through the CLI on a 2-worker LocalCluster, with --keep-series; a
+    negative spring stiffness (cases 2 and 3) makes an invalid model."""
+    import contextlib
+    import io
+
     d = tmp_path_factory.mktemp("grid")
     (d / "grid.toml").write_text(GRID)
-    assert main(["sweep", str(d / "grid.toml"), "--out", str(d / "out"), "--workers", "2", "--keep-series"]) == 0
-    return d / "out"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["sweep", str(d / "grid.toml"), "--out", str(d / "out"), "--workers", "2", "--keep-series"])
+    assert code == 0
+    return d / "out", buf.getvalue()
 
 
 @pytest.fixture(scope="module")
-def mc_tables(tmp_path_factory):
-    """The Monte Carlo sweep on 1 and on 2 workers (API)."""
+def grid_dir(grid_printed):
+    return grid_printed[0]
+
+
+@pytest.fixture(scope="module")
+def client2():
+    """A 2-worker LocalCluster shared by the API tests."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        yield client
+
+
+@pytest.fixture(scope="module")
+def mc_tables(tmp_path_factory, client2):
+    """The Monte Carlo sweep on 1 worker (its own LocalCluster) and on 2 (API)."""
     d = tmp_path_factory.mktemp("mc")
     (d / "mc.toml").write_text(MC)
     ds1 = flexdeploy.sweep(d / "mc.toml", out=d / "w1", workers=1)
-    ds2 = flexdeploy.sweep(d / "mc.toml", out=d / "w2", workers=2)
+    ds2 = flexdeploy.sweep(d / "mc.toml", out=d / "w2", client=client2)
     return d, ds1, ds2
 
 
@@ -88,23 +112,39 @@ def test_grid_outputs_columns_order_and_files(grid_dir):
         "case", "joints.2.spring_stiffness_nm_per_rad", "joints.1.torque_nm", "status", "error", "lock_time_2_s",
         "theta_1_final_deg", "theta_2_final_deg", "max_tip_w_1_m", "max_tip_w_2_m", "max_root_moment_1_nm",
         "max_root_moment_2_nm", "energy_lost_j", "steps", "wall_s"]
-    assert [r["case"] for r in table] == [str(i) for i in range(6)]
+    assert [r["case"] for r in table] == [str(i) for i in range(8)]
     assert [(float(r["joints.2.spring_stiffness_nm_per_rad"]), float(r["joints.1.torque_nm"])) for r in table] == \
-        [(k, t) for k in (0.07, 0.0768, 0.09) for t in (-0.04, -0.03)]
-    assert all(r["status"] == "ok" and r["error"] == "" for r in table)
-    lock = [float(r["lock_time_2_s"]) for r in table]
-    assert lock[0] > lock[2] > lock[4] > 2.0  # a stiffer spring latches joint 2 sooner
+        [(k, t) for k in (0.07, -0.01, 0.0768, 0.09) for t in (-0.04, -0.03)]
+    good = [r for r in table if r["status"] == "ok"]
+    assert [r["case"] for r in good] == ["0", "1", "4", "5", "6", "7"] and all(r["error"] == "" for r in good)
+    lock = [float(good[i]["lock_time_2_s"]) for i in (0, 2, 4)]
+    assert lock[0] > lock[1] > lock[2] > 2.0  # a stiffer spring latches joint 2 sooner
     assert all(r["max_root_moment_1_nm"] == "" for r in table)  # rigid links: no root moment
     summary = json.loads((grid_dir / "summary.json").read_text())
     assert {k: summary[k] for k in ("cases", "ok", "failed", "skipped", "workers")} == \
-        {"cases": 6, "ok": 6, "failed": 0, "skipped": 0, "workers": 2}
+        {"cases": 8, "ok": 6, "failed": 2, "skipped": 0, "workers": 2}
     assert summary["wall_s"] > 0 and summary["cases_per_minute"] > 0
+    assert summary["nominal"]["parameters"] == {"joints.2.spring_stiffness_nm_per_rad": 0.0768,
+                                                "joints.1.torque_nm": -0.03825}
     assert (grid_dir / "sweep.toml").read_text() == GRID
-    assert sorted(p.name for p in (grid_dir / "cases").iterdir()) == [f"{i:04d}" for i in range(6)]
+    assert sorted(p.name for p in (grid_dir / "cases").iterdir()) == [f"{i:04d}" for i in (0, 1, 4, 5, 6, 7)]
+
+
+def test_failed_cases_among_good_ones_are_recorded_and_counted(grid_printed):
+    grid_dir, printed = grid_printed
+    table = rows(grid_dir / "cases.csv")
+    for r in table[2:4]:
+        assert r["status"] == "failed"
+        assert r["error"] == "joints[2].spring_stiffness_nm_per_rad = -0.01: must be a finite number >= 0"
+        assert r["lock_time_2_s"] == r["theta_1_final_deg"] == r["steps"] == ""
+    assert "2 failed" in printed and "8 cases, 6 ok, 2 failed" in printed
+    ds = flexdeploy.load_sweep(grid_dir)
+    assert list(ds["status"].values) == ["ok", "ok", "failed", "failed", "ok", "ok", "ok", "ok"]
+    assert np.isnan(ds["lock_time_2_s"].values[2]) and np.isfinite(ds["lock_time_2_s"].values[4])
 
 
 def test_sweep_case_equals_the_same_run(grid_dir, tmp_path):
-    case = rows(grid_dir / "cases.csv")[3]  # k2 = 0.0768, tau1 = -0.03
+    case = rows(grid_dir / "cases.csv")[5]  # k2 = 0.0768, tau1 = -0.03
     run_dir = tmp_path / "run"
     assert main(["run", "--out", str(run_dir), "--quiet", "--set", "model.beam_theory=rigid",
                  "--set", "solver.t_end_s=3.2", "--set", "joints.2.spring_stiffness_nm_per_rad=0.0768",
@@ -114,23 +154,23 @@ def test_sweep_case_equals_the_same_run(grid_dir, tmp_path):
     assert float(case["lock_time_2_s"]) == pytest.approx(float(lock["t_s"]), rel=1e-12)
     assert float(case["theta_1_final_deg"]) == pytest.approx(run["theta_1_deg"][-1], rel=1e-10)
     assert int(case["steps"]) == run.summary["steps"]
-    kept = flexdeploy.load(grid_dir / "cases" / "0003")
+    kept = flexdeploy.load(grid_dir / "cases" / "0005")
     np.testing.assert_allclose(kept["theta_1_deg"], run["theta_1_deg"], rtol=1e-12, atol=1e-12)
-    assert (grid_dir / "cases" / "0003" / "config.toml").read_text() == (run_dir / "config.toml").read_text()
+    assert (grid_dir / "cases" / "0005" / "config.toml").read_text() == (run_dir / "config.toml").read_text()
 
 
 def test_grid_dataset_unstacks_to_one_dimension_per_parameter(grid_dir):
     ds = flexdeploy.load_sweep(grid_dir)
-    assert ds.sizes["case"] == 6
+    assert ds.sizes["case"] == 8
     assert ds["lock_time_2_s"].attrs["units"] == "s"
     assert ds["joints.2.spring_stiffness_nm_per_rad"].attrs["units"] == "N m/rad"
     assert ds["max_root_moment_1_nm"].attrs["units"] == "N m" and ds["steps"].attrs["units"] == "1"
     assert ds.attrs["sweep_toml"] == GRID
     grid = flexdeploy.load_sweep(grid_dir, grid=True)
-    assert dict(grid["lock_time_2_s"].sizes) == {"joints.2.spring_stiffness_nm_per_rad": 3, "joints.1.torque_nm": 2}
+    assert dict(grid["lock_time_2_s"].sizes) == {"joints.2.spring_stiffness_nm_per_rad": 4, "joints.1.torque_nm": 2}
     table = rows(grid_dir / "cases.csv")
-    assert float(grid["lock_time_2_s"].sel({"joints.2.spring_stiffness_nm_per_rad": 0.09,
-                                            "joints.1.torque_nm": -0.04})) == float(table[4]["lock_time_2_s"])
+    cell = grid.sel({"joints.2.spring_stiffness_nm_per_rad": 0.09, "joints.1.torque_nm": -0.04})
+    assert float(cell["lock_time_2_s"]) == float(table[6]["lock_time_2_s"]) and int(cell["case_number"]) == 6
 
 
 def test_same_seed_gives_identical_tables_on_1_and_2_workers(mc_tables):
@@ -143,7 +183,7 @@ def test_same_seed_gives_identical_tables_on_1_and_2_workers(mc_tables):
         np.testing.assert_array_equal(ds1[name].values, ds2[name].values)
 
 
-def test_resume_after_an_interruption_runs_only_the_rest(mc_tables):
+def test_resume_after_an_interruption_runs_only_the_rest(mc_tables, client2):
     d, _, _ = mc_tables
     out = d / "w1"
     full = rows(out / "cases.csv")
@@ -152,13 +192,13 @@ def test_resume_after_an_interruption_runs_only_the_rest(mc_tables):
     (out / "cases.csv").write_text(lines[0] + lines[5] + lines[2] + lines[7][:20])
     (out / "sweep.nc").unlink()
     (out / "summary.json").unlink()
-    ds = flexdeploy.sweep(d / "mc.toml", out=out, workers=1)
+    ds = flexdeploy.sweep(d / "mc.toml", out=out, client=client2)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["skipped"] == 2 and summary["cases"] == 8 and summary["ok"] == 8
     assert without_wall(rows(out / "cases.csv")) == without_wall(full)
     assert ds.sizes["case"] == 8
-    # run again: everything done, nothing runs
-    flexdeploy.sweep(d / "mc.toml", out=out, workers=1)
+    # run again: everything done, nothing runs (and no cluster starts)
+    flexdeploy.sweep(d / "mc.toml", out=out, scheduler="tcp://127.0.0.1:1")
     assert json.loads((out / "summary.json").read_text())["skipped"] == 8
 
 
@@ -178,28 +218,12 @@ def test_a_different_sweep_into_a_non_empty_dir_exits_2(mc_tables, tmp_path, cap
     assert "holds no sweep" in capsys.readouterr().err
 
 
-def test_a_failed_case_among_good_ones(tmp_path, capsys):
-    f = tmp_path / "zip.toml"
-    f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=0.5"]\nmode = "zip"\n'
-                 '[[parameters]]\nkey = "links.1.length_m"\nvalues = [1.0064, -0.5, 0.9]\n'
-                 '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [-0.03, -0.03, -0.04]\n')
-    assert main(["sweep", str(f), "--out", str(tmp_path / "out"), "--workers", "2"]) == 0
-    printed = capsys.readouterr().out
-    assert "1 failed" in printed
-    table = rows(tmp_path / "out" / "cases.csv")
-    assert [r["status"] for r in table] == ["ok", "failed", "ok"]
-    assert table[1]["error"] == "links[1].length_m = -0.5: must be a finite number > 0"
-    assert table[1]["theta_1_final_deg"] == "" and table[2]["theta_1_final_deg"] != ""
-    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert (summary["ok"], summary["failed"]) == (2, 1)
-
-
 def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
     from distributed import Client, LocalCluster
 
     f = tmp_path / "slow.toml"  # rigid, small steps: about 0.2 s a case
     f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=3.2", "solver.dt_s=1e-4"]\n'
-                 '[[parameters]]\nkey = "joints.1.torque_nm"\nstart = -0.04\nstop = -0.03\nnum = 12\n')
+                 '[[parameters]]\nkey = "joints.1.torque_nm"\nstart = -0.04\nstop = -0.03\nnum = 8\n')
     killed: list[int] = []
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
@@ -223,13 +247,13 @@ def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
         t.join()
     assert killed, "no worker was killed while it held a case"
     table = rows(tmp_path / "out" / "cases.csv")
-    assert [r["case"] for r in table] == [str(i) for i in range(12)]
+    assert [r["case"] for r in table] == [str(i) for i in range(8)]
     assert all(r["status"] == "ok" for r in table), [r["error"] for r in table]
     lock = ds["lock_time_2_s"].values
     assert np.all(np.isfinite(lock)) and np.all(np.diff(lock) != 0)
 
 
-def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path):
+def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path, mc_tables):
     env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
     sched_file = tmp_path / "scheduler.json"
     procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
@@ -252,10 +276,8 @@ def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path):
         assert main(["sweep", str(tmp_path / "mc.toml"), "--out", str(out), "--scheduler", address, "--quiet"]) == 0
         table = rows(out / "cases.csv")
         assert len(table) == 8 and all(r["status"] == "ok" for r in table)
-        local = flexdeploy.sweep(tmp_path / "mc.toml", out=tmp_path / "local", workers=1)
-        assert without_wall(table) == without_wall(rows(tmp_path / "local" / "cases.csv"))
+        assert without_wall(table) == without_wall(rows(mc_tables[0] / "w2" / "cases.csv"))  # a LocalCluster's
         assert json.loads((out / "summary.json").read_text())["workers"] == 1
-        assert local.sizes["case"] == 8
     finally:
         for p in reversed(procs):
             p.terminate()

@@ -210,18 +210,40 @@ class WarmUp(WorkerPlugin):
             pass
 
 
+def cache_is_warm() -> bool:
+    """Whether this process would load the compiled kernels from numba's cache rather than
+    compile them: the ``NUMBA_CACHE_DIR`` directory when that is set (numba keeps the files
+    in a tree below it), otherwise the package's ``__pycache__``."""
+    from .kernels import cache_is_warm as package_cache_is_warm
+
+    where = os.environ.get("NUMBA_CACHE_DIR")
+    if where:
+        return any(Path(where).rglob("kernels.*.nbi"))
+    return package_cache_is_warm()
+
+
 def _start_workers(client, base_config: dict) -> float:
-    """Warm one worker first (with a cold cache it compiles and writes the cache), then all
-    the others at once from that cache. Returns the seconds spent."""
+    """Warm every worker (:class:`WarmUp`, which also warms workers that join later).
+    Unless the first worker finds the kernel cache warm, it goes first: with a cold cache
+    it compiles and writes the cache, and the others then load it instead of each
+    compiling the same kernels. Returns the seconds spent."""
     t0 = time.perf_counter()
     addrs = sorted(client.nthreads())
-    if addrs:
+    if addrs and not all(client.run(cache_is_warm, workers=addrs[:1]).values()):
         try:
             client.run(warm_up, base_config, workers=addrs[:1])
         except Exception:  # a model that fails to run fails its cases, with their errors
             pass
     client.register_plugin(WarmUp(base_config), name=WarmUp.name)
     return time.perf_counter() - t0
+
+
+def _freeze_collector() -> None:
+    """On a worker before the cluster closes: the collections at the process exit walk
+    numba's objects for seconds (see flexdeploy.cli.entry); a frozen collector skips them."""
+    import gc
+
+    gc.freeze()
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -300,7 +322,7 @@ def sweep(path_or_dict, out: str | Path = "sweep", client=None, workers: int | N
             own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                        dashboard_address=":0")
             client = Client(own_cluster)
-    counts = {"ok": 0, "failed": 0}
+    counts = {"ok": 0, "failed": 0, "case_s": 0.0, "simulate_s": 0.0, "simulated": 0}
     try:
         n_workers = len(client.nthreads())
         warm_s = _start_workers(client, spec.base_config)
@@ -315,12 +337,19 @@ def sweep(path_or_dict, out: str | Path = "sweep", client=None, workers: int | N
             nominal_row = {"status": "failed", "error": f"{LOST_WORKER}: {one_line(exc)}"}
         nominal["results"] = _no_nan({k: nominal_row.get(k) for k in ["status", "error", *result_columns]})
     finally:
+        if own_cluster is not None:
+            try:
+                client.run(_freeze_collector)
+            except Exception:  # closing goes on regardless
+                pass
         if own_client:
             client.close()
         if own_cluster is not None:
             own_cluster.close()
+    ran = max(counts["simulated"], 1)
+    timing = {"case_wall_s_mean": counts["case_s"] / ran, "simulate_s_mean": counts["simulate_s"] / ran}
     return _finish(spec, out, path, header, result_columns, cases, done, todo, nominal,
-                   n_workers=n_workers, t0=t0, t_cases=t_cases, cases_s=cases_s, warm_s=warm_s)
+                   n_workers=n_workers, t0=t0, t_cases=t_cases, cases_s=cases_s, warm_s=warm_s, timing=timing)
 
 
 def _previous_nominal(out: Path) -> dict | None:
@@ -331,7 +360,7 @@ def _previous_nominal(out: Path) -> dict | None:
 
 
 def _finish(spec, out, path, header, result_columns, cases, done, todo, nominal, *, n_workers, t0, t_cases,
-            cases_s, warm_s):
+            cases_s, warm_s, timing=None):
     """cases.csv in case order, sweep.nc and summary.json; the Dataset."""
     wall = time.perf_counter() - t0
     rows, _ = _read_rows(path, header)
@@ -344,7 +373,8 @@ def _finish(spec, out, path, header, result_columns, cases, done, todo, nominal,
     summary = {"cases": len(cases), "ok": len(rows) - failed, "failed": failed, "skipped": len(done),
                "workers": n_workers, "wall_s": wall,
                "cases_per_minute": (len(todo) / cases_s * 60.0) if todo and cases_s > 0 else None,
-               "startup_s": t_cases - t0, "warm_up_s": warm_s, "cases_s": cases_s, "nominal": nominal}
+               "startup_s": t_cases - t0, "warm_up_s": warm_s, "cases_s": cases_s, **(timing or {}),
+               "nominal": nominal}
     _atomic_text(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
     ds.attrs["sweep_summary_json"] = json.dumps(summary, default=_json_default)
     return ds
@@ -391,6 +421,10 @@ def _run_cases(client, spec, cases, todo, header, result_columns, path, keep, co
             row.update(zip(spec.keys, cases[c]))
             os.write(fd, _csv_line([row.get(k, "") for k in header]).encode("utf-8"))  # one write per row
             counts[row["status"]] += 1
+            if "simulate_s" in row:
+                counts["case_s"] += row["wall_s"]
+                counts["simulate_s"] += row["simulate_s"]
+                counts["simulated"] += 1
             fut.release()
             if bar is not None:
                 bar.update(1)

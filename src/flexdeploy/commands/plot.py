@@ -2,7 +2,8 @@
 
 Writes ``DIR/<kind>.<format>`` (default ``DIR``: ``figures/`` inside the first result
 directory). On a sweep directory (``flexdeploy sweep``) it writes the sweep's figures
-instead (results against each parameter, heat maps, distributions; flexdeploy.sweep_plots). Several result directories are overlaid, labelled by ``--label`` or by their
+instead (results against each parameter, heat maps, distributions; flexdeploy.sweep_plots).
+Several result directories are overlaid, labelled by ``--label`` or by their
 directory names. Everything is rendered before any file is moved into place.
 """
 
@@ -71,7 +72,8 @@ def _plot_sweep(args: argparse.Namespace) -> int:
 def register(sub) -> None:
     p = sub.add_parser("plot", help="figures of one or several result directories (overlaid)",
                        description=__doc__.splitlines()[0])
-    p.add_argument("result_dirs", nargs="+", metavar="RESULT_DIR", help="directory written by flexdeploy run (or one sweep directory)")
+    p.add_argument("result_dirs", nargs="+", metavar="RESULT_DIR",
+                   help="directory written by flexdeploy run (or one sweep directory)")
     p.add_argument("--what", choices=WHAT, default="all", help="which figure (default: all)")
     p.add_argument("--out", help="output directory (default: RESULT_DIR/figures of the first directory)")
     p.add_argument("--format", choices=("png", "svg"), default="png", help="file format (default: png)")

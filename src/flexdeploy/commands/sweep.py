@@ -25,7 +25,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", args.workers, "must be an integer >= 1")
     if args.workers is not None and args.scheduler is not None:
-        raise ConfigError("--workers", args.workers, "cannot be combined with --scheduler (the cluster has its workers)")
+        raise ConfigError("--workers", args.workers,
+                          "cannot be combined with --scheduler (the cluster has its own workers)")
     spec = read_sweep(args.sweep_file)  # checked before any cluster starts
     out = Path(args.out)
     progress = not args.quiet and sys.stderr.isatty()

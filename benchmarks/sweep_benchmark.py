@@ -1,0 +1,112 @@
+"""Sweep throughput: a serial loop in one process against ``flexdeploy.sweep`` on 1 and 2 workers.
+
+    PYTHONPATH=src python benchmarks/sweep_benchmark.py [--cases 64] [--workers 1 2] [--tiny 200]
+
+The cases are the paper benchmark, flexible (Timoshenko, 8 cubic elements a link, dt 1e-3,
+5 s), on an 8 x 8 grid of joint 2's spring stiffness and joint 1's friction torque. The
+serial loop builds each model with ``apply_overrides`` and ``model_from_dict`` and calls
+``simulate`` (after one untimed run that loads the compiled kernels). Each sweep starts its
+own LocalCluster. Printed per line: cases per minute over the cases alone (cluster start
+and warm-up apart), the start-up, and the overhead per case beyond ``simulate``:
+
+* in the worker: a case's wall time there minus its ``simulate`` time (model building,
+  the row of results);
+* in all: (time for the cases x workers / cases) minus the mean ``simulate`` time, which
+  adds scheduling, transfer, the client's row writing and idle workers at the end.
+
+``--tiny N`` adds a sweep of N rigid runs of 0.05 s (milliseconds each), where the
+overhead is most of the time. The machine's load average is printed: other processes on
+the same cores slow every line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import flexdeploy
+from flexdeploy.config import apply_overrides, model_from_dict, preset_dict
+
+FLEX = {"title": "sweep benchmark", "base": "paper-natural", "mode": "grid", "parameters": [
+    {"key": "joints.2.spring_stiffness_nm_per_rad", "start": 0.07, "stop": 0.084, "num": 8},
+    {"key": "joints.1.torque_nm", "start": -0.042, "stop": -0.034, "num": 8}]}
+
+
+def serial(sweep: dict) -> dict:
+    from flexdeploy.sweep_file import read_sweep
+
+    spec = read_sweep(sweep)
+    base = spec.base_config
+    flexdeploy.simulate(model_from_dict(base))  # loads the compiled kernels; not timed
+    sims = []
+    t0 = time.perf_counter()
+    for values in spec.cases():
+        result = flexdeploy.simulate(model_from_dict(apply_overrides(base, spec.overrides(values))))
+        sims.append(result.summary["wall_s"])
+    wall = time.perf_counter() - t0
+    n = len(sims)
+    overhead_ms = (wall / n - np.mean(sims)) * 1e3
+    return {"label": "serial loop, one process", "workers": 1, "wall_s": wall, "startup_s": 0.0,
+            "cases_per_minute": n / wall * 60, "simulate_s_mean": float(np.mean(sims)),
+            "worker_overhead_ms": overhead_ms, "total_overhead_ms": overhead_ms}
+
+
+def swept(sweep: dict, workers: int, label: str) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        ds = flexdeploy.sweep(sweep, out=Path(tmp) / "out", workers=workers)
+        wall = time.perf_counter() - t0
+        import json
+
+        s = json.loads(ds.attrs["sweep_summary_json"])
+    n = s["cases"]
+    return {"label": label, "workers": workers, "wall_s": wall, "startup_s": s["startup_s"],
+            "warm_up_s": s["warm_up_s"], "cases_per_minute": s["cases_per_minute"],
+            "simulate_s_mean": s["simulate_s_mean"],
+            "worker_overhead_ms": (s["case_wall_s_mean"] - s["simulate_s_mean"]) * 1e3,
+            "total_overhead_ms": (s["cases_s"] * workers / n - s["simulate_s_mean"]) * 1e3,
+            "failed": s["failed"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=64, help="flexible cases (a square grid; default 64)")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--tiny", type=int, default=200, help="rigid 0.05 s cases for the overhead line (0: none)")
+    args = ap.parse_args()
+    side = int(round(args.cases ** 0.5))
+    flex = dict(FLEX, parameters=[dict(p, num=side) for p in FLEX["parameters"]])
+    n = side * side
+    lines = [serial(flex)]
+    for w in args.workers:
+        lines.append(swept(flex, w, f"sweep, {w} worker{'s' if w > 1 else ''}"))
+    if args.tiny:
+        tiny = {"base": "paper-natural", "set": ["model.beam_theory=rigid", "solver.t_end_s=0.05"],
+                "mode": "grid", "parameters": [{"key": "joints.1.torque_nm", "start": -0.05, "stop": -0.03,
+                                                "num": args.tiny}]}
+        lines.append({**serial(tiny), "label": f"serial loop, {args.tiny} rigid 0.05 s cases"})
+        for w in args.workers:
+            lines.append(swept(tiny, w, f"sweep, {w} worker{'s' if w > 1 else ''}, {args.tiny} rigid 0.05 s cases"))
+    nominal = preset_dict("paper-natural")
+    print(f"\n{n} flexible cases of the paper benchmark ({nominal['model']['beam_theory']}, "
+          f"{nominal['mesh']['elements_per_link']} elements/link, dt {nominal['solver']['dt_s']} s, "
+          f"{nominal['solver']['t_end_s']} s); {os.cpu_count()} cores; load average before: {LOAD0}, "
+          f"after: {os.getloadavg()[0]:.2f}\n")
+    print("| run | workers | cases/min | start-up + warm-up [s] | simulate per case [s] "
+          "| overhead in the worker [ms/case] | overhead in all [ms/case] | wall [s] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in lines:
+        start = f"{r['startup_s']:.2f}" if r["startup_s"] else "-"
+        print(f"| {r['label']} | {r['workers']} | {r['cases_per_minute']:.0f} | {start} | {r['simulate_s_mean']:.4f} "
+              f"| {r['worker_overhead_ms']:.1f} | {r['total_overhead_ms']:.1f} | {r['wall_s']:.1f} |")
+
+
+LOAD0 = f"{os.getloadavg()[0]:.2f}"
+
+if __name__ == "__main__":
+    main()
