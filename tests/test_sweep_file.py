@@ -205,3 +205,20 @@ def test_malformed_sweep_file_exits_2_with_one_line_before_any_case(name, tmp_pa
     assert not out.exists()  # nothing written, no case ran
     with pytest.raises(ConfigError):
         read_sweep(f)
+
+
+def test_bad_options_exit_2_with_one_line(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text('[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n')
+    assert main(["sweep", str(f), "--workers", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "--workers = 0: must be an integer >= 1" in capsys.readouterr().err
+    assert main(["sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "file not found" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_sweep_given_as_a_dict_is_checked_the_same_way():
+    with pytest.raises(ConfigError, match=r"sweep: parameters\[1\].key = 'joints.3.torque_nm'"):
+        read_sweep({"parameters": [{"key": "joints.3.torque_nm", "values": [0.0]}]})
+    spec = read_sweep({"mode": "zip", "parameters": [{"key": "joints.1.torque_nm", "values": [0.0, -0.01]}]})
+    assert spec.cases() == [(0.0,), (-0.01,)] and "zip" in spec.text

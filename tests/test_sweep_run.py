@@ -295,3 +295,33 @@ def test_plot_on_a_sweep_directory(grid_dir, mc_tables, tmp_path, capsys):
     assert "distributions.png" in {p.name for p in (tmp_path / "m").iterdir()}
     assert main(["plot", str(d / "w2"), "--what", "angles"]) == 2
     assert "not to a sweep directory" in capsys.readouterr().err
+
+
+def test_a_case_whose_task_dies_on_every_try_is_failed_then_rerun_on_resume(tmp_path, monkeypatch):
+    """The task of case 1 raises outside run_case (as when its worker dies on every retry):
+    the row says 'worker lost', the others are ok, and a resumed sweep runs case 1 again."""
+    from distributed import Client, LocalCluster
+
+    from flexdeploy import sweep_run
+
+    real = sweep_run.run_case
+
+    def dying(case, *args, **kw):
+        if case == 1:
+            raise MemoryError("the worker ran out of memory")
+        return real(case, *args, **kw)
+
+    f = tmp_path / "s.toml"
+    f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=0.05"]\n'
+                 '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [-0.04, -0.035, -0.03]\n')
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster, \
+            Client(cluster) as client:
+        monkeypatch.setattr(sweep_run, "run_case", dying)
+        flexdeploy.sweep(f, out=tmp_path / "out", client=client)
+        table = rows(tmp_path / "out" / "cases.csv")
+        assert [r["status"] for r in table] == ["ok", "failed", "ok"]
+        assert table[1]["error"] == "worker lost: MemoryError: the worker ran out of memory"
+        monkeypatch.setattr(sweep_run, "run_case", real)
+        flexdeploy.sweep(f, out=tmp_path / "out", client=client)
+    assert [r["status"] for r in rows(tmp_path / "out" / "cases.csv")] == ["ok", "ok", "ok"]
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["skipped"] == 2

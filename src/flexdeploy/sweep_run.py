@@ -412,12 +412,13 @@ def _run_cases(client, spec, cases, todo, header, result_columns, path, keep, co
         bar = tqdm(total=len(todo), unit="case", file=sys.stderr, dynamic_ncols=True)
     fd = os.open(path, os.O_WRONLY | os.O_APPEND)
     try:
-        for fut in as_completed(futures):
+        # (with_results: the results come with the completions, no round trip per case)
+        for fut, row in as_completed(futures, with_results=True, raise_errors=False):
             c = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:  # the task itself died (its worker, on every retry)
-                row = {"case": c, "status": "failed", "error": f"{LOST_WORKER}: {one_line(exc)}"}
+            if fut.status != "finished":  # the task itself died (its worker, on every retry)
+                exc = row[1] if isinstance(row, tuple) and len(row) == 3 else row  # (type, value, traceback)
+                msg = one_line(exc) if isinstance(exc, BaseException) else str(exc)
+                row = {"case": c, "status": "failed", "error": f"{LOST_WORKER}: {msg}"}
             row.update(zip(spec.keys, cases[c]))
             os.write(fd, _csv_line([row.get(k, "") for k in header]).encode("utf-8"))  # one write per row
             counts[row["status"]] += 1

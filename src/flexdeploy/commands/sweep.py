@@ -36,7 +36,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         s = json.loads((out / "summary.json").read_text())
         rate = f", {s['cases_per_minute']:.0f} cases/min" if s.get("cases_per_minute") else ""
         print(f"flexdeploy sweep: {spec.title or args.sweep_file} ({spec.mode}): {s['cases']} cases, "
-              f"{s['ok']} ok, {s['failed']} failed, {s['skipped']} already done; {s['workers']} workers, "
+              f"{s['ok']} ok, {s['failed']} failed, {s['skipped']} already done; "
+              f"{s['workers']} worker{'s' if s['workers'] != 1 else ''}, "
               f"{s['wall_s']:.1f} s{rate}")
         if s["failed"]:
             print(f"  {s['failed']} case(s) failed: see the status and error columns of {out / 'cases.csv'}")
