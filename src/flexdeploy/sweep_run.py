@@ -196,16 +196,20 @@ def warm_up(base_config: dict) -> float:
 
 class WarmUp(WorkerPlugin):
     """A worker plugin: :func:`warm_up` on every worker, also on one that joins later (a
-    restarted worker)."""
+    restarted worker). It runs in a thread beside the worker's event loop, which goes on
+    answering the scheduler's heartbeats (a compile of minutes inside the event loop made
+    the scheduler restart the worker)."""
 
     name = "flexdeploy-warm-up"
 
     def __init__(self, base_config: dict):
         self.base_config = base_config
 
-    def setup(self, worker) -> None:
+    async def setup(self, worker) -> None:
+        import asyncio
+
         try:
-            warm_up(self.base_config)
+            await asyncio.get_running_loop().run_in_executor(None, warm_up, self.base_config)
         except Exception:  # a model that fails to run fails its cases, with their errors
             pass
 
@@ -230,8 +234,10 @@ def _start_workers(client, base_config: dict) -> float:
     t0 = time.perf_counter()
     addrs = sorted(client.nthreads())
     if addrs and not all(client.run(cache_is_warm, workers=addrs[:1]).values()):
+        # a task (in the worker's thread pool, not its event loop) on the first worker only
+        first = client.submit(warm_up, base_config, workers=addrs[:1], allow_other_workers=False, pure=False)
         try:
-            client.run(warm_up, base_config, workers=addrs[:1])
+            first.result()
         except Exception:  # a model that fails to run fails its cases, with their errors
             pass
     client.register_plugin(WarmUp(base_config), name=WarmUp.name)
