@@ -325,3 +325,28 @@ def test_a_case_whose_task_dies_on_every_try_is_failed_then_rerun_on_resume(tmp_
         flexdeploy.sweep(f, out=tmp_path / "out", client=client)
     assert [r["status"] for r in rows(tmp_path / "out" / "cases.csv")] == ["ok", "ok", "ok"]
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["skipped"] == 2
+
+
+def test_a_run_that_reports_failure_is_a_failed_row(monkeypatch):
+    """simulate's summary may say status = "failed" (a blown-up run returns its result
+    instead of raising): the row is failed with the first reason, its numbers kept."""
+    from flexdeploy import sweep_run
+    from flexdeploy.sweep_file import read_sweep
+
+    sim_module = sys.modules["flexdeploy.simulate"]
+    real = sim_module.simulate
+
+    def reporting_failure(model, progress=False):
+        result = real(model, progress)
+        result.summary.update(status="failed", status_reasons=["energy residual 3.1 J at t = 0.04 s\nmore", "b"])
+        return result
+
+    spec = read_sweep({"set": ["model.beam_theory=rigid", "solver.t_end_s=0.05"],
+                       "parameters": [{"key": "joints.1.torque_nm", "values": [-0.03]}]})
+    _, result_columns = sweep_run.table_columns(spec)
+    ok = sweep_run.run_case(0, spec.base_config, spec.overrides((-0.03,)), result_columns)
+    assert ok["status"] == "ok" and ok["error"] == ""
+    monkeypatch.setattr(sim_module, "simulate", reporting_failure)
+    row = sweep_run.run_case(0, spec.base_config, spec.overrides((-0.03,)), result_columns)
+    assert row["status"] == "failed" and row["error"] == "energy residual 3.1 J at t = 0.04 s"
+    assert row["theta_1_final_deg"] == ok["theta_1_final_deg"] and row["steps"] == ok["steps"]

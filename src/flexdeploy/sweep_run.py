@@ -433,9 +433,10 @@ def _run_cases(client, spec, cases, todo, header, result_columns, path, keep, co
                 counts["simulate_s"] += row["simulate_s"]
                 counts["simulated"] += 1
             fut.release()
-            if bar is not None:
+            if bar is not None:  # done (the bar's count), failed, left
+                bar.set_postfix(failed=counts["failed"], left=len(todo) - counts["ok"] - counts["failed"],
+                                refresh=False)
                 bar.update(1)
-                bar.set_postfix(failed=counts["failed"], left=len(todo) - counts["ok"] - counts["failed"])
     finally:
         os.close(fd)
         if bar is not None:
