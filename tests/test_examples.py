@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -22,4 +23,6 @@ def test_example_locks_in_the_documented_order(name):
 
 
 def test_every_example_is_listed():
-    assert sorted(p.name for p in EXAMPLES.glob("*.toml")) == sorted(EXPECTED_ORDER)
+    # (sweep files, with [[parameters]], are tested in test_sweep_file.py)
+    configs = [p.name for p in EXAMPLES.glob("*.toml") if "parameters" not in tomllib.loads(p.read_text())]
+    assert sorted(configs) == sorted(EXPECTED_ORDER)

@@ -222,3 +222,17 @@ def test_a_sweep_given_as_a_dict_is_checked_the_same_way():
         read_sweep({"parameters": [{"key": "joints.3.torque_nm", "values": [0.0]}]})
     spec = read_sweep({"mode": "zip", "parameters": [{"key": "joints.1.torque_nm", "values": [0.0, -0.01]}]})
     assert spec.cases() == [(0.0,), (-0.01,)] and "zip" in spec.text
+
+
+def test_the_monte_carlo_example_is_the_documented_study():
+    spec = read_sweep("examples/monte_carlo_tolerances.toml")
+    assert (spec.mode, spec.samples, spec.base, spec.fixed) == ("monte-carlo", 500, "paper-natural", ())
+    nominal = spec.nominal()
+    for p in spec.parameters:
+        assert p.distribution == "normal" and p.mean == pytest.approx(nominal[p.key], rel=1e-12)
+        share = {"spring_stiffness_nm_per_rad": 0.05, "torque_nm": 0.10}.get(p.key.split(".")[2])
+        if share is None:  # pre-rotations: 2 deg
+            assert p.std == 2.0
+        else:
+            assert p.std == pytest.approx(share * abs(p.mean), rel=1e-12)
+    assert len(spec.cases()) == 500 and spec.base_config["model"]["beam_theory"] == "timoshenko"

@@ -6,7 +6,7 @@ Public API::
     model, title = load_model()              # the embedded paper benchmark
     result = simulate(model)                 # -> Result (no files)
     result.write("out/")                     # timeseries.csv, events.csv, summary.json, ...
-    table = sweep("spring_sizing.toml", out="sweep/")   # many cases on Dask -> xarray Dataset
+    table = sweep("examples/monte_carlo_tolerances.toml", out="mc/")  # many cases on Dask -> Dataset
 """
 
 __version__ = "0.1.0"
