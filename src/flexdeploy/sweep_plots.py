@@ -27,7 +27,7 @@ _LABELS = (
     (r"theta_(\d+)_final_deg", "final angle, joint {0} [deg]"),
     (r"max_tip_w_(\d+)_m", "peak |tip w|, link {0} [mm]"),
     (r"max_root_moment_(\d+)_nm", "peak |root moment|, link {0} [N m]"),
-    (r"energy_lost_j", "energy lost in latches [J]"),
+    (r"energy_lost_j", "energy lost in latches [{unit}]"),
 )
 
 
@@ -36,15 +36,26 @@ def is_sweep_dir(path: str | Path) -> bool:
     return d.is_dir() and (d / "sweep.toml").is_file() and (d / "cases.csv").is_file()
 
 
-def label(name: str) -> str:
+def _energy_unit(ds) -> tuple[float, str]:
+    """The scale and prefixed unit of the latch energies (no common factor on the axis)."""
+    from .plotting import _prefixed
+
+    if "energy_lost_j" not in ds:
+        return 1.0, "J"
+    return _prefixed(np.asarray(ds["energy_lost_j"].values, float), "J")
+
+
+def label(name: str, ds=None) -> str:
     for pat, text in _LABELS:
         m = re.fullmatch(pat, name)
         if m:
-            return text.format(*m.groups())
+            return text.format(*m.groups(), unit=_energy_unit(ds)[1] if ds is not None else "J")
     return name
 
 
-def _scale(name: str) -> float:
+def _scale(name: str, ds=None) -> float:
+    if name == "energy_lost_j" and ds is not None:
+        return _energy_unit(ds)[0]
     return 1e3 if name.startswith("max_tip_w_") else 1.0
 
 
@@ -95,7 +106,7 @@ def _vs_parameter(ds, key: str, names, nominal: dict, n_failed: int):
     fig, axes = _panels(len(names))
     x_nom = nominal["parameters"].get(key)
     for ax, name in zip(axes, names):
-        y = np.asarray(ds[name].values, float) * _scale(name)
+        y = np.asarray(ds[name].values, float) * _scale(name, ds)
         order = np.argsort(xpos[ok], kind="stable")
         if one:
             ax.plot(xpos[ok][order], y[ok][order], "o-", ms=3.5, lw=1.0, color="C0", label="cases")
@@ -103,11 +114,11 @@ def _vs_parameter(ds, key: str, names, nominal: dict, n_failed: int):
             ax.plot(xpos[ok], y[ok], "o", ms=2.5, alpha=0.5, color="C0", label="cases")
         y_nom = nominal.get("results", {}).get(name)
         if x_nom is not None and y_nom is not None and numeric:
-            ax.plot([x_nom], [y_nom * _scale(name)], "*", ms=13, color="C3", mec="k", mew=0.6, label="nominal")
+            ax.plot([x_nom], [y_nom * _scale(name, ds)], "*", ms=13, color="C3", mec="k", mew=0.6, label="nominal")
         if (~ok).any():
             ax.plot(xpos[~ok], np.zeros((~ok).sum()), "x", color="red", ms=6,
                     transform=ax.get_xaxis_transform(), clip_on=False, label="failed")
-        ax.set_ylabel(label(name))
+        ax.set_ylabel(label(name, ds))
         ax.set_xlabel(key)
         if cats is not None:
             ax.set_xticks(range(len(cats)), [str(c) for c in cats])
@@ -128,12 +139,12 @@ def _heatmap(grid, keys, pair, names, nominal: dict):
     fig, axes = _panels(len(names))
     x, y = np.asarray(sub[k2].values), np.asarray(sub[k1].values)
     for ax, name in zip(axes, names):
-        z = np.asarray(sub[name].transpose(k1, k2).values, float) * _scale(name)
+        z = np.asarray(sub[name].transpose(k1, k2).values, float) * _scale(name, grid)
         failed = np.asarray(sub["status"].transpose(k1, k2).values) != "ok"
         z = np.where(failed, np.nan, z)
         cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.8")
         im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap)
-        fig.colorbar(im, ax=ax, label=label(name))
+        fig.colorbar(im, ax=ax, label=label(name, grid))
         for i, j in zip(*np.nonzero(failed)):
             ax.plot(j, i, "x", color="red", ms=8)
         ax.set_xticks(range(len(x)), [f"{v:.4g}" if _numeric(x) else str(v) for v in x], rotation=45, fontsize=7)
@@ -156,18 +167,18 @@ def _distributions(ds, names, nominal: dict, n_failed: int):
     ok = ds["status"].values == "ok"
     fig, axes = _panels(len(names))
     for ax, name in zip(axes, names):
-        v = np.asarray(ds[name].values, float)[ok] * _scale(name)
+        v = np.asarray(ds[name].values, float)[ok] * _scale(name, ds)
         v = np.sort(v[np.isfinite(v)])
         ax.hist(v, bins=max(10, min(40, v.size // 12)), color="C0", alpha=0.6)
         ax.set_ylabel("cases")
-        ax.set_xlabel(label(name))
+        ax.set_xlabel(label(name, ds))
         twin = ax.twinx()
         twin.step(v, np.arange(1, v.size + 1) / v.size, where="post", color="k", lw=1.2)
         twin.set_ylim(0, 1.02)
         twin.set_ylabel("empirical CDF")
         y_nom = nominal.get("results", {}).get(name)
         if y_nom is not None:
-            ax.axvline(y_nom * _scale(name), color="C3", ls="--", lw=1.3, label="nominal")
+            ax.axvline(y_nom * _scale(name, ds), color="C3", ls="--", lw=1.3, label="nominal")
         p5, p50, p95 = np.percentile(v, [5, 50, 95])
         ax.set_title(f"median {p50:.4g}, 5-95 % {p5:.4g} to {p95:.4g}", fontsize=8)
         ax.grid(alpha=0.3)
@@ -202,6 +213,10 @@ def sweep_figures(directory: str | Path) -> dict[str, object]:
                                                                                 names, nominal)
     if mode in ("monte-carlo", "latin-hypercube"):
         figs["distributions"] = _distributions(ds, names, nominal, n_failed)
+    from .plotting import _plain_tick_labels
+
+    for fig in figs.values():
+        _plain_tick_labels(fig)
     return figs
 
 
