@@ -13,9 +13,10 @@ import testkit
 ROOT = Path(__file__).resolve().parents[1]
 
 _PROBE = """
+import numpy as np
 from flexdeploy import kernels
 before = kernels.cache_is_warm()
-kernels.empty_lowrank()   # a small cached kernel: compiled, then written to the cache
+kernels.lu_factor(np.eye(2), np.zeros(2, dtype=np.int64))   # a small cached kernel: compiled, then cached
 print(before, kernels.cache_is_warm())
 """
 
@@ -31,7 +32,7 @@ def test_cache_is_warm_looks_where_numba_caches(tmp_path):
     """With ``NUMBA_CACHE_DIR`` an empty directory, nothing is cached there until a kernel
     compiles; then there is (whatever ``__pycache__`` beside the module holds)."""
     assert _probe({"NUMBA_CACHE_DIR": str(tmp_path)}) == ["False", "True"]
-    assert any(tmp_path.rglob("kernels.empty_lowrank-*.nbi"))
+    assert any(tmp_path.rglob("kernels.lu_factor-*.nbi"))
 
 
 def test_source_keyed_cache_changes_with_a_kernel_source(tmp_path, monkeypatch):

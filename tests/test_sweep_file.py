@@ -159,7 +159,7 @@ BAD = {
     "key --set rejects (link index)": ('[[parameters]]\nkey = "links.3.length_m"\nvalues = [1.0]\n',
                                        "parameters[1].key", "links index must be from 1 to 2"),
     "key --set rejects (section)": ('[[parameters]]\nkey = "beam.length_m"\nvalues = [1.0]\n',
-                                    "parameters[1].key", "path must be section.key"),
+                                    "parameters[1].key", 'unknown section "beam"'),
     "zip of unequal lengths": ('mode = "zip"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0, 0.1]\n'
                                '[[parameters]]\nkey = "joints.2.torque_nm"\nvalues = [0.0]\n',
                                "parameters[2].values", "equal length (2 values in parameters[1], 1 here)"),
