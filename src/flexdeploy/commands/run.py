@@ -31,7 +31,7 @@ def _summary_lines(result, out: Path | None) -> list[str]:
              f"  {s['beam_theory']}, {s['n_links']} links, {s['n_dof']} DOFs; "
              f"{s['steps']} steps, {s['newton_iterations']} Newton iterations "
              f"({s['newton_iterations_per_step']:.2f}/step), {s['wall_s']:.2f} s "
-             f"(+ {s.get('compile_s', 0.0):.2f} s loading the compiled kernels)"]
+             f"(+ {s.get('compile_s', 0.0):.2f} s compiling or loading the numerical kernels)"]
     for e in result.events:
         th = ", ".join(f"theta_{i + 1} = {e[f'theta_{i + 1}_deg']:.3f} deg" for i in range(s["n_links"]))
         lines.append(f"  t = {e['t_s']:.5f} s: joint {e['joint']} {e['kind']} ({th}); "
@@ -66,7 +66,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         if not cache_is_warm():
             print("flexdeploy: compiling the numerical kernels (first run after installing only; "
-                  "one to three minutes) ...", file=sys.stderr, flush=True)
+                  "about a minute) ...", file=sys.stderr, flush=True)
     try:
         # a state that overflows is diagnosed by the simulation itself (SimulationError):
         # numpy's floating-point warnings on the way would only add lines to the message
