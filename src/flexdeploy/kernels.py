@@ -2137,8 +2137,8 @@ def cache_is_warm() -> bool:
     """Whether numba's cache holds compiled kernels of this module, in the directory numba
     itself uses for them (``NUMBA_CACHE_DIR`` if set, else ``__pycache__`` beside the
     module if writable, else the user-wide cache: numba's cache locator, as the dispatchers'
-    own ``FunctionCache`` finds it); False means the next call compiles them (one to three
-    minutes, once per installation)."""
+    own ``FunctionCache`` finds it); False means the next call compiles them (about a
+    minute, once per installation)."""
     import glob
     import os
 
