@@ -339,21 +339,23 @@ class Chain:
         """Equations of motion ``R(q, qd, qdd) = 0``."""
         return self.inertia_force(q, qd, qdd) + self.internal_force(q, qd)
 
-    def residual_and_tangent(self, q, qd, qdd, c_q: float, c_qd: float, c_qdd: float):
+    def residual_and_tangent(self, q, qd, qdd, c_q: float, c_qd: float, c_qdd: float, want_mass: bool = True):
         """``(R, A, M)``: the residual, the Newton matrix
-        ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` and the mass matrix.
+        ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` and the mass matrix (None without
+        ``want_mass`` on the numba backend, which then assembles once instead of twice).
 
         One matrix product assembles ``A``: ``sum_p m_p J_p^T (c_q D_p + c_qd E_p + c_qdd J_p)``
         (numpy backend; the numba backend computes the same sums point by point over the
         nonzero entries of ``J_p``)."""
         if self._layout is not None:
-            R, A, M = np.empty(self.n_q), np.zeros((self.n_q, self.n_q)), np.zeros((self.n_q, self.n_q))
+            R, A = np.empty(self.n_q), np.zeros((self.n_q, self.n_q))
+            M = np.zeros((self.n_q, self.n_q)) if want_mass else np.empty((0, 0))
             if self._scratch is None:
                 self._scratch = self._kernels.new_scratch(self._layout)
             self._kernels.assemble(self._layout, self._scratch, np.ascontiguousarray(q, dtype=float),
                                    np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
-                                   float(c_q), float(c_qd), float(c_qdd), True, R, A, M)
-            return R, A, M
+                                   float(c_q), float(c_qd), float(c_qdd), bool(want_mass), R, A, M)
+            return R, A, (M if want_mass else None)
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 
     def arrow_order(self, free: np.ndarray) -> tuple:

@@ -28,9 +28,10 @@ class MechanicalSystem(Protocol):
     def residual(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray: ...
 
     def residual_and_tangent(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray,
-                             c_q: float, c_qd: float, c_qdd: float
-                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(R, c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd, M)``."""
+                             c_q: float, c_qd: float, c_qdd: float, want_mass: bool = True
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(R, c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd, M)``; ``M`` may be None without
+        ``want_mass``."""
         ...
 
 

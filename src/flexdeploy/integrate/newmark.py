@@ -88,7 +88,7 @@ class GeneralizedAlpha:
 
         def fun(qf):
             q, qd, qdd = unpack(qf)[:3]
-            R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd)
+            R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd, want_mass=False)
             return R[free], A[np.ix_(free, free)]
 
         # predictor: keep the acceleration
