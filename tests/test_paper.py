@@ -45,3 +45,19 @@ def test_summary_numbers_equal_a_direct_run(paper_dir):
     assert _row(md, "max tip deflection link 1, phase 1 [% l1] (natural start)") == f"{n.tip1_pct:.3f}"
     assert _row(md, "max tip deflection link 2, phase 1 [% l2] (natural start)") == f"{n.tip2_pct:.3f}"
     assert _row(md, "rigid lock time [s] (fitted start)") == "2.8950"
+
+
+def test_paper_writes_into_directories_that_hold_other_files(tmp_path, monkeypatch):
+    """``paper --docs docs`` regenerates part of a directory of other documents, and a
+    rerun of ``paper --out`` writes into its own earlier output: neither is refused as
+    ``run --out`` refuses a directory that is not a result."""
+    import flexdeploy.paper as paper
+
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "theory.md").write_text("kept")
+    written = []
+    monkeypatch.setattr(paper, "write_docs", lambda d, quick, progress: written.append(d) or d)
+    assert main(["paper", "--quiet", "--docs", str(docs)]) == 0
+    assert written == [str(docs)] and (docs / "theory.md").read_text() == "kept"
+    assert main(["run", "--quiet", "--out", str(docs)]) == 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .run import _check_outdir
+from ._common import check_writable_dir
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -15,11 +15,11 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.docs:
         from ..paper import write_docs
 
-        _check_outdir(Path(args.docs))
+        check_writable_dir("--docs", Path(args.docs))
         say(f"wrote {write_docs(args.docs, quick=args.quick, progress=say)}")
         return 0
     out = Path(args.out)
-    _check_outdir(out)
+    check_writable_dir("--out", out)
     say(f"flexdeploy paper: {'quick' if args.quick else 'full'} reproduction into {out}/")
     run_paper(out, quick=args.quick, progress=say)
     say((out / "summary.md").read_text())

@@ -7,22 +7,18 @@ effect on the model, which summary.json also lists under "notes")."""
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 from ..config import PRESETS, load_model
-from ..model import ConfigError
 from ..results import check_result_dir
+from ._common import check_writable_dir
 
 
 def _check_outdir(out: Path) -> None:
+    """``--out`` may receive a run: a new, empty or result directory, writable."""
     check_result_dir("--out", out)
-    probe = out
-    while not probe.exists():
-        probe = probe.parent
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise ConfigError("--out", str(out), f"is not writable ({probe} does not allow writing)")
+    check_writable_dir("--out", out)
 
 
 def _summary_lines(result, out: Path | None) -> list[str]:
