@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import __version__
-from .chain import Chain
+from .chain import BACKENDS, Chain
 from .integrate import GeneralizedAlpha, NewtonStatus, StepState
 from .locking import HERMITE_SLOPE_BOUND, find_crossing, locate, momentum_balance
 from .model import Model
@@ -240,9 +240,6 @@ def _blas_controller():
     return _THREADPOOLS[0]
 
 
-BACKENDS = ("numba", "numpy")
-
-
 def simulate(model: Model, progress: bool = False, backend: str = "numba") -> Result:
     """Run the deployment of ``model`` from t = 0 to ``model.solver.t_end_s``.
 
@@ -339,8 +336,8 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 # a run of ordinary steps, compiled; it stops before any step that needs more
                 k1 = min(n_steps - 1, k + (n_steps // 50 + 1 if bar is not None else n_steps))
                 dest = rec.reserve(min(fast.rows_per_call, (k1 - k) // every + 1))
-                run = fast.run(state, k, k1, free, lockable(), tally.work_torque, tally.damped, every, out=dest)
-                state, k_next, code, rows, acc = run
+                state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
+                                                          tally.damped, every, out=dest)
                 if dest is None:
                     rec.record_batch(rows.t, rows.q, rows.qd, rows.work, rows.dissipation, tally)
                 else:
