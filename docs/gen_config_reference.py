@@ -106,7 +106,7 @@ MEANING = {
                          "step, amplified ~2/dt in the rates; see performance.md)",
         "max_energy_residual_ratio": "the run fails (`status = \"failed\"`, exit 1) when the energy-balance residual "
                                      "exceeds this fraction of the largest energy of the run; > 0 (converged runs "
-                                     "stay below 0.002, runs that blow up reach 1; see outputs.md)",
+                                     "stay below 0.004, runs that blow up reach 1; see outputs.md)",
         "max_tip_deflection_ratio": "the run fails when a link's tip deflection exceeds this fraction of its "
                                     "length, the small-deflection model's validity bound; > 0 (the shipped "
                                     "cases reach 0.15; see theory.md)",

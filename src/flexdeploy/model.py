@@ -386,7 +386,7 @@ class Solver:
 
     The run's verdict (``summary.json`` ``status``, docs/outputs.md): it has ``failed`` when
     the energy-balance residual exceeds ``max_energy_residual_ratio`` of the largest energy
-    of the run (converged runs stay below 0.002, runs that blow up reach 1 and more), or
+    of the run (converged runs stay below 0.004, runs that blow up reach 1 and more), or
     when a link's tip deflection exceeds ``max_tip_deflection_ratio`` of its length (the
     small-deflection model's validity; the shipped cases reach at most 0.15); a residual
     above 1 % of the largest energy is a warning."""
