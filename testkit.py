@@ -52,13 +52,15 @@ def use_source_keyed_numba_cache() -> Path | None:
     not this repository's ``src/`` (then there are no sources here to key on).
 
     Why: numba checks a cached function against its own source file only, while the
-    compiled step of one file inlines the kernels of others (``compiled_loop.py`` embeds
-    ``kernels.py``), so in a working tree an edit of a kernel would leave the cached step
-    stale. A directory per digest of all kernel sources never holds stale code; old
-    directories are left in place (``.numba_cache/`` may be removed at any time)."""
+    compiled step of one file embeds the kernels of others (``compiled/loop.py`` embeds
+    ``compiled/assembly.py``), so in a working tree an edit of a kernel would leave the
+    cached step stale; nor does numba key its cache on compile options, so the public-only
+    fallback (``FLEXDEPLOY_PLAIN_NUMBA``) gets a directory of its own. A directory per
+    digest of all kernel sources never holds stale code; old directories are left in place
+    (``.numba_cache/`` may be removed at any time)."""
     if os.environ.get("NUMBA_CACHE_DIR") or not PACKAGE.is_dir():
         return None
-    h = hashlib.sha256()
+    h = hashlib.sha256(os.environ.get("FLEXDEPLOY_PLAIN_NUMBA", "").encode())
     for f in _kernel_sources():
         h.update(f.relative_to(PACKAGE).as_posix().encode())
         h.update(f.read_bytes())
@@ -163,6 +165,15 @@ def cases():
         "chain4_timoshenko_kitchen_sink": _long_kitchen_sink(),
     }
     return {k: _tight(m) for k, m in out.items()}
+
+
+def plain_fallback_cases():
+    """name -> Model for ``tests/test_plain_numba.py``: the paper case through its first lock
+    and an 8-link chain (a border of 22 coordinates: the low-rank arrowhead)."""
+    return {
+        "paper": _tight(paper("mesh.elements_per_link=2", "solver.dt_s=1e-3", "solver.t_end_s=3.0")),
+        "chain8": _tight(chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.05)),
+    }
 
 
 COMPARED = ("lock_t", "lock_energy_lost", "q_final", "qd_final", "energy_residual_final", "energy_residual_max")

@@ -15,8 +15,7 @@ Three fresh processes:
    a trivial function;
 3. *load* (the same, now filled, directory): the same calls load the cached code.
 
-Groups are kernels by concept (:data:`GROUPS`); a function not listed falls in the group
-of its module's name.
+Groups are the modules of ``flexdeploy.compiled`` (one concept each).
 """
 
 from __future__ import annotations
@@ -32,29 +31,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-GROUPS = {
-    "set-up": ["pattern_is_sparse"],
-    "assembly (residual, Newton matrix)": [
-        "assemble", "_assemble_inv", "_diag_axpy", "_band_products", "_link_sums_invariants",
-        "_link_sums_points", "_geometric", "_joints_and_internal", "tip_w", "_to_next_root", "_free_system",
-        "_take"],
-    "dense LU (hand-written, LAPACK)": [
-        "lu_factor", "lu_solve", "lu_factor_lapack", "lu_solve_lapack", "border_lu_factor", "border_lu_solve",
-        "factor_dense"],
-    "arrowhead gather, factor, solve": [
-        "_band_pivot_inverse", "arrow_factor", "arrow_apply", "arrow_apply_inplace", "arrow_solve",
-        "_gather_border", "gather_arrow", "factor_free", "factor_arrow", "apply_free", "apply_free_inplace"],
-    "low-rank arrowhead": ["gather_lowrank", "lowrank_factor", "lowrank_apply_inplace"],
-    "compiled loop (Newton step, advance)": [
-        "_refactor", "newton_step", "_joint_torque", "advance", "_x_tol", "max_abs", "_newton_coefficients",
-        "_predictor", "_unpack"],
-    "output rows": ["point_outputs", "_point_outputs_into", "point_outputs_many", "output_rows"],
-}
-_GROUP_OF = {name: g for g, names in GROUPS.items() for name in names}
-
-
-def _group(module: str, name: str) -> str:
-    return _GROUP_OF.get(name, module.rsplit(".", 1)[-1])
+def _group(module: str) -> str:
+    """The kernel group of a compiled function: its module of ``flexdeploy.compiled``."""
+    return module.rsplit(".", 1)[-1]
 
 
 def _dispatchers() -> dict[tuple[str, str], object]:
@@ -169,7 +148,7 @@ def report() -> None:
         load = _child(["--compile", sigs], {"NUMBA_CACHE_DIR": cache})
     groups: dict[str, list] = {}
     for rc, rl in zip(comp["rows"], load["rows"]):
-        g = groups.setdefault(_group(rc["module"], rc["name"]), [0.0, 0.0, {}])
+        g = groups.setdefault(_group(rc["module"]), [0.0, 0.0, {}])
         g[0] += rc["s"]
         g[1] += rl["s"]
         g[2].setdefault(rc["name"], []).append(rc["s"])

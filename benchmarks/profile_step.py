@@ -22,7 +22,7 @@ median / max over the steps): keep the acceleration (``GeneralizedAlpha.step``),
 velocity, ``aux_(n-1)`` and ``2 aux_(n-1) - aux_(n-3)`` (the compiled loop's).
 
 ``--split`` runs the case (default ``t_end_s``, every step recorded) five times after a
-warm-up and prints the wall time per step, the part spent inside ``compiled_loop.advance``
+warm-up and prints the wall time per step, the part spent inside ``loop.advance``
 and what is left (set-up, lock events on the Python loop, the output rows, the result).
 """
 
@@ -42,15 +42,15 @@ testkit.use_source_keyed_numba_cache()  # before numba is imported
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
-from flexdeploy import kernels as K  # noqa: E402
 from flexdeploy import load_model, simulate  # noqa: E402
 from flexdeploy.chain import Chain  # noqa: E402
+from flexdeploy.compiled import arrowhead, assembly, free_system, layout, loop, lowrank  # noqa: E402
 
 
 @njit
 def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
     for _ in range(n):
-        K._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False)
+        assembly._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False)
 
 
 @njit
@@ -58,9 +58,9 @@ def _loop_gather(n, A, Af, perm, arrow, fac, lay, sc):
     lr = fac.lowrank
     for _ in range(n):
         if lr.link.size:
-            K.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, False)
+            lowrank.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, False)
         else:
-            K.gather_arrow(A, perm, arrow, Af)
+            arrowhead.gather_arrow(A, perm, arrow, Af)
 
 
 @njit
@@ -70,7 +70,7 @@ def _loop_factor(n, Af0, Z0, Af, A, perm, arrow, fac, factor):
         Af[:, :] = Af0
         Z[:, :] = Z0  # the low-rank factorization overwrites Xr with A_II^-1 Xr
         if factor:
-            K.factor_free(Af, A, perm, arrow, fac)
+            free_system.factor_free(Af, A, perm, arrow, fac)
 
 
 @njit
@@ -80,7 +80,7 @@ def _loop_apply(n, Af, arrow, fac, x):
     x0 = x.copy()
     for _ in range(n):
         x[:] = x0
-        K.apply_free_inplace(Af, arrow, fac, x)
+        free_system.apply_free_inplace(Af, arrow, fac, x)
 
 
 def components(model, calls: int) -> None:
@@ -91,11 +91,11 @@ def components(model, calls: int) -> None:
     rng = np.random.default_rng(0)
     q = ch.initial_state()[0] + rng.normal(0, 1e-4, nq)
     qd, qdd = rng.normal(0, 1e-2, nq), rng.normal(0, 1e-1, nq)
-    sc = K.new_scratch(lay)
+    sc = layout.new_scratch(lay)
     R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((nf, nf))
-    # as the compiled step: the low-rank arrowhead where kernels.use_lowrank
-    lr = K.lowrank_structure(lay, perm, arrow)
-    fac = K.new_factors(nf, arrow.n_int, lr)
+    # as the compiled step: the low-rank arrowhead where layout.use_lowrank
+    lr = layout.lowrank_structure(lay, perm, arrow)
+    fac = free_system.new_factors(nf, arrow.n_int, lr)
     sc.lr_on[0] = lr.link.size > 0
     form = "low-rank" if lr.link.size else "dense-coupled"
     print(f"{nq} DOFs, {arrow.n_int} interior, border {nq - arrow.n_int} ({form} arrowhead); {calls} calls each,"
@@ -160,7 +160,7 @@ def output_cost() -> None:
 
 
 def refcount_demo() -> None:
-    """The padded-index loop of ``kernels.tip_w``, numba-inlined into a loop, with ``break``
+    """The padded-index loop of ``link_terms.tip_w``, numba-inlined into a loop, with ``break``
     at the first padding entry and with ``continue`` (what the kernels use now): the
     ``break`` form keeps an NRT incref/decref pair per array argument in every call."""
     import re
@@ -224,9 +224,8 @@ def allocations() -> None:
 
 def split(model) -> None:
     """Wall time per step against the time inside the compiled loop (``advance``)."""
-    from flexdeploy import compiled_loop
 
-    inner = compiled_loop.advance
+    inner = loop.advance
     spent = [0.0]
 
     def timed_advance(*args):
@@ -236,7 +235,7 @@ def split(model) -> None:
         return out
 
     simulate(model)
-    compiled_loop.advance = timed_advance
+    loop.advance = timed_advance
     try:
         for _ in range(5):
             spent[0] = 0.0
@@ -247,7 +246,7 @@ def split(model) -> None:
             print(f"  {s} steps: {1e6 * wall / s:7.2f} us/step, inside advance {1e6 * spent[0] / s:7.2f}, "
                   f"outside {1e6 * (wall - spent[0]) / s:6.2f} ({1e3 * (wall - spent[0]):.1f} ms)")
     finally:
-        compiled_loop.advance = inner
+        loop.advance = inner
 
 
 def main() -> None:

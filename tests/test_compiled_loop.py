@@ -1,4 +1,4 @@
-"""The compiled time loop (flexdeploy.compiled_loop) against the Python loop it replaces.
+"""The compiled time loop (flexdeploy.compiled.loop) against the Python loop it replaces.
 
 The Python loop (every step through GeneralizedAlpha.step, the output row by row) stays
 in simulate.py: it takes the steps the compiled loop hands back (lock location, step
@@ -95,10 +95,13 @@ def test_kept_newton_matrix_is_close_and_factors_rarely():
 
 
 def test_assembly_from_inertia_invariants_is_the_point_sum():
-    """R and the Newton matrix from the per-link invariants (kernels._assemble_inv, what
+    """R and the Newton matrix from the per-link invariants (assembly._assemble_inv, what
     runs) equal the point-by-point sums (the same assembly with ``point_sums``) to
     round-off, on every reference case and for the residual-only evaluation too."""
-    from flexdeploy import kernels
+    from flexdeploy.compiled import (
+        assembly,
+        layout,
+    )
 
     for name, model in testkit.cases().items():
         ch = Chain(model)
@@ -107,12 +110,12 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         nq = ch.n_q
         R_pts, A_pts = np.empty(nq), np.zeros((nq, nq))
         R_inv, A_inv, R_res = np.empty(nq), np.zeros((nq, nq)), np.empty(nq)
-        sc = kernels.new_scratch(ch._layout)  # one workspace for every call, as in a run
+        sc = layout.new_scratch(ch._layout)  # one workspace for every call, as in a run
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
-            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, True)
-            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, False)
-            kernels._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, False)
+            assembly._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, True)
+            assembly._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, False)
+            assembly._assemble_inv(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, False)
             inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name
@@ -120,36 +123,36 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
 
 
 def test_newton_matrix_pattern_holds_every_entry_written():
-    """The assembly resets only its pattern (layout entries 36-37) of the Newton matrix: on
-    every reference case, an 8-link chain and a mode-reduced model, at a random state,
-    nothing is written outside it (those entries stay zero, and a second assembly into the
-    same array gives the same matrix instead of adding to them). Some reference cases are
-    small enough for the dense reset; the 8-link chain takes the pattern reset."""
+    """The assembly resets only its pattern (``Layout.Z_ptr``, ``Z_idx``) of the Newton
+    matrix: on every reference case, an 8-link chain and a mode-reduced model, at a random
+    state, nothing is written outside it (those entries stay zero, and a second assembly
+    into the same array gives the same matrix instead of adding to them)."""
     from conftest import chain_model
-    from flexdeploy import kernels, load_model
+    from flexdeploy import load_model
+    from flexdeploy.compiled import (
+        assembly,
+        layout,
+    )
 
     models = dict(testkit.cases())
     models["chain8_timoshenko"] = chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
     models["paper_reduced"] = load_model(overrides=['model.reduction="modes"', "model.modes_per_link=4"])[0]
-    sparse_reset = []
     for name, model in models.items():
         ch = Chain(model)
         nq = ch.n_q
-        sparse_reset.append(2 * ch._layout.Z_idx.size <= nq * nq)
         Z_ptr, Z_idx = ch._layout.Z_ptr, ch._layout.Z_idx
         inside = np.zeros((nq, nq), dtype=bool)
         inside[np.repeat(np.arange(nq), np.diff(Z_ptr)), Z_idx] = True
         rng = np.random.default_rng(5)
         q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
-        sc = kernels.new_scratch(ch._layout)
+        sc = layout.new_scratch(ch._layout)
         R, A = np.empty(nq), np.zeros((nq, nq))
-        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assembly._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
         first = A.copy()
-        kernels._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assembly._assemble_inv(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
         assert np.array_equal(A, first), name
         assert not np.any(first[~inside]), name
         assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
-    assert sparse_reset[-2] and not all(sparse_reset)  # both resets are exercised
 
 
 def test_matrix_pattern_of_a_long_chain_is_sparse():
@@ -191,24 +194,23 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
 
 @pytest.mark.parametrize("lowrank", [True, False])
 def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypatch):
-    """An 8-link chain (border of 22 coordinates: the LAPACK border LU inside the compiled
-    Newton step; the low-rank arrowhead, or with it switched off the dense couplings and
-    their deferred BLAS Schur update) against the numpy reference backend
-    (dense numpy linear algebra, the Python loop): the same states over 30 steps, to the
-    Newton tolerance (1e-10 of the largest coordinate; the rates to 1e-7, Newmark's
-    ``2 / h`` times that), and Newton contracting as fast as it should (a wrong border
+    """An 8-link chain (border of 22 coordinates: the low-rank arrowhead inside the compiled
+    Newton step, or with it switched off the dense couplings)
+    against the numpy reference backend (dense numpy linear algebra, the Python loop): the
+    same states over 30 steps, to the Newton tolerance (1e-10 of the largest coordinate; the
+    rates to 1e-7, Newmark's ``2 / h`` times that), and Newton contracting as fast as it should (a wrong border
     solve that still contracts would need many more iterations)."""
     from conftest import chain_model
-    from flexdeploy import kernels
+    from flexdeploy.compiled import layout
 
     if not lowrank:
-        monkeypatch.setattr(kernels, "LOWRANK_MIN_BORDER", 10**9)
+        monkeypatch.setattr(layout, "LOWRANK_MIN_BORDER", 10**9)
     model = chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03)
     ch = Chain(model)
-    assert kernels.use_lowrank(ch._layout) == lowrank
+    assert layout.use_lowrank(ch._layout) == lowrank
     _, arrow = ch.arrow_order(np.arange(ch.n_q))
     blk_nb, n_border = arrow.blk_nb, ch.n_q - arrow.n_int
-    assert n_border >= kernels.LAPACK_LU_MIN_BORDER and blk_nb.max() >= kernels.SCHUR_GEMM_MIN_BORDER
+    assert n_border == 22 and blk_nb.max() >= 8
     fast = simulate(model)
     ref = simulate(model, backend="numpy")
     assert fast.summary["steps"] == ref.summary["steps"] == 30
@@ -219,7 +221,7 @@ def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypat
 
 @pytest.mark.parametrize("dt, max_solves", [(2.5e-4, 2.7), (1e-3, 3.3)])
 def test_newton_starts_at_the_predictor_where_it_serves(dt, max_solves):
-    """The default Newton start (``compiled_loop.newton_step``): at dt 2.5e-4 the
+    """The default Newton start (``newton.newton_step``): at dt 2.5e-4 the
     predictor is good and the matrix is evaluated at it, so a step takes one factorization
     and fewer solves than the corrector start's three (2.4 over this second); at dt 1e-3
     it is poorer, a start at the predictor alone would take 3.8 solves and 1.2
@@ -232,74 +234,76 @@ def test_newton_starts_at_the_predictor_where_it_serves(dt, max_solves):
     assert s["newton_matrix_factorizations"] < 1.02 * s["steps"]
 
 
-def test_diagonal_products_are_the_csr_rows_to_the_last_bit():
-    """The products by diagonals (layout 38-39, kernels._band_products, used from
-    DIA_MIN_ROWS coordinates on) give the same residual, Newton matrix and output-row
-    quantities as the CSR rows they replace, bit for bit (same order of the sums, exact
-    zeros for the padding), with damping, gravity and tip rotary inertia active; and the
-    cases really take the two paths."""
+def test_diagonal_products_are_the_matrix_products():
+    """The products by diagonals (``Layout.D_off``, ``D_val``; elastic_products._band_products)
+    are ``M_E x, G_E x, K x, C x`` of the chain's matrices, to round-off, with damping active;
+    ``tangent`` and ``damped`` add exactly their products. For the smallest flexible models
+    too (3 links x 2 elements), and a rigid chain has no diagonals."""
     from conftest import chain_model
-    from flexdeploy import kernels
+    from flexdeploy.compiled import elastic_products
 
     kitchen = testkit.cases()["chain3_eb_kitchen_sink"]
     base = chain_model(4, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=1.0)
-    damped = dataclasses.replace(base, links=tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=1e-4)
-                                                   for lk in base.links),
-                                 gravity_m_s2=(0.3, -0.5), rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
-    for model in (damped, dataclasses.replace(kitchen, links=kitchen.links * 5, joints=kitchen.joints * 5)):
+    damped = dataclasses.replace(base, rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
+    for model in (damped, kitchen):
         ch = Chain(model)
-        lay = ch._layout
-        assert ch.n_q >= kernels.DIA_MIN_ROWS and lay.D_off.size > 0 and np.any(lay.D_val[3])
-        csr = lay._replace(D_off=lay.D_off[:0], D_val=lay.D_val[:, :0])
-        nq = ch.n_q
+        lay, nq = ch._layout, ch.n_q
+        assert lay.D_off.size > 0 and np.any(lay.D_val[3])
+        # the matrices on the diagonals, back as dense ones
+        X = np.zeros((4, nq, nq))
+        for d, o in enumerate(lay.D_off):
+            r = np.arange(max(0, -o), min(nq, nq - o))
+            X[:, r, r + o] = lay.D_val[:, d, r]
+        assert np.array_equal(X[2], ch.K) and np.array_equal(X[3], ch.C_damp)
         rng = np.random.default_rng(7)
         q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
-        for tangent in (True, False):
-            out = []
-            for L in (lay, csr):
-                R, A = np.empty(nq), np.zeros((nq, nq))
-                kernels._assemble_inv(L, kernels.new_scratch(L), q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False)
-                out.append((R, A))
-            assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
-        Q, QD = np.stack([q, 0.5 * q]), np.stack([qd, -qd])
-        po = [kernels.point_outputs_many(L, Q, QD) for L in (lay, csr)]
-        assert all(np.array_equal(a, b) for a, b in zip(*po))
-    assert Chain(kitchen)._layout.D_off.size == 0  # 3 links x 2 elements: too small, the CSR rows
+        for tangent, is_damped in ((True, True), (False, False)):
+            y = np.full((8, nq), np.nan)
+            elastic_products._band_products(lay.D_off, lay.D_val, q, qd, qdd, *y, tangent, is_damped)
+            want = [X[0] @ q, X[1] @ q, X[0] @ qd if tangent else 0.0, X[1] @ qd, X[0] @ qdd,
+                    X[1] @ qdd if tangent else 0.0, X[2] @ q, X[3] @ qd if is_damped else 0.0]
+            for got, w in zip(y, want):
+                np.testing.assert_allclose(got, w, rtol=1e-13, atol=1e-13 * np.max(np.abs(X)))
+    rigid = Chain(chain_model(3, "rigid", t_end=1.0))
+    assert rigid._layout.D_off.size == 0
 
 
 def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
-    """Where the compiled step skips the assembly's reset (``_refactor``, a sparse pattern):
+    """Where the compiled step skips the assembly's reset (``_refactor``):
     gathering with ``clear`` and zeroing ``arrow_leftover`` leaves ``A`` all zero, with every
     coordinate free and with a joint locked (whose pattern entries the gather does not
     read), and the next assembly into it (scratch flag ``a_zero`` set: no reset) is bit for
     bit a fresh one. (The dense-coupled arrowhead; the low-rank one:
     ``test_lowrank_arrowhead_is_the_newton_matrix``.)"""
     from conftest import chain_model
-    from flexdeploy import kernels
+    from flexdeploy.compiled import (
+        arrowhead,
+        assembly,
+        layout,
+    )
 
-    monkeypatch.setattr(kernels, "LOWRANK_MIN_BORDER", 10**9)
+    monkeypatch.setattr(layout, "LOWRANK_MIN_BORDER", 10**9)
     ch = Chain(chain_model(8, theory="timoshenko", n_el=4, order=3, dt=1e-3, t_end=0.03))
-    assert not kernels.use_lowrank(ch._layout)
+    assert not layout.use_lowrank(ch._layout)
     lay, nq = ch._layout, ch.n_q
-    assert 2 * lay.Z_idx.size <= nq * nq  # the compiled step clears here
     rng = np.random.default_rng(11)
     for free in (np.arange(nq), np.array([k for k in range(nq) if k != 3])):
         perm, arrow = ch.arrow_order(free)
-        left = kernels.arrow_leftover(lay, perm, arrow)
+        left = layout.arrow_leftover(lay, perm, arrow)
         assert (left.shape[0] > 0) == (free.size < nq)
-        sc = kernels.new_scratch(lay)
+        sc = layout.new_scratch(lay)
         A, R, Af = np.zeros((nq, nq)), np.empty(nq), np.zeros((perm.size, perm.size))
         for _ in range(2):
             q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
             sc.a_zero[0] = True  # A is all zero: the assembly skips its reset
-            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+            assembly._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
             assert not sc.a_zero[0]
             fresh = np.zeros((nq, nq))
-            kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, False)
+            assembly._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, False)
             assert np.array_equal(A, fresh)
             want = np.zeros_like(Af)
-            kernels.gather_arrow(fresh, perm, arrow, want)
-            kernels.gather_arrow(A, perm, arrow, Af, True)
+            arrowhead.gather_arrow(fresh, perm, arrow, want)
+            arrowhead.gather_arrow(A, perm, arrow, Af, True)
             assert np.array_equal(Af, want)
             assert np.any(A) == (free.size < nq)  # what the gather leaves: the locked joint's entries
             A[left[:, 0], left[:, 1]] = 0.0
@@ -319,7 +323,7 @@ def _lowrank_chain(n, theory="timoshenko", tip_J=2e-5, **kw):
 
 
 def _lowrank_full(Af, arrow, lr):
-    """The free Newton matrix that :func:`kernels.gather_lowrank`'s output stands for."""
+    """The free Newton matrix that :func:`lowrank.gather_lowrank`'s output stands for."""
     blk_lo, blk_hi, blk_hb, blk_nb, n_int = arrow
     Xr, Xl, YrT, Yl, Ul = lr.Xr, lr.Xl, lr.YrT, lr.Yl, lr.Ul
     W = np.zeros_like(Af)
@@ -336,51 +340,58 @@ def _lowrank_full(Af, arrow, lr):
 
 @pytest.mark.parametrize("theory", ["timoshenko", "euler-bernoulli"])
 def test_lowrank_arrowhead_is_the_newton_matrix(theory):
-    """The low-rank arrowhead (``kernels.use_lowrank``: 8 links, a border of 22): assembled
+    """The low-rank arrowhead (``layout.use_lowrank``: 8 links, a border of 22): assembled
     with the scratch's ``lr_on`` (the interior DOFs' couplings with the frame columns not
     written, their rank-3 factors kept instead) and gathered by ``gather_lowrank``, the band
     blocks, the border block and the factors ``Xr YrT^T``, ``Yl Xl^T`` and (the links'
     frame-frame blocks) ``Ul YrT^T`` are the dense assembly's free matrix to round-off,
     with every coordinate free and with joints locked;
     with ``clear`` and ``arrow_leftover`` A is all zero after the gather; its factorization
-    (``compiled_loop._refactor``) solves the system as a dense solve does."""
-    from flexdeploy import compiled_loop, kernels
+    (``newton._refactor``) solves the system as a dense solve does."""
+    from flexdeploy.compiled import (
+        assembly,
+        free_system,
+        layout,
+        loop,
+        lowrank,
+        newton,
+    )
 
     ch = Chain(_lowrank_chain(8, theory, t_end=0.03))
     lay, nq = ch._layout, ch.n_q
-    assert kernels.use_lowrank(lay) and kernels.pattern_is_sparse(lay)
+    assert layout.use_lowrank(lay)
     # each rotary inertia (joint i, then tip i) turns with link i: its frame-frame part
     # goes into that link's Uc
-    assert np.array_equal(kernels.new_scratch(lay).rc_link, np.repeat(np.arange(8), 2))
+    assert np.array_equal(layout.new_scratch(lay).rc_link, np.repeat(np.arange(8), 2))
     rng = np.random.default_rng(5)
     for free in (np.arange(nq), np.array([k for k in range(nq) if k not in (2, 5)])):
         perm, arrow = ch.arrow_order(free)
         last_tip_rotation = [k for k in lay.rc[-1] if k >= lay.sl_lo[-1]]
         assert last_tip_rotation and set(last_tip_rotation) <= set(perm[arrow.n_int:])  # in the border
-        lr = kernels.lowrank_structure(lay, perm, arrow)
-        left = kernels.arrow_leftover(lay, perm, arrow)
+        lr = layout.lowrank_structure(lay, perm, arrow)
+        left = layout.arrow_leftover(lay, perm, arrow)
         q = ch.initial_state()[0] + rng.normal(0, 1e-2, nq)
         qd, qdd = rng.normal(0, 0.3, nq), rng.normal(0, 0.3, nq)
         R_ref, A_ref = np.empty(nq), np.zeros((nq, nq))
-        kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, False)
+        assembly._assemble_inv(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, False)
         want = A_ref[np.ix_(perm, perm)]
-        sc = kernels.new_scratch(lay)
+        sc = layout.new_scratch(lay)
         sc.lr_on[0] = True
         R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((perm.size, perm.size))
-        kernels._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assembly._assemble_inv(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
         assert np.array_equal(R, R_ref)
-        kernels.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
+        lowrank.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
         A[left[:, 0], left[:, 1]] = 0.0
         assert not np.any(A)
         got = _lowrank_full(Af, arrow, lr)
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
         # every structural zero of the form is a zero of the dense matrix
         assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
-        ws = compiled_loop.new_workspace(lay, perm, arrow).newton
-        assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, 4e6, 1e-3)
+        ws = loop.new_workspace(lay, perm, arrow).newton
+        assert newton._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, 4e6, 1e-3)
         assert ws.factors.mode[0] == 2  # the low-rank factors
         x = -ws.Rf.copy()
-        kernels.apply_free_inplace(ws.Af, arrow, ws.factors, x)
+        free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x)
         sol = np.linalg.solve(want, -R_ref[perm])
         assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -388,13 +399,15 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
 def test_lowrank_run_is_the_dense_run(monkeypatch):
     """An 8-link chain through its latches, with the low-rank arrowhead and with the dense
     one: the same lock times and states to the Newton tolerance's round-off."""
-    from flexdeploy import kernels
+    from flexdeploy.compiled import (
+        layout,
+    )
 
     model = _lowrank_chain(8, "timoshenko", t_end=1.4)
     runs = []
-    for thr in (kernels.LOWRANK_MIN_BORDER, 10**9):
-        monkeypatch.setattr(kernels, "LOWRANK_MIN_BORDER", thr)
-        assert kernels.use_lowrank(Chain(model)._layout) == (thr < 10**9)
+    for thr in (layout.LOWRANK_MIN_BORDER, 10**9):
+        monkeypatch.setattr(layout, "LOWRANK_MIN_BORDER", thr)
+        assert layout.use_lowrank(Chain(model)._layout) == (thr < 10**9)
         runs.append(SIM.simulate(model))
     a, b = runs
     la, lb = a.lock_events, b.lock_events
@@ -416,7 +429,13 @@ def test_lowrank_solve_on_mixed_models(kind):
     torques, gravity and damping; with joints locked (one, the first, all but the first),
     and twice in the same workspace at different coefficients (nothing stale)."""
     from conftest import chain_model
-    from flexdeploy import compiled_loop, kernels
+    from flexdeploy.compiled import (
+        assembly,
+        free_system,
+        layout,
+        loop,
+        newton,
+    )
 
     n, timo = 5, kind == "timo_p2_no_joint_J"
     m = chain_model(n, theory="timoshenko" if timo else "euler-bernoulli", n_el=2 if timo else 4,
@@ -432,28 +451,28 @@ def test_lowrank_solve_on_mixed_models(kind):
                             modes_per_link=4)
     ch = Chain(m)
     lay, nq = ch._layout, ch.n_q
-    assert kernels.use_lowrank(lay)
+    assert layout.use_lowrank(lay)
     rng = np.random.default_rng(3)
     for locked in ([], [2], [0], list(range(1, n))):
         free = np.array([k for k in range(nq) if k not in locked])
         perm, arrow = ch.arrow_order(free)
-        ws = compiled_loop.new_workspace(lay, perm, arrow).newton
+        ws = loop.new_workspace(lay, perm, arrow).newton
         assert ws.factors.lowrank.link.size  # interior blocks: the low-rank form
         for c_v, c_qdd in ((2e3, 4e6), (1e2, 1e4)):
             q = ch.initial_state()[0] + rng.normal(0, 0.1, nq)
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
-            kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
-            assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, 1e-3)
+            assembly._assemble_inv(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
+            assert newton._refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, 1e-3)
             assert ws.factors.mode[0] == 2
             x = -ws.Rf.copy()
-            kernels.apply_free_inplace(ws.Af, arrow, ws.factors, x)
+            free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x)
             sol = np.linalg.solve(A[np.ix_(perm, perm)], -R[perm])
             assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
 
 def test_compiled_output_rows_are_the_numpy_rows():
-    """The output rows by the compiled kernel (``kernels.output_rows``, what a run on the
+    """The output rows by the compiled kernel (``outputs.output_rows``, what a run on the
     numba backend records) equal those of the numpy path (``_Recorder.rows_of`` on the
     numpy reference chain) to round-off, column by column, for the same states: with
     gravity, damping work and latch losses in the energy balance, rigid links (root moment
@@ -484,18 +503,25 @@ def test_compiled_output_rows_are_the_numpy_rows():
 
 @pytest.mark.parametrize("name", ["chain3_eb_kitchen_sink", "paper", "chain8_lowrank"])
 def test_refactor_dense_fallback_factors_the_matrix_itself(name):
-    """``compiled_loop._refactor`` with a zero first interior pivot (``c_qdd`` found by
+    """``newton._refactor`` with a zero first interior pivot (``c_qdd`` found by
     bisection): the arrowhead elimination gives up and the dense fallback must factor the
-    Newton matrix of the iterate, whether the gather cleared ``A`` (paper case: a sparse
-    pattern) or not (the kitchen sink: the pattern is most of ``A``, dense reset). The
-    increment it gives is the dense solve's, and an assembly after it is a fresh one."""
-    from flexdeploy import compiled_loop, kernels, load_model
+    Newton matrix of the iterate, from the ``A`` the gather cleared (a small chain, the
+    paper case, the low-rank arrowhead). The increment it gives is the dense solve's, and an
+    assembly after it is a fresh one."""
+    from flexdeploy import load_model
+    from flexdeploy.compiled import (
+        assembly,
+        free_system,
+        layout,
+        loop,
+        newton,
+    )
 
     model = {"paper": lambda: load_model()[0], "chain8_lowrank": lambda: _lowrank_chain(8, t_end=0.03)}.get(
         name, lambda: testkit.cases()[name])()
     ch = Chain(model)
     # the low-rank arrowhead: its fallback assembles the couplings it does not keep in A
-    assert kernels.use_lowrank(ch._layout) == (name == "chain8_lowrank")
+    assert layout.use_lowrank(ch._layout) == (name == "chain8_lowrank")
     lay, nq = ch._layout, ch.n_q
     perm, arrow = ch.arrow_order(np.arange(nq))
     rng = np.random.default_rng(1)
@@ -504,7 +530,7 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
 
     def fresh(c_qdd):
         R, A = np.empty(nq), np.zeros((nq, nq))
-        kernels._assemble_inv(lay, kernels.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, False)
+        assembly._assemble_inv(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, False)
         return R, A
 
     p0 = perm[0]
@@ -515,12 +541,12 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
         lo, hi = (mid, hi) if fresh(mid)[1][p0, p0] * fresh(lo)[1][p0, p0] > 0 else (lo, mid)
     c_qdd = lo if abs(fresh(lo)[1][p0, p0]) < abs(fresh(hi)[1][p0, p0]) else hi
     R_ref, A_ref = fresh(c_qdd)
-    ws = compiled_loop.new_workspace(lay, perm, arrow).newton
+    ws = loop.new_workspace(lay, perm, arrow).newton
     for _ in range(2):  # the second time from what the first left in A
-        assert compiled_loop._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, c_qdd, 1e-3)
+        assert newton._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, c_qdd, 1e-3)
         fac = ws.factors
         assert fac.mode[0] == 1  # the dense fallback
         x = -ws.Rf.copy()
-        kernels.apply_free_inplace(ws.Af, arrow, fac, x)
+        free_system.apply_free_inplace(ws.Af, arrow, fac, x)
         want = np.linalg.solve(A_ref[np.ix_(perm, perm)], -R_ref[perm])
         assert np.max(np.abs(x - want)) <= 1e-8 * np.max(np.abs(want))

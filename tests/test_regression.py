@@ -107,7 +107,7 @@ def test_arrowhead_solve_and_its_dense_fallback():
     """Two banded blocks (half-bandwidth 2) and a border of 3 of which the first block
     touches 2: the elimination matches a dense solve; a zero pivot in a block makes the
     arrowhead factorization give up and the free-matrix factorization go dense."""
-    from flexdeploy import kernels
+    from flexdeploy.compiled import arrowhead, free_system, layout
 
     rng = np.random.default_rng(1)
     nb, n_int = 3, 10
@@ -123,31 +123,26 @@ def test_arrowhead_solve_and_its_dense_fallback():
         A[a:b, n_int:n_int + k] = rng.normal(size=(b - a, k))
     A[n_int:, n_int:] = rng.normal(size=(nb, nb)) + 10.0 * np.eye(nb)
     rhs = rng.normal(size=nf)
-    x, ok = kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)
+    x, ok = arrowhead.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)
     assert ok and np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
     A[0, 0] = 0.0
-    assert not kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)[1]
+    assert not arrowhead.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)[1]
     perm = np.arange(nf)
-    arrow = kernels.Arrow(lo, hi, hb, bnb, n_int)
-    fac = kernels.new_factors(nf, n_int)
+    arrow = layout.Arrow(blk_lo=lo, blk_hi=hi, blk_hb=hb, blk_nb=bnb, n_int=n_int)
+    fac = free_system.new_factors(nf, n_int)
     Af = A.copy()
-    assert kernels.factor_free(Af, A, perm, arrow, fac) and fac.mode[0] == 1
-    assert np.allclose(kernels.apply_free(Af, arrow, fac, rhs), np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+    assert free_system.factor_free(Af, A, perm, arrow, fac) and fac.mode[0] == 1
+    assert np.allclose(free_system.apply_free(Af, arrow, fac, rhs), np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("nb", [14, 20])
 def test_arrowhead_solve_with_a_wide_border(nb):
-    """Border prefixes of at least ``SCHUR_GEMM_MIN_BORDER`` take the deferred Schur update
-    (one BLAS product per block, on pointers into the matrix): three blocks touching 9, 11
-    and all of the border, one block narrower than the threshold, match a dense solve; with
-    a border of 20 the Schur complement is factored by LAPACK (``LAPACK_LU_MIN_BORDER``).
-    The border block is dominated by a permutation: the LU must swap rows."""
-    from flexdeploy import kernels
-
-    assert (nb >= kernels.LAPACK_LU_MIN_BORDER) == (nb == 20)
+    """Blocks touching 7, 9, 11 and all of the border match a dense solve. The border block
+    is dominated by a permutation: the LU must swap rows."""
+    from flexdeploy.compiled import arrowhead
     rng = np.random.default_rng(3)
     lo, hi, hb = np.array([0, 6, 13, 20]), np.array([6, 13, 20, 24]), np.array([1, 3, 2, 1])
-    bnb = np.array([kernels.SCHUR_GEMM_MIN_BORDER - 1, 9, 11, nb])
+    bnb = np.array([7, 9, 11, nb])
     n_int = 24
     nf = n_int + nb
     A = np.zeros((nf, nf))
@@ -160,7 +155,7 @@ def test_arrowhead_solve_with_a_wide_border(nb):
         A[a:b, n_int:n_int + k] = rng.normal(size=(b - a, k))
     A[n_int:, n_int:] = rng.normal(size=(nb, nb)) + 10.0 * np.eye(nb)[rng.permutation(nb)]
     rhs = rng.normal(size=nf)
-    x, ok = kernels.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)
+    x, ok = arrowhead.arrow_solve(A.copy(), rhs, lo, hi, hb, bnb, n_int)
     assert ok and np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
 
 

@@ -140,12 +140,12 @@ def test_streamed_results_animate_and_give_modes_at_a_time(tmp_path, capsys):
 # ------------------------------------------- numbers independent of watching
 def test_progress_bar_and_chunks_change_no_number(tmp_path, monkeypatch):
     """Progress bar or not, and the compiled loop's call boundaries: the same files."""
-    from flexdeploy import compiled_loop
+    from flexdeploy.compiled import loop
 
     model = fd.load_model(overrides=["solver.t_end_s=3.2"])[0]
     runs = {"quiet": fd.simulate(model), "bar": fd.simulate(model, progress=True)}
-    monkeypatch.setattr(compiled_loop, "ROWS_PER_CALL", 37)
-    monkeypatch.setattr(compiled_loop.CompiledLoop.__init__, "__defaults__", (37,))
+    monkeypatch.setattr(loop, "ROWS_PER_CALL", 37)
+    monkeypatch.setattr(loop.CompiledLoop.__init__, "__defaults__", (37,))
     runs["small buffers"] = fd.simulate(model)
     files = {}
     for name, r in runs.items():

@@ -61,7 +61,7 @@ class Chain:
     """The discretized chain of a :class:`~flexdeploy.model.Model` (no time stepping here).
 
     ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and the output
-    quantities with the compiled, sparsity-exploiting kernels of :mod:`flexdeploy.kernels`
+    quantities with the compiled, sparsity-exploiting kernels of :mod:`flexdeploy.compiled`
     (and :func:`flexdeploy.simulate.simulate` runs the ordinary steps compiled);
     ``"numpy"`` is the reference path written in this module, which the kernels reproduce
     to round-off (``tests/test_regression.py``). The stepper is the same for both: only
@@ -167,10 +167,9 @@ class Chain:
         self._scratch = None  # the compiled assembly's work arrays, made at its first use
         self._arrow: dict[bytes, tuple] = {}
         if backend == "numba":
-            from . import kernels
+            from .compiled.layout import build_layout
 
-            self._kernels = kernels
-            self._layout = kernels.build_layout(self)
+            self._layout = build_layout(self)
 
     # ------------------------------------------------------------------ layout
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -347,25 +346,30 @@ class Chain:
         One matrix product assembles ``A``: ``sum_p m_p J_p^T (c_q D_p + c_qd E_p + c_qdd J_p)``
         (numpy backend; the numba backend computes the same sums point by point over the
         nonzero entries of ``J_p``)."""
-        if self._layout is not None:
+        if self.backend == "numba":
+            from .compiled.assembly import assemble
+            from .compiled.layout import new_scratch
+
             R, A = np.empty(self.n_q), np.zeros((self.n_q, self.n_q))
             M = np.zeros((self.n_q, self.n_q)) if want_mass else np.empty((0, 0))
             if self._scratch is None:
-                self._scratch = self._kernels.new_scratch(self._layout)
-            self._kernels.assemble(self._layout, self._scratch, np.ascontiguousarray(q, dtype=float),
-                                   np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
-                                   float(c_q), float(c_qd), float(c_qdd), bool(want_mass), R, A, M)
+                self._scratch = new_scratch(self._layout)
+            assemble(self._layout, self._scratch, np.ascontiguousarray(q, dtype=float),
+                     np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
+                     float(c_q), float(c_qd), float(c_qdd), bool(want_mass), R, A, M)
             return R, A, (M if want_mass else None)
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 
     def arrow_order(self, free: np.ndarray) -> tuple:
         """The arrowhead order of the free coordinates ``free`` and its block structure
-        (:func:`flexdeploy.kernels.arrow_order`), cached per set of free coordinates."""
+        (:func:`flexdeploy.compiled.layout.arrow_order`), cached per set of free coordinates."""
         free = np.asarray(free, dtype=np.int64)
         key = free.tobytes()
         arrow = self._arrow.get(key)
         if arrow is None:
-            arrow = self._kernels.arrow_order(self, self._layout, free)
+            from .compiled.layout import arrow_order
+
+            arrow = arrow_order(self, self._layout, free)
             self._arrow[key] = arrow
         return arrow
 
@@ -423,8 +427,10 @@ class Chain:
         """``(kinetic energy [J], gravity potential [J], angular momentum about joint 1
         [N m s], tip positions (n, 2) [m], strain energy [J])``: what the output row of
         every step needs, in one call."""
-        if self._layout is not None:
-            ke, pot, hm, tips, strain = self._kernels.point_outputs(
+        if self.backend == "numba":
+            from .compiled.outputs import point_outputs
+
+            ke, pot, hm, tips, strain = point_outputs(
                 self._layout, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float))
             return float(ke), (float(pot) if self.has_gravity else 0.0), float(hm), tips, float(strain)
         ps = self.points(q)
@@ -438,8 +444,10 @@ class Chain:
     def point_outputs_many(self, Q: np.ndarray, QD: np.ndarray):
         """:meth:`point_outputs` of each row of ``Q``, ``QD`` (m, n_q): arrays ``(ke, pot, hm)``
         of shape (m,), tips (m, n, 2) and strain (m,)."""
-        if self._layout is not None:
-            ke, pot, hm, tips, strain = self._kernels.point_outputs_many(
+        if self.backend == "numba":
+            from .compiled.outputs import point_outputs_many
+
+            ke, pot, hm, tips, strain = point_outputs_many(
                 self._layout, np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(QD, dtype=float))
             return ke, (pot if self.has_gravity else np.zeros_like(pot)), hm, tips, strain
         out = [self.point_outputs(q, qd) for q, qd in zip(Q, QD)]

@@ -85,7 +85,7 @@ class _Recorder:
         ch = self.chain
         if out is None:
             out = np.empty((len(t), len(self.names)))
-        if ch._layout is not None:
+        if ch.backend == "numba":
             self._rows_compiled(t, Q, QD, work, damped, tally, out)
         else:
             self._rows_numpy(t, Q, QD, work, damped, tally, out)
@@ -120,13 +120,15 @@ class _Recorder:
                 c += 1
 
     def _rows_compiled(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> None:
-        """:meth:`rows_of` by the compiled kernel ``kernels.output_rows`` (one pass per row)."""
+        """:meth:`rows_of` by the compiled kernel :func:`flexdeploy.compiled.outputs.output_rows` (one pass per row)."""
+        from .compiled.outputs import output_rows
+
         ch = self.chain
         f64 = np.float64
-        ch._kernels.output_rows(ch._layout, np.ascontiguousarray(Q, dtype=f64), np.ascontiguousarray(QD, dtype=f64),
-                                np.ascontiguousarray(t, dtype=f64), np.ascontiguousarray(work, dtype=f64),
-                                np.ascontiguousarray(damped, dtype=f64), float(tally.phase), float(tally.lost),
-                                ch.has_gravity, ch._kappa_EI, ch._rigid, out)
+        output_rows(ch._layout, np.ascontiguousarray(Q, dtype=f64), np.ascontiguousarray(QD, dtype=f64),
+                    np.ascontiguousarray(t, dtype=f64), np.ascontiguousarray(work, dtype=f64),
+                    np.ascontiguousarray(damped, dtype=f64), float(tally.phase), float(tally.lost),
+                    ch.has_gravity, ch._kappa_EI, ch._rigid, out)
 
     def _grow(self, m: int) -> None:
         need = self._n + m
@@ -195,9 +197,9 @@ def _compiled_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, dire
     keeps the whole loop in Python, the reference the compiled loop is tested against)."""
     if chain.backend != "numba":
         return None
-    from . import compiled_loop
+    from .compiled.loop import CompiledLoop
 
-    return compiled_loop.CompiledLoop(chain, stepper, sv, theta_lock, direction)
+    return CompiledLoop(chain, stepper, sv, theta_lock, direction)
 
 
 def _stepper(model: Model) -> GeneralizedAlpha:
@@ -270,7 +272,7 @@ def _compile_timer(backend: str):
     t0 = time.perf_counter()
     from numba.core import event
 
-    from . import compiled_loop, kernels  # noqa: F401  (the modules of the compiled kernels)
+    from .compiled import assembly, loop, outputs  # noqa: F401  (the modules of the compiled kernels)
 
     imported = time.perf_counter() - t0
     with event.install_listener("numba:compiler_lock", event.TimingListener()) as timer:

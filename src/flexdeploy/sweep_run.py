@@ -218,11 +218,11 @@ def cache_is_warm() -> bool:
     """Whether this process would load the compiled kernels from numba's cache rather than
     compile them: the ``NUMBA_CACHE_DIR`` directory when that is set (numba keeps the files
     in a tree below it), otherwise the package's ``__pycache__``."""
-    from .kernels import cache_is_warm as package_cache_is_warm
+    from .compiled import cache_is_warm as package_cache_is_warm
 
     where = os.environ.get("NUMBA_CACHE_DIR")
     if where:
-        return any(Path(where).rglob("kernels.*.nbi"))
+        return any(Path(where).rglob("loop.advance-*.nbi"))
     return package_cache_is_warm()
 
 

@@ -58,7 +58,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     model, title = load_model(args.config, args.set, args.preset)
     progress = not args.quiet and sys.stderr.isatty()
     if not args.quiet:
-        from ..kernels import cache_is_warm
+        from ..compiled import cache_is_warm
 
         if not cache_is_warm():
             print("flexdeploy: compiling the numerical kernels (first run after installing only; "

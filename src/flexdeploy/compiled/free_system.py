@@ -1,0 +1,117 @@
+"""The Newton system of the free coordinates (those not locked): :func:`_free_system`
+assembles it in arrowhead order, :class:`Factors` holds its factorization
+(:func:`factor_arrow`: arrowhead or low-rank; :func:`factor_dense`: the dense LU with
+partial pivoting that a small arrowhead pivot falls back to) and :func:`apply_free_inplace`
+solves with it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .arrowhead import arrow_apply_inplace, arrow_factor, gather_arrow
+from .assembly import _assemble_inv, runtime
+from .dense_lu import lu_factor, lu_solve
+from .lowrank import LowRank, empty_lowrank, lowrank_apply_inplace, lowrank_factor
+from .numba_internals import NO_REFCOUNT
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, arrow, Rf, Af, tangent):
+    """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
+    ``perm``, gathered in that order into ``Rf`` (``Af``: only the arrowhead pattern of
+    ``arrow``, see :func:`gather_arrow`); ``sc``: :func:`new_scratch`."""
+    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, runtime(tangent), runtime(False))
+    nf = perm.size
+    for a in range(nf):
+        Rf[a] = R[perm[a]]
+    if tangent:
+        gather_arrow(A, perm, arrow, Af)
+
+
+class Factors(NamedTuple):
+    """The factors of the free Newton matrix (:func:`factor_free`, :func:`factor_arrow`,
+    :func:`factor_dense`), for ``nf`` free coordinates of which ``n_int`` interior."""
+
+    S: np.ndarray  # (nb, nb) the border's Schur complement, LU-factored (nb = nf - n_int)
+    piv: np.ndarray  # (nb,) int: its pivots
+    Sd: np.ndarray  # (nf, nf) the dense LU of the fallback
+    pivd: np.ndarray  # (nf,) int: its pivots
+    mode: np.ndarray  # (1,) int: which factors hold: 0 the arrowhead, 1 the dense LU, 2 the low-rank arrowhead
+    lowrank: LowRank
+
+
+def new_factors(nf: int, n_int: int, lowrank: LowRank | None = None) -> Factors:
+    """Work arrays for :func:`factor_free` (``lowrank``: those of :func:`lowrank_structure`)."""
+    nb = nf - n_int
+    return Factors(S=np.empty((nb, nb)), piv=np.empty(nb, dtype=np.int64), Sd=np.empty((nf, nf)),
+                   pivd=np.empty(nf, dtype=np.int64), mode=np.zeros(1, dtype=np.int64),
+                   lowrank=empty_lowrank() if lowrank is None else lowrank)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def factor_free(Af, A, perm, arrow, fac):
+    """Factor the free Newton matrix ``Af`` (gathered from ``A``) in place: by the
+    arrowhead elimination, or when that meets a small pivot, by a dense LU with partial
+    pivoting of ``Af`` gathered again. ``fac = (S, piv, mode)`` receives the factors;
+    ``mode[0]`` 0 = arrowhead, 1 = dense. Returns False if the matrix is singular."""
+    st = factor_arrow(Af, arrow, fac)
+    if st == 1:
+        return factor_dense(A, perm, fac)
+    return st == 0
+
+
+@njit(cache=True, inline="always")
+def factor_arrow(Af, arrow, fac):
+    """The arrowhead part of :func:`factor_free`: :func:`arrow_factor`'s status (0 done,
+    1 a small pivot: the dense fallback :func:`factor_dense` is needed, 2 singular)."""
+    blk_lo, blk_hi, blk_hb, blk_nb = arrow.blk_lo, arrow.blk_hi, arrow.blk_hb, arrow.blk_nb
+    n_int = arrow.n_int
+    S, piv, mode, lr = fac.S, fac.piv, fac.mode, fac.lowrank
+    if lr.link.size:
+        st = lowrank_factor(Af, S, piv, arrow, lr)
+        if st == 0:
+            mode[0] = 2
+        return st
+    st = arrow_factor(Af, S, piv, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
+    if st == 0:
+        mode[0] = 0
+    return st
+
+
+@njit(cache=True, inline="always")
+def factor_dense(A, perm, fac):
+    """The fallback of :func:`factor_free`: ``A[perm, perm]`` by a dense LU with partial
+    pivoting into ``fac``; False if singular."""
+    Sd, pivd, mode = fac.Sd, fac.pivd, fac.mode
+    nf = perm.size
+    for a in range(nf):
+        for b in range(nf):
+            Sd[a, b] = A[perm[a], perm[b]]
+    mode[0] = 1
+    return lu_factor(Sd, pivd)
+
+
+@njit(cache=True)
+def apply_free(Af, arrow, fac, rhs):
+    """``Af^-1 rhs`` from the factors of :func:`factor_free` (a new array)."""
+    x = rhs.copy()
+    apply_free_inplace(Af, arrow, fac, x)
+    return x
+
+
+@njit(cache=True, inline="always")
+def apply_free_inplace(Af, arrow, fac, x):
+    """Overwrite ``x`` with ``Af^-1 x`` (:func:`apply_free`)."""
+    blk_lo, blk_hi, blk_hb, blk_nb = arrow.blk_lo, arrow.blk_hi, arrow.blk_hb, arrow.blk_nb
+    n_int = arrow.n_int
+    S, piv, Sd, pivd, mode, lr = fac.S, fac.piv, fac.Sd, fac.pivd, fac.mode, fac.lowrank
+    if mode[0] == 0:
+        arrow_apply_inplace(Af, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
+    elif mode[0] == 2:
+        lowrank_apply_inplace(Af, S, piv, x, arrow, lr)
+    else:
+        lu_solve(Sd, pivd, x)

@@ -1,0 +1,502 @@
+"""The constant data of a chain for the compiled kernels, built once per chain in Python:
+
+* :class:`Layout` (:func:`build_layout`): the kinematics and mass points, the stiffness and
+  damping (CSR and by diagonals), the per-link inertia invariants and the Newton matrix's
+  pattern;
+* :class:`Scratch` (:func:`new_scratch`): the work arrays of the assembly, reused from call
+  to call;
+* :class:`Arrow` (:func:`arrow_order`): the free coordinates in arrowhead order, and what the
+  low-rank form (:func:`lowrank_structure`) and the gathers (:func:`arrow_leftover`) need of it.
+
+Nothing here is compiled; the records are typed NamedTuples that the kernels read by field.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .lowrank import LowRank, empty_lowrank
+
+
+class Arrow(NamedTuple):
+    """The block structure of the free coordinates in arrowhead order (:func:`arrow_order`):
+    interior block ``b`` is rows ``blk_lo[b] .. blk_hi[b]`` with half-bandwidth
+    ``blk_hb[b]``, coupled with the first ``blk_nb[b]`` border coordinates; the border
+    starts at ``n_int``."""
+
+    blk_lo: np.ndarray
+    blk_hi: np.ndarray
+    blk_hb: np.ndarray
+    blk_nb: np.ndarray
+    n_int: int
+
+
+class Layout(NamedTuple):
+    """The constant arrays the kernels need, built once per chain by :func:`build_layout`
+    (``n`` links, ``nq`` coordinates, ``P`` mass points; int arrays pad with -1)."""
+
+    B: np.ndarray  # (n, nq) frame-angle rows: beta = B q
+    L: np.ndarray  # (n,) link lengths
+    pt_lo: np.ndarray  # (n,) int: first mass point of each link
+    pt_hi: np.ndarray  # (n,) int: one past its last
+    x_p: np.ndarray  # (P,) undeformed place of each mass point, x
+    y_p: np.ndarray  # (P,) y
+    m_p: np.ndarray  # (P,) mass
+    pc: np.ndarray  # (P, nc) int: own columns of each point (global index)
+    pcx: np.ndarray  # (P, nc) C_p rows: c_p = [x_p, y_p] + [pcx, pcy] . q[pc]
+    pcy: np.ndarray  # (P, nc)
+    tc: np.ndarray  # (n, nt) int: tip columns of each link
+    tcy: np.ndarray  # (n, nt): w_i(l_i) = tcy . q[tc]
+    fc: np.ndarray  # (n, nf) int: frame columns of each link
+    sl_lo: np.ndarray  # (n,) int: elastic DOF range of each link, start
+    sl_hi: np.ndarray  # (n,) int: stop
+    rc: np.ndarray  # (nr, nrc) int: rotary inertias: angle = rv . q[rc]
+    rv: np.ndarray  # (nr, nrc)
+    rJ: np.ndarray  # (nr,) their inertias
+    K_ptr: np.ndarray  # CSR of the stiffness K and the Rayleigh damping C (the pattern is
+    K_idx: np.ndarray  # shared with E_ptr, E_idx: the union of the four matrices)
+    K_val: np.ndarray
+    C_val: np.ndarray
+    joint: np.ndarray  # (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
+    grav: np.ndarray  # (2,) gravity
+    mtot: np.ndarray  # (n,) sum m of each link
+    MCx: np.ndarray  # (n, nq) sum m C of each link, x
+    MCy: np.ndarray  # (n, nq) y
+    E_ptr: np.ndarray  # CSR of M_E = sum m C^T C and G_E = sum m C^T S C
+    E_idx: np.ndarray
+    E_M: np.ndarray
+    E_G: np.ndarray
+    E_link: np.ndarray
+    Cd: np.ndarray  # (n, nq) sum m C^T d of each link (d_p = [x_p, y_p])
+    CSd: np.ndarray  # (n, nq) sum m C^T S d
+    md: np.ndarray  # (n, 2) sum m d
+    Id: np.ndarray  # (n,) sum m |d|^2
+    Z_ptr: np.ndarray  # CSR pattern of the Newton matrix: every entry the assembly adds to
+    Z_idx: np.ndarray  # (the rest of A stays zero; A must start zeroed, see _assemble_inv)
+    D_off: np.ndarray  # (nd,) int: M_E, G_E, K, C by diagonals (DIA):
+    D_val: np.ndarray  # (4, nd, nq): D_val[s, d, r] = X_s[r, r + D_off[d]]; empty where it does not pay
+
+
+class Scratch(NamedTuple):
+    """Work arrays of :func:`_assemble_inv` and the compiled Newton step (allocated once
+    per chain or workspace by :func:`new_scratch`, not per evaluation). ``n``: links,
+    ``nq``: coordinates, ``nf``: the widest set of frame columns of a link."""
+
+    yM: np.ndarray  # (nq,) M_E e
+    yG: np.ndarray  # (nq,) G_E e
+    yMd: np.ndarray  # (nq,) M_E e'
+    yGd: np.ndarray  # (nq,) G_E e'
+    yMdd: np.ndarray  # (nq,) M_E e''
+    yGdd: np.ndarray  # (nq,) G_E e''
+    JR: np.ndarray  # (2, nq) Jacobian of the current link's root position
+    ER: np.ndarray  # (2, nq) its c_q / c_qd derivative terms
+    DR: np.ndarray  # (2, nq)
+    AR: np.ndarray  # (2,) the root's acceleration
+    cols: np.ndarray  # (nf,) int: the current link's frame columns
+    JRl: np.ndarray  # (2, nf) JR on those columns
+    XRl: np.ndarray  # (2, nf)
+    ya: np.ndarray  # (n,)
+    yb: np.ndarray  # (n,)
+    betas: np.ndarray  # (n,) frame angles
+    v_own: np.ndarray  # (nq,) own-DOF factor vectors of the low-rank couplings
+    w_own: np.ndarray  # (nq,)
+    g_own: np.ndarray  # (nq,)
+    F_own: np.ndarray  # (n, 2) per-link force sums
+    s2_own: np.ndarray  # (n,)
+    v1v: np.ndarray  # (nq,)
+    f_int: np.ndarray  # (nq,) internal (elastic and damping) forces
+    fC: np.ndarray  # (nq,)
+    a_zero: np.ndarray  # (1,) bool: the caller left A all zero (the assembly skips its reset)
+    Pc: np.ndarray  # (n, nf, 3) low-rank factors of the frame couplings
+    Qc: np.ndarray  # (n, nf, 3)
+    lr_on: np.ndarray  # (1,) bool: assemble in the low-rank arrowhead form
+    ownb: np.ndarray  # (n, w) int: own border DOFs of each link (_own_border)
+    has_int: np.ndarray  # (n,) bool: the link has interior DOFs
+    Uc: np.ndarray  # (n, nf, 3) the frame-frame factor of each link
+    rc_link: np.ndarray  # (nr,) int: the link each rotary inertia turns with (_rotary_links)
+
+
+def new_scratch(lay) -> Scratch:
+    """A :class:`Scratch` for the chain of layout ``lay``, zeroed."""
+    n, nq = lay.B.shape
+    nf = lay.fc.shape[1]
+    nf1 = max(nf, 1)
+    ownb, has_int = _own_border(lay)
+    z = np.zeros
+    return Scratch(yM=z(nq), yG=z(nq), yMd=z(nq), yGd=z(nq), yMdd=z(nq), yGdd=z(nq), JR=z((2, nq)),
+                   ER=z((2, nq)), DR=z((2, nq)), AR=z(2), cols=z(nf, dtype=np.int64), JRl=z((2, nf)),
+                   XRl=z((2, nf)), ya=z(n), yb=z(n), betas=z(n), v_own=z(nq), w_own=z(nq), g_own=z(nq),
+                   F_own=z((n, 2)), s2_own=z(n), v1v=z(nq), f_int=z(nq), fC=z(nq), a_zero=z(1, dtype=np.bool_),
+                   Pc=z((n, nf1, 3)), Qc=z((n, nf1, 3)), lr_on=z(1, dtype=np.bool_), ownb=ownb, has_int=has_int,
+                   Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay))
+
+
+def _rotary_links(lay) -> np.ndarray:
+    """``(nr,)`` int: for each rotary inertia (``Layout.rc``, ``rv``, ``rJ``) the link ``i`` it turns with,
+    if its angle is ``B_i q`` on link ``i``'s frame columns (a joint's, a tip's besides its
+    own DOFs), else -1 (see :func:`_joints_and_internal`)."""
+    B, fc, sl_lo, sl_hi, rc, rv = lay.B, lay.fc, lay.sl_lo, lay.sl_hi, lay.rc, lay.rv
+    n = B.shape[0]
+    out = np.full(rc.shape[0], -1, dtype=np.int64)
+    for r in range(rc.shape[0]):
+        cols = [(int(c), float(v)) for c, v in zip(rc[r], rv[r]) if c >= 0]
+        i = max((c for c, v in cols if c < n and v != 0.0), default=-1)
+        if i < 0:
+            continue
+        frame = {int(f) for f in fc[i] if f >= 0}
+        # every column outside link i's own DOFs is a frame column of it, with B_i's weight
+        ok = all(c in frame and v == B[i, c] for c, v in cols if not sl_lo[i] <= c < sl_hi[i])
+        # and every nonzero of B_i is in the row
+        ok = ok and all(f in {c for c, _ in cols} for f in frame if B[i, f] != 0.0)
+        if ok:
+            out[r] = i
+    return out
+
+
+def _own_border(lay) -> tuple[np.ndarray, np.ndarray]:
+    """``(ownb, has_interior)``: ``(n, w)`` int, -1 padded, the own DOFs of each link that
+    the low-rank arrowhead keeps in the border (:func:`arrow_order` with ``lowrank``):
+    those that are frame columns of a later link (its tip) or in a rotary-inertia group
+    (``Layout.rc``); and ``(n,)`` bool, whether the link has others (an interior block)."""
+    B, fc, sl_lo, sl_hi, rc = lay.B, lay.fc, lay.sl_lo, lay.sl_hi, lay.rc
+    n, nq = B.shape
+    mask = np.zeros(nq, dtype=np.bool_)
+    mask[fc[fc >= 0]] = True
+    mask[rc[rc >= 0]] = True
+    own = [np.arange(sl_lo[i], sl_hi[i])[mask[sl_lo[i]:sl_hi[i]]] for i in range(n)]
+    w = max([1] + [k.size for k in own])
+    out = np.full((n, w), -1, dtype=np.int64)
+    for i, k in enumerate(own):
+        out[i, :k.size] = k
+    has_int = np.array([sl_hi[i] - sl_lo[i] > own[i].size for i in range(n)], dtype=np.bool_)
+    return out, has_int
+
+
+# ----------------------------------------------------------------- layout (python)
+def _pad(rows: list[list], fill, dtype) -> np.ndarray:
+    width = max([len(r) for r in rows] + [1])
+    out = np.full((len(rows), width), fill, dtype=dtype)
+    for i, r in enumerate(rows):
+        out[i, : len(r)] = r
+    return out
+
+
+def build_layout(chain) -> Layout:
+    """The constant arrays of ``chain`` that the kernels read (:class:`Layout`)."""
+    n, nq = chain.n_links, chain.n_q
+    B = np.ascontiguousarray(chain.B, dtype=float)
+    L = np.array([fe.length for fe in chain.fe], dtype=float)
+    pt_lo = np.array([rg.start for rg in chain._ranges], dtype=np.int64)
+    pt_hi = np.array([rg.stop for rg in chain._ranges], dtype=np.int64)
+    pc, pcx, pcy = _point_columns(chain)
+    tcols, tcy = [], []
+    for i, fe in enumerate(chain.fe):
+        nz = np.flatnonzero(fe.Nw_tip) if fe.n_dof else np.zeros(0, int)
+        tcols.append(list(nz + chain.slices[i].start))
+        tcy.append(list(fe.Nw_tip[nz]))
+    # frame columns: where B_i or the root Jacobian of link i can be nonzero
+    fcols = []
+    root = np.zeros(nq, dtype=bool)
+    for i in range(n):
+        fcols.append(list(np.flatnonzero(root | (B[i] != 0))))
+        root = root | (B[i] != 0)
+        root[tcols[i]] = True
+        root[i] = True
+    rc, rv = [], []
+    for row in chain.rot_rows:
+        nz = np.flatnonzero(row)
+        rc.append(list(nz))
+        rv.append(list(row[nz]))
+    mtot, MCx, MCy, EM, EG, E_link, Cd, CSd, md, Id = _own_blocks(chain)
+    # one CSR pattern for K, C, M_E and G_E (the union; each is zero where it has no entry):
+    # one pass over it gives all their products (the assembly, the output rows)
+    pat = (chain.K != 0) | (chain.C_damp != 0) | (EM != 0) | (EG != 0)
+    if pat[:n].any() or pat[:, :n].any():
+        raise AssertionError("internal: K, C or the link inertia couple a joint angle")
+    ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
+    rows, idx = np.nonzero(pat)  # row by row, columns ascending
+    idx = idx.astype(np.int64)
+
+    def values(X):
+        return np.ascontiguousarray(X[rows, idx], dtype=float)
+
+    joint = np.zeros((6, n))
+    joint[0] = chain.k_s
+    joint[1] = chain.theta0
+    joint[2] = chain.tau
+    joint[3] = chain.is_friction
+    joint[4] = chain.omega_reg
+    joint[5, 0] = 1.0 if chain.has_damping else 0.0
+    Z_ptr, Z_idx = _matrix_pattern(chain, fcols, rc, pat)
+    D_off, D_val = _diagonals(pat, (EM, EG, chain.K, chain.C_damp))
+    return Layout(
+        B=B, L=L, pt_lo=pt_lo, pt_hi=pt_hi,
+        x_p=np.concatenate([fe.x_p for fe in chain.fe]), y_p=np.concatenate([fe.y_p for fe in chain.fe]),
+        m_p=np.ascontiguousarray(chain.m_p), pc=pc, pcx=pcx, pcy=pcy,
+        tc=_pad(tcols, -1, np.int64), tcy=_pad(tcy, 0.0, float), fc=_pad(fcols, -1, np.int64),
+        sl_lo=np.array([sl.start for sl in chain.slices], dtype=np.int64),
+        sl_hi=np.array([sl.stop for sl in chain.slices], dtype=np.int64),
+        rc=_pad(rc, -1, np.int64), rv=_pad(rv, 0.0, float), rJ=np.ascontiguousarray(chain.rot_J, dtype=float),
+        K_ptr=ptr, K_idx=idx, K_val=values(chain.K), C_val=values(chain.C_damp), joint=joint,
+        grav=np.ascontiguousarray(chain.gravity, dtype=float), mtot=mtot, MCx=MCx, MCy=MCy,
+        E_ptr=ptr, E_idx=idx, E_M=values(EM), E_G=values(EG), E_link=E_link, Cd=Cd, CSd=CSd, md=md, Id=Id,
+        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val)
+
+
+def _diagonals(pat: np.ndarray, mats: tuple) -> tuple:
+    """``(D_off, D_val)``: the diagonals ``c - r`` the pattern ``pat`` occupies and the values
+    of ``mats`` on them (``Layout.D_off``, ``D_val``)."""
+    nq = pat.shape[0]
+    r, c = np.nonzero(pat)
+    off = np.unique(c - r).astype(np.int64)
+    val = np.zeros((len(mats), off.size, nq))
+    rows = np.arange(nq)
+    for d, o in enumerate(off):
+        ok = (rows + o >= 0) & (rows + o < nq)
+        for s_, X in enumerate(mats):
+            val[s_, d, rows[ok]] = X[rows[ok], rows[ok] + o]
+    return off, val
+
+
+def _point_columns(chain) -> tuple:
+    """Layout 7-9: the own columns of each mass point (global, -1 padded at the end of a
+    row) and its ``C_p`` rows on them, for all points of all links."""
+    cols, cx, cy = [], [], []
+    for i, fe in enumerate(chain.fe):
+        P = fe.m_p.size
+        if not fe.n_dof:
+            cols.append(np.full((P, 0), -1, dtype=np.int64))
+            cx.append(np.zeros((P, 0)))
+            cy.append(np.zeros((P, 0)))
+            continue
+        Cl = chain._Cloc[i]
+        nz = (Cl[:, 0] != 0) | (Cl[:, 1] != 0)
+        count = nz.sum(axis=1)
+        order = np.argsort(~nz, axis=1, kind="stable")[:, :max(int(count.max(initial=0)), 0)]  # nonzeros first
+        used = np.arange(order.shape[1])[None, :] < count[:, None]
+        cols.append(np.where(used, order + chain.slices[i].start, -1).astype(np.int64))
+        cx.append(np.where(used, np.take_along_axis(Cl[:, 0], order, axis=1), 0.0))
+        cy.append(np.where(used, np.take_along_axis(Cl[:, 1], order, axis=1), 0.0))
+    width = max([c.shape[1] for c in cols] + [1])
+
+    def padded(blocks, fill, dtype):
+        return np.concatenate([np.pad(b, ((0, 0), (0, width - b.shape[1])), constant_values=fill).astype(dtype)
+                               for b in blocks])
+
+    return padded(cols, -1, np.int64), padded(cx, 0.0, float), padded(cy, 0.0, float)
+
+
+def _matrix_pattern(chain, fcols: list[list], rc: list[list], own: np.ndarray) -> tuple:
+    """``(Z_ptr, Z_idx)``: CSR of the entries of the Newton matrix the assembly can add to.
+    Every term couples coordinates that move one link: its frame columns (``fcols``) and
+    its own DOFs; among its own DOFs only within the pattern ``own`` of ``M_E, G_E, K, C``
+    (the element band). So the pattern is the union over links of the frame columns times
+    both sets (both ways) and ``own``, with the rotary-inertia groups ``rc`` and the
+    diagonal (joint springs and torques). ``tests/test_compiled_loop.py`` checks that
+    nothing is written outside it."""
+    nq = chain.n_q
+    mask = np.eye(nq, dtype=bool) | own
+    for i, sl in enumerate(chain.slices):
+        f = np.array(fcols[i], dtype=np.int64)
+        cols = np.array(sorted(set(fcols[i]) | set(range(sl.start, sl.stop))), dtype=np.int64)
+        mask[np.ix_(f, cols)] = True
+        mask[np.ix_(cols, f)] = True
+    for cols in rc:
+        cols = np.array(cols, dtype=np.int64)
+        mask[np.ix_(cols, cols)] = True
+    Z_ptr = np.concatenate([[0], np.cumsum(mask.sum(axis=1))]).astype(np.int64)
+    Z_idx = np.flatnonzero(mask.ravel()) % nq
+    return Z_ptr, Z_idx.astype(np.int64)
+
+
+def _own_blocks(chain) -> tuple:
+    """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q),
+    ``sum m C^T C``, ``sum m C^T S C`` (dense (nq, nq), block diagonal over the links; the
+    layout keeps them as CSR), the link of each coordinate (-1 for the joint angles) and
+    the invariants of :func:`_assemble_inv`."""
+    n, nq = chain.n_links, chain.n_q
+    mtot = np.array([float(np.sum(fe.m_p)) for fe in chain.fe])
+    MCx = np.zeros((n, nq))
+    MCy = np.zeros((n, nq))
+    EM = np.zeros((nq, nq))
+    EG = np.zeros((nq, nq))
+    link = np.full(nq, -1, dtype=np.int64)
+    for i, (fe, sl) in enumerate(zip(chain.fe, chain.slices)):
+        if not fe.n_dof:
+            continue
+        C = chain._Cloc[i]
+        m = fe.m_p
+        Cx, Cy = C[:, 0, :], C[:, 1, :]
+        MCx[i, sl] = m @ Cx
+        MCy[i, sl] = m @ Cy
+        EM[sl, sl] = (Cx.T * m) @ Cx + (Cy.T * m) @ Cy
+        EG[sl, sl] = (Cy.T * m) @ Cx - (Cx.T * m) @ Cy
+        link[sl] = i
+    Cd = np.zeros((n, nq))
+    CSd = np.zeros((n, nq))
+    md = np.zeros((n, 2))
+    Id = np.zeros(n)
+    for i, (fe, sl) in enumerate(zip(chain.fe, chain.slices)):
+        m = fe.m_p
+        d = np.stack([fe.x_p, fe.y_p], axis=1)
+        md[i] = m @ d
+        Id[i] = float(m @ np.sum(d * d, axis=1))
+        if fe.n_dof:
+            C = chain._Cloc[i]
+            Cd[i, sl] = np.einsum("p,pak,pa->k", m, C, d)
+            Sd = np.stack([-d[:, 1], d[:, 0]], axis=1)
+            CSd[i, sl] = np.einsum("p,pak,pa->k", m, C, Sd)
+    return mtot, MCx, MCy, EM, EG, link, Cd, CSd, md, Id
+
+
+def arrow_order(chain, lay, free: np.ndarray) -> tuple:
+    """``(perm, (blk_lo, blk_hi, blk_hb, blk_nb, n_int))``: the free coordinates in
+    arrowhead order and the structure of the interior blocks.
+
+    Each link's interior DOFs come first (one banded block per link, half-bandwidth
+    ``blk_hb``), then the border: the free joint angles and the tip DOFs that later links
+    hang on, *link by link* (``theta_1``, tip of link 1, ``theta_2``, tip of link 2, ...).
+    A point of link ``i`` moves with the frame columns of link ``i`` (joint angles
+    ``1..i``, tips of links ``1..i-1``) and its own DOFs, so link ``i``'s interior block
+    couples only with the border up to and including link ``i``'s entries: the first
+    ``blk_nb`` border coordinates. Eliminating it costs ``O(n_int_i (hb + blk_nb)^2)``
+    instead of ``O(n_int_i n_border^2)``, which is what keeps long chains cheap."""
+    is_free = np.zeros(chain.n_q, dtype=bool)
+    is_free[free] = True
+    border = _border_mask(lay)
+    # structural pattern of the Newton matrix within a link: elements and stiffness
+    pc = lay.pc
+    pat = (chain.K != 0) | (chain.C_damp != 0)
+    a = np.repeat(pc, pc.shape[1], axis=1).ravel()  # every (column, column) pair of a point
+    b = np.tile(pc, (1, pc.shape[1])).ravel()
+    ok = (a >= 0) & (b >= 0)
+    pat[a[ok], b[ok]] = True
+    perm, lo, hi, hb, owner = [], [], [], [], []
+    for i, sl in enumerate(chain.slices):
+        inner = [k for k in range(sl.start, sl.stop) if is_free[k] and not border[k]]
+        if not inner:
+            continue
+        lo.append(len(perm))
+        perm += inner
+        hi.append(len(perm))
+        owner.append(i)
+        sub = pat[np.ix_(inner, inner)]
+        r, c = np.nonzero(sub)
+        hb.append(int(np.max(np.abs(r - c))) if r.size else 0)
+    n_int = len(perm)
+    border_end = []  # border size after link i's entries
+    n_border = 0
+    for i, sl in enumerate(chain.slices):
+        own = [i] + list(range(sl.start, sl.stop))
+        add = [k for k in own if is_free[k] and border[k]]
+        perm += add
+        n_border += len(add)
+        border_end.append(n_border)
+    nb = [border_end[i] for i in owner]
+    arrow = Arrow(blk_lo=np.array(lo, dtype=np.int64), blk_hi=np.array(hi, dtype=np.int64),
+                  blk_hb=np.array(hb, dtype=np.int64), blk_nb=np.array(nb, dtype=np.int64), n_int=n_int)
+    return np.array(perm, dtype=np.int64), arrow
+
+
+# the low-rank arrowhead (gather_lowrank) from a border of this many coordinates on.
+# Measured (simulate, 0.3 s, medians of 9, the two forms alternating),
+# us per step dense-coupled against low-rank: 2 links (border 4) 36.8 against 37.9,
+# 4 links (border 10) 76.2 against 71.1
+LOWRANK_MIN_BORDER = 8
+
+
+def _frame_border(lay) -> np.ndarray:
+    """The joint angles and every link's frame columns (the dense arrowhead's border)."""
+    n, nq = lay.B.shape
+    fc = lay.fc
+    border = np.zeros(nq, dtype=bool)
+    border[fc[fc >= 0]] = True
+    border[:n] = True
+    return border
+
+
+def use_lowrank(lay) -> bool:
+    """Whether the compiled step factors the Newton matrix as the low-rank arrowhead
+    (:func:`gather_lowrank`): from ``LOWRANK_MIN_BORDER`` border coordinates on, where
+    the dense couplings of the interior blocks with their border prefixes (``O(n_int
+    n_border)`` entries to assemble, gather and eliminate, and a Schur product over each
+    block's rows) cost more than their rank-3 form."""
+    return int(_frame_border(lay).sum()) >= LOWRANK_MIN_BORDER
+
+
+def _border_mask(lay) -> np.ndarray:
+    """The border of :func:`arrow_order`: the frame border, and with :func:`use_lowrank`
+    also the own DOFs of a rotary-inertia group (the last link's tip rotation), whose
+    coupling with the frame columns is not of the rank-3 form (``_own_border``)."""
+    border = _frame_border(lay)
+    if use_lowrank(lay):
+        rc = lay.rc
+        border[rc[rc >= 0]] = True
+    return border
+
+
+def lowrank_structure(lay, perm: np.ndarray, arrow: tuple) -> tuple:
+    """The arrays of :func:`gather_lowrank` for the free coordinates ``perm`` in arrowhead
+    order (:func:`empty_lowrank` unless :func:`use_lowrank`): per interior block its link,
+    ``bslot[b, a]`` the frame slot (index in ``Layout.fc``) of border coordinate ``a`` of its
+    prefix (-1: not a frame column of the link), ``tpos[b, j]`` the prefix positions of the
+    link's own DOFs in the border (-1 padded), and the factor arrays."""
+    if not use_lowrank(lay):
+        return empty_lowrank()
+    blk_lo, blk_nb, n_int = arrow.blk_lo, arrow.blk_nb, arrow.n_int
+    fc, E_link = lay.fc, lay.E_link
+    nblk = blk_lo.size
+    nbm = int(blk_nb.max(initial=0))
+    link = E_link[perm[blk_lo]].astype(np.int64) if nblk else np.zeros(0, dtype=np.int64)
+    bslot = np.full((nblk, max(nbm, 1)), -1, dtype=np.int64)
+    tp: list[list[int]] = []
+    for b in range(nblk):
+        i = link[b]
+        slot = {int(f): a for a, f in enumerate(fc[i]) if f >= 0}
+        pref = perm[n_int:n_int + blk_nb[b]]
+        bslot[b, :pref.size] = [slot.get(int(f), -1) for f in pref]
+        tp.append([a for a, f in enumerate(pref) if E_link[f] == i])
+    nt = max([len(t) for t in tp] + [1])
+    tpos = _pad(tp, -1, np.int64) if nblk else np.zeros((0, nt), dtype=np.int64)
+    if tpos.shape[1] < nt:
+        tpos = np.pad(tpos, ((0, 0), (0, nt - tpos.shape[1])), constant_values=-1)
+    nr = 3 + nt
+    ni, nbw = max(n_int, 1), max(nbm, 1)
+    return LowRank(link=np.ascontiguousarray(link), bslot=bslot, tpos=np.ascontiguousarray(tpos),
+                   Xr=np.zeros((ni, nr)), Xl=np.zeros((ni, nr)), YrT=np.zeros((nblk, nr, nbw)),
+                   Yl=np.zeros((nblk, nbw, nr)), T=np.zeros((nbw, nr)), core=np.zeros((nr, nr)), u=np.zeros(nr),
+                   Ul=np.zeros((nblk, nbw, 3)))
+
+
+def arrow_leftover(lay, perm: np.ndarray, arrow: tuple) -> np.ndarray:
+    """``(m, 2)`` the entries ``(row, column)`` of the Newton matrix's pattern (``Layout.Z_ptr``, ``Z_idx``)
+    that :func:`gather_arrow` does not read for the free coordinates ``perm`` (those of
+    locked coordinates; none when every coordinate is free): what it must zero besides, with
+    ``clear``, for ``A`` to be all zero after it."""
+    blk_lo, blk_hi, blk_hb, blk_nb = arrow.blk_lo, arrow.blk_hi, arrow.blk_hb, arrow.blk_nb
+    n_int = arrow.n_int
+    Z_ptr, Z_idx = lay.Z_ptr, lay.Z_idx
+    nq = lay.B.shape[1]
+    read = np.zeros((nq, nq), dtype=bool)
+    nf = perm.size
+    for lo, hi, hb, nb in zip(blk_lo, blk_hi, blk_hb, blk_nb):
+        for k in range(lo, hi):
+            read[perm[k], perm[max(lo, k - hb):min(hi, k + hb + 1)]] = True
+            read[perm[k], perm[n_int:n_int + nb]] = True
+        read[np.ix_(perm[n_int:n_int + nb], perm[lo:hi])] = True
+    read[np.ix_(perm[n_int:nf], perm[n_int:nf])] = True
+    if use_lowrank(lay):
+        # the interior DOFs' couplings with their link's frame columns are never written
+        # (their rank-3 factors are), so they need no clearing either
+        fc, E_link = lay.fc, lay.E_link
+        interior = ~_border_mask(lay)
+        for i in range(fc.shape[0]):
+            own = np.flatnonzero(interior & (E_link == i))
+            f = fc[i][fc[i] >= 0]
+            read[np.ix_(own, f)] = True
+            read[np.ix_(f, own)] = True
+    rows = np.repeat(np.arange(nq), np.diff(Z_ptr))
+    left = ~read[rows, Z_idx]
+    return np.ascontiguousarray(np.stack([rows[left], Z_idx[left]], axis=1), dtype=np.int64)

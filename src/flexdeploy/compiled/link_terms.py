@@ -1,0 +1,355 @@
+"""One link's terms of the residual and the Newton matrix, compiled and inlined into the
+assembly:
+
+* :func:`_link_sums_invariants`: the inertia sums of a link from its invariants (``sum m C^T
+  d``, ``M_E``, ``G_E``, ...), with no pass over its mass points;
+* :func:`_link_sums_points`: the terms that need the points themselves (rotary inertias);
+* :func:`_geometric`: the geometric (frame-motion) terms of the Newton matrix;
+* :func:`_joints_and_internal`: joint torques (springs, friction, locks) and elastic forces;
+* :func:`_to_next_root`: the frame recursion from link ``i``'s tip to link ``i + 1``'s root;
+* :func:`tip_w`: the tip deflection ``w_i(l_i)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .numba_internals import NO_REFCOUNT
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y,
+                          U0, U1, r0, r1, R, v_own, w_own, g_own, tangent):
+    """Link ``i``'s sums from the invariants (see :func:`_assemble_inv`): adds the own-DOF
+    residual to ``R``, sets (with ``tangent``) ``v_own = sum m C^T z``, ``w_own = sum m C^T
+    Y^T S c``, ``g_own = sum m C^T (-S u)`` on its DOFs, and returns ``(F0, F1, s_R, s2,
+    Mz0, Mz1, Mc0, Mc1, s_zz)``: ``sum m (a_p - g)``, ``sum m (S c) . u``, ``sum m c . u``,
+    ``sum m z``, ``sum m S c``, ``sum m (S c) . z`` (the last five 0 without ``tangent``)."""
+    sl_lo, sl_hi, mtot, MCx, MCy = lay.sl_lo, lay.sl_hi, lay.mtot, lay.MCx, lay.MCy
+    Cd, CSd, md, Id = lay.Cd, lay.CSd, lay.md, lay.Id
+    w2 = w * w
+    Ic = Id[i]  # sum m |c|^2
+    s_cd = 0.0  # sum m c . c'
+    s_sc = 0.0  # sum m (S c) . c''
+    s_scd = 0.0  # sum m (S c) . c'
+    s_ccdd = 0.0  # sum m c . c''
+    mc0 = md[i, 0]
+    mc1 = md[i, 1]
+    mv0 = 0.0
+    mv1 = 0.0
+    ma0 = 0.0
+    ma1 = 0.0
+    for k in range(sl_lo[i], sl_hi[i]):
+        e = q[k]
+        ed = qd[k]
+        edd = qdd[k]
+        Ic += 2.0 * Cd[i, k] * e + e * yM[k]
+        s_cd += Cd[i, k] * ed + ed * yM[k]
+        s_sc += CSd[i, k] * edd + edd * yG[k]
+        s_scd += CSd[i, k] * ed + ed * yG[k]
+        s_ccdd += Cd[i, k] * edd + edd * yM[k]
+        mc0 += MCx[i, k] * e
+        mc1 += MCy[i, k] * e
+        mv0 += MCx[i, k] * ed
+        mv1 += MCy[i, k] * ed
+        ma0 += MCx[i, k] * edd
+        ma1 += MCy[i, k] * edd
+        R[k] += (MCx[i, k] * U0 + MCy[i, k] * U1 + al * CSd[i, k] - w2 * Cd[i, k] + al * yG[k] - w2 * yM[k]
+                 + 2.0 * w * yGd[k] + yMdd[k])
+    # sum m g_p = (al S - w^2 I) sum m c + 2 w S sum m c' + sum m c''
+    sg0 = -al * mc1 - w2 * mc0 - 2.0 * w * mv1 + ma0
+    sg1 = al * mc0 - w2 * mc1 + 2.0 * w * mv0 + ma1
+    mt = mtot[i]
+    F0 = mt * r0 + cb * sg0 - sb * sg1
+    F1 = mt * r1 + sb * sg0 + cb * sg1
+    s_R = -mc1 * U0 + mc0 * U1 + al * Ic + 2.0 * w * s_cd + s_sc
+    if not tangent:
+        return F0, F1, s_R, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    s2 = mc0 * U0 + mc1 * U1 - w2 * Ic - 2.0 * w * s_scd + s_ccdd
+    # z = al1 c + al2 S c + al3 c' + al4 S c' + al5 S c''
+    al1 = -b_y
+    al2 = a_y
+    al3 = -2.0 * c_q * w
+    al4 = 2.0 * c_qd
+    al5 = c_q
+    Mz0 = al1 * mc0 - al2 * mc1 + al3 * mv0 - al4 * mv1 - al5 * ma1
+    Mz1 = al1 * mc1 + al2 * mc0 + al3 * mv1 + al4 * mv0 + al5 * ma0
+    s_zz = al2 * Ic + al3 * s_scd + al4 * s_cd + al5 * s_ccdd
+    for k in range(sl_lo[i], sl_hi[i]):
+        Cc = Cd[i, k] + yM[k]  # sum m C^T c
+        CSc = CSd[i, k] + yG[k]  # sum m C^T S c
+        v_own[k] = al1 * Cc + al2 * CSc + al3 * yMd[k] + al4 * yGd[k] + al5 * yGdd[k]
+        w_own[k] = a_y * CSc + b_y * Cc
+        g_own[k] = MCx[i, k] * U1 - MCy[i, k] * U0 + al * Cc + w2 * CSc + 2.0 * w * yMd[k] - yGdd[k]
+    return F0, F1, s_R, s2, Mz0, Mz1, -mc1, mc0, s_zz
+
+
+@njit(cache=True, inline="always")
+def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own):
+    """The sums of :func:`_link_sums_invariants` (with ``tangent``), summed point by point:
+    for a point with local coordinates ``c_p = d_p + C_p e``, local acceleration
+    ``g_p = (al S - w^2 I) c_p + 2 w S c_p' + c_p''`` and ``u_p = T^T (AR + T g_p - g)``,
+    ``z_p = c_q S g_p + c_qd (-2 w c_p + 2 S c_p') + c_qdd S c_p`` and
+    ``Y^T S c_p = a_y S c_p + b_y c_p``."""
+    pt_lo, pt_hi, x_p, y_p, m_p = lay.pt_lo, lay.pt_hi, lay.x_p, lay.y_p, lay.m_p
+    pc, pcx, pcy = lay.pc, lay.pcx, lay.pcy
+    sl_lo, sl_hi, grav = lay.sl_lo, lay.sl_hi, lay.grav
+    nc = pc.shape[1]
+    for k in range(sl_lo[i], sl_hi[i]):
+        v_own[k] = 0.0
+        w_own[k] = 0.0
+        g_own[k] = 0.0
+    F0 = F1 = s_R = s2 = Mz0 = Mz1 = Mc0 = Mc1 = s_zz = 0.0
+    for p in range(pt_lo[i], pt_hi[i]):
+        m = m_p[p]
+        if m == 0.0:
+            continue
+        c0 = x_p[p]
+        c1 = y_p[p]
+        d0 = d1 = dd0 = dd1 = 0.0
+        for k in range(nc):
+            col = pc[p, k]
+            if col < 0:
+                continue
+            c0 += pcx[p, k] * q[col]
+            c1 += pcy[p, k] * q[col]
+            d0 += pcx[p, k] * qd[col]
+            d1 += pcy[p, k] * qd[col]
+            dd0 += pcx[p, k] * qdd[col]
+            dd1 += pcy[p, k] * qdd[col]
+        g0 = -c1 * al - c0 * w * w - 2.0 * w * d1 + dd0
+        g1 = c0 * al - c1 * w * w + 2.0 * w * d0 + dd1
+        at0 = AR[0] + cb * g0 - sb * g1 - grav[0]
+        at1 = AR[1] + sb * g0 + cb * g1 - grav[1]
+        u0 = cb * at0 + sb * at1  # T^T at
+        u1 = -sb * at0 + cb * at1
+        sc0 = -c1  # S c
+        sc1 = c0
+        z0 = c_q * (-g1) + c_qd * (-2.0 * w * c0 - 2.0 * d1) + c_qdd * sc0
+        z1 = c_q * g0 + c_qd * (-2.0 * w * c1 + 2.0 * d0) + c_qdd * sc1
+        yy0 = a_y * sc0 + b_y * c0
+        yy1 = a_y * sc1 + b_y * c1
+        F0 += m * at0
+        F1 += m * at1
+        s_R += m * (sc0 * u0 + sc1 * u1)
+        s2 += m * (c0 * u0 + c1 * u1)
+        Mz0 += m * z0
+        Mz1 += m * z1
+        Mc0 += m * sc0
+        Mc1 += m * sc1
+        s_zz += m * (sc0 * z0 + sc1 * z1)
+        for k in range(nc):
+            col = pc[p, k]
+            if col < 0:
+                continue
+            cx = pcx[p, k]
+            cy = pcy[p, k]
+            R[col] += m * (cx * u0 + cy * u1)
+            v_own[col] += m * (cx * z0 + cy * z1)
+            w_own[col] += m * (cx * yy0 + cy * yy1)
+            g_own[col] += m * (u1 * cx - u0 * cy)
+    return F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz
+
+
+@njit(cache=True, inline="always")
+def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_own, v1v, A, lowrank, ownb,
+               has_int, Uc):
+    """Add ``c_q`` times the geometric stiffness ``d(sum_p m_p J_p^T at_p)/dq`` at fixed
+    point accelerations to ``A`` (symmetric), from each link's own sums ``g_own``
+    (``sum m C^T (-S u)``), ``F_own`` (``sum m at``), ``s2_own`` (``sum m c . u``) and the
+    force its tip carries (everything beyond it), links taken from the free end.
+    ``lowrank``: the own-frame entries only for the own DOFs ``ownb`` in the border (the
+    others are ``c_q B[i, f] v1v[k]``, folded into the factors by the caller), and for a
+    link with an interior block (``has_int``) the frame-frame part ``-s2 c_q B_f B_g`` into
+    the third factor ``Uc`` of its frame-frame block instead of ``A``."""
+    n, nq = B.shape
+    nf = fc.shape[1]
+    F0 = 0.0
+    F1 = 0.0
+    for i in range(n - 1, -1, -1):
+        cb = np.cos(betas[i])
+        sb = np.sin(betas[i])
+        s2 = s2_own[i]
+        for k in range(sl_lo[i], sl_hi[i]):
+            v1v[k] = g_own[k]
+        if i < n - 1:
+            U0 = cb * F0 + sb * F1
+            U1 = -sb * F0 + cb * F1
+            ct1 = 0.0
+            for k in range(tc.shape[1]):
+                col = tc[i, k]
+                if col < 0:
+                    continue
+                ct1 += tcy[i, k] * q[col]
+                v1v[col] += -U0 * tcy[i, k]
+            s2 += L[i] * U0 + ct1 * U1
+        F0 += F_own[i, 0]
+        F1 += F_own[i, 1]
+        for a in range(nf):
+            f = fc[i, a]
+            if f < 0:
+                continue
+            bf = c_q * B[i, f]
+            if bf == 0.0:
+                continue
+            if lowrank:
+                for j in range(ownb.shape[1]):
+                    k = ownb[i, j]
+                    if k < 0:
+                        continue
+                    A[f, k] += bf * v1v[k]
+                    A[k, f] += bf * v1v[k]
+            else:
+                for k in range(sl_lo[i], sl_hi[i]):
+                    A[f, k] += bf * v1v[k]
+                    A[k, f] += bf * v1v[k]
+            if lowrank and has_int[i]:
+                Uc[i, a, 2] -= s2 * bf
+                continue
+            for b2 in range(nf):
+                g2 = fc[i, b2]
+                if g2 < 0:
+                    continue
+                A[f, g2] -= s2 * bf * B[i, g2]
+
+
+@njit(cache=True, inline="always")
+def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent, lowrank, has_int, Uc, rc_link):
+    """Add the joint and tip rotary inertias, the elastic and damping forces ``f_int = K q
+    + C q'`` (their derivatives are in the own-own blocks of :func:`_assemble_inv`), the
+    springs and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``).
+    ``lowrank``: a rotary inertia that turns with link ``i = rc_link[r]`` (its angle is
+    ``B_i q`` on link ``i``'s frame columns) adds ``c_qdd J B_f B_g`` to their block, which
+    for a link with an interior block (``has_int``) goes into the third factor ``Uc`` of
+    its frame-frame block; only its entries with the link's own DOFs go into ``A``."""
+    B, rc, rv, rJ, joint, fc, sl_lo, sl_hi = lay.B, lay.rc, lay.rv, lay.rJ, lay.joint, lay.fc, lay.sl_lo, lay.sl_hi
+    n, nq = B.shape
+    # rotary inertias of joints and tips (angles linear in q)
+    for r in range(rJ.size):
+        ang = 0.0
+        for k in range(rc.shape[1]):
+            if rc[r, k] < 0:
+                continue
+            ang += rv[r, k] * qdd[rc[r, k]]
+        for a in range(rc.shape[1]):
+            ca = rc[r, a]
+            if ca < 0:
+                continue
+            ja = rJ[r] * rv[r, a]
+            R[ca] += ja * ang
+        if not tangent:
+            continue
+        i = rc_link[r]
+        folded = lowrank and i >= 0 and has_int[i]
+        if folded:
+            for a in range(fc.shape[1]):
+                f = fc[i, a]
+                if f < 0:
+                    continue
+                Uc[i, a, 2] += c_qdd * rJ[r] * B[i, f]
+            # the rest: the rows of the link's own DOFs, and their columns in the frame rows
+            for a in range(rc.shape[1]):
+                ca = rc[r, a]
+                if ca < 0 or not sl_lo[i] <= ca < sl_hi[i]:
+                    continue
+                ja = rJ[r] * rv[r, a]
+                for b in range(rc.shape[1]):
+                    cb2 = rc[r, b]
+                    if cb2 < 0:
+                        continue
+                    A[ca, cb2] += c_qdd * ja * rv[r, b]
+                    if not sl_lo[i] <= cb2 < sl_hi[i]:
+                        A[cb2, ca] += c_qdd * rJ[r] * rv[r, b] * rv[r, a]
+            continue
+        for a in range(rc.shape[1]):
+            ca = rc[r, a]
+            if ca < 0:
+                continue
+            ja = rJ[r] * rv[r, a]
+            for b in range(rc.shape[1]):
+                cb2 = rc[r, b]
+                if cb2 < 0:
+                    continue
+                A[ca, cb2] += c_qdd * ja * rv[r, b]
+
+    # elastic and damping forces, springs and joint torques
+    for r in range(nq):
+        R[r] += f_int[r]
+    for j in range(n):
+        k_s = joint[0, j]
+        tau = joint[2, j]
+        if joint[3, j] != 0.0:
+            om = joint[4, j]
+            th = np.tanh(qd[j] / om)
+            tq = -tau * th
+            dtq = -tau / om * (1.0 - th * th)
+        else:
+            tq = tau
+            dtq = 0.0
+        R[j] -= k_s * (joint[1, j] - q[j]) + tq
+        if tangent:
+            A[j, j] += c_q * k_s - c_qd * dtq
+
+
+@njit(cache=True, inline="always")
+def tip_w(tc, tcy, i, x):
+    """``w_i(l_i)`` of link ``i`` from ``x = q`` (with ``x = qd``, ``qdd``: its rates), in
+    link ``i``'s frame (layout entries 10, 11)."""
+    w = 0.0
+    for k in range(tc.shape[1]):
+        col = tc[i, k]
+        if col < 0:
+            continue
+        w += tcy[i, k] * x[col]
+    return w
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
+    """Move the root kinematics from link ``i``'s root to its tip (the root of link
+    ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the
+    derivatives ``ER = d a/d qd`` and ``DR = d a/d q`` (``cols[:nfi]``: link ``i``'s frame
+    columns; ``cb, sb, w, al``: its frame angle's cos, sin, rate and acceleration)."""
+    c0 = L[i]
+    c1 = tip_w(tc, tcy, i, q)
+    d1 = tip_w(tc, tcy, i, qd)
+    dd1 = tip_w(tc, tcy, i, qdd)
+    g0 = -c1 * al - c0 * w * w - 2.0 * w * d1
+    g1 = c0 * al - c1 * w * w + dd1
+    tsc0 = -sb * c0 - cb * c1
+    tsc1 = cb * c0 - sb * c1
+    uu0 = -2.0 * w * c0 - 2.0 * d1
+    uu1 = -2.0 * w * c1
+    w10 = cb * uu0 - sb * uu1
+    w11 = sb * uu0 + cb * uu1
+    tsg0 = -sb * g0 - cb * g1
+    tsg1 = cb * g0 - sb * g1
+    AR[0] += cb * g0 - sb * g1
+    AR[1] += sb * g0 + cb * g1
+    for k in range(nfi):
+        f = cols[k]
+        b = B[i, f]
+        JR[0, f] += tsc0 * b
+        JR[1, f] += tsc1 * b
+        if not tangent:
+            continue
+        ER[0, f] += w10 * b
+        ER[1, f] += w11 * b
+        DR[0, f] += tsg0 * b
+        DR[1, f] += tsg1 * b
+    for k in range(tc.shape[1]):
+        col = tc[i, k]
+        if col < 0:
+            continue
+        cy = tcy[i, k]
+        JR[0, col] = -sb * cy
+        JR[1, col] = cb * cy
+        if not tangent:
+            continue
+        ER[0, col] = -2.0 * w * cb * cy
+        ER[1, col] = -2.0 * w * sb * cy
+        v0 = -al * cy
+        v1 = -w * w * cy
+        DR[0, col] = cb * v0 - sb * v1
+        DR[1, col] = sb * v0 + cb * v1

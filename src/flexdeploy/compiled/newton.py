@@ -1,0 +1,278 @@
+"""One Newton step of the compiled loop (:func:`newton_step`), with the update formulas and
+the increment tolerance of :class:`flexdeploy.integrate.GeneralizedAlpha`. Two things are its
+own (neither moves the converged state beyond far below the Newton tolerance;
+tests/test_compiled_loop.py, tests/test_regression.py):
+
+* **predictor**: ``aux_(n+1) = 2 aux_(n-1) - aux_(n-3)``, a linear extrapolation over every
+  other step. Under the undamped Newmark rule the unresolved high modes of a flexible chain
+  alternate in sign from step to step (theta_2, measured from link 1's tip section, carries
+  accelerations of about 1e7 rad/s^2 that flip every step), so keeping the acceleration is
+  the worst guess; this one follows the smooth and the alternating part (10-24 times smaller
+  predictor errors on the paper case);
+* **Newton matrix** (``solver.newton_matrix``): with ``"fresh"`` (default) the matrix is
+  evaluated at the predictor and then at every iterate, except that the solve after a
+  contraction ``theta <= THETA_CHORD`` (Newton's quadratic regime) reuses the factors: one
+  factorization per step and 2-3 solves where the predictor is good. Where it is not (a step
+  that needed more than three solves or a second factorization), the next ``B_PAUSE`` steps
+  start instead from the previous step's factors, whose first increment is never the accepted
+  one. ``"reuse"`` keeps the factors across steps while they contract by ``THETA_MAX``
+  (modified Newton): fewer factorizations, but errors of up to ``KAPPA`` times the tolerance
+  in q per step, which Newmark's ``qd = v_base + gamma / (beta h) (q - q_base)`` turns into
+  ``2 / h`` larger errors in the rates, of one sign step after step; it is opt-in.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .arrowhead import gather_arrow
+from .assembly import _assemble_inv, runtime
+from .free_system import Factors, _free_system, apply_free_inplace, factor_arrow, factor_dense
+from .layout import Scratch
+from .lowrank import gather_lowrank
+from .numba_internals import NO_REFCOUNT
+
+THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
+
+
+THETA_CHORD = 1e-2  # fresh: keep the factors after an iteration that contracted this strongly
+
+
+KAPPA = 1e-3  # an increment from an older matrix: the error left must be below KAPPA tol
+
+
+B_PAUSE = 32  # fresh: steps to start from the previous factors after one the predictor served badly
+
+
+@njit(cache=True, inline="always")
+def _x_tol(sq, sqd, h, x_rtol, x_atol):
+    """Newton's increment tolerance: ``x_rtol (max|q| + h max|qd|) + x_atol``."""
+    if sq.size == 0:
+        return x_rtol + x_atol
+    return x_rtol * (max_abs(sq) + h * max_abs(sqd)) + x_atol
+
+
+@njit(cache=True, inline="always")
+def max_abs(x):
+    """``max |x|`` of a non-empty vector, without the temporary of ``np.max(np.abs(x))``
+    (the compiled step allocates nothing); NaN if ``x`` holds a NaN, as ``np.max``."""
+    m = 0.0
+    for a in range(x.size):
+        v = abs(x[a])
+        if v > m:
+            m = v
+        elif v != v:
+            return np.nan
+    return m
+
+
+@njit(cache=True, inline="always")
+def _newton_coefficients(h, beta, gamma, alpha_m, alpha_f):
+    """``(c_v, c_qdd)``: d qd / d q and d qdd / d q of the step (see integrate.newmark)."""
+    return gamma / (beta * h), (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
+
+
+@njit(cache=True, inline="always")
+def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base):
+    """Fill ``x`` (free coordinates) with the predictor (keep the acceleration) and
+    ``q_base``, ``v_base`` (all coordinates) with the known parts of ``q_{n+1}``,
+    ``qd_{n+1}``; returns them."""
+    c_q = h * h * (0.5 - beta)
+    c_v = h * (1.0 - gamma)
+    for k in range(sq.size):
+        q_base[k] = sq[k] + h * sqd[k] + c_q * saux[k]
+        v_base[k] = sqd[k] + c_v * saux[k]
+    for a in range(perm.size):
+        k = perm[a]
+        aux_pred = (sqdd[k] - alpha_m * saux[k]) / (1.0 - alpha_m)
+        x[a] = q_base[k] + h * h * beta * aux_pred
+    return x, q_base, v_base
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux):
+    """The state at ``t + h`` from the free coordinates ``xf`` (locked ones keep ``q``,
+    zero rate)."""
+    c_a = 1.0 / (beta * h * h)
+    for a in range(perm.size):
+        k = perm[a]
+        q[k] = xf[a]
+        aux[k] = c_a * (xf[a] - q_base[k])
+        qd[k] = v_base[k] + h * gamma * aux[k]
+        qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+    """Residual and Newton matrix at the current iterate, matrix factored; False if singular.
+
+    The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
+    read, ``ws.leftover``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
+    records, and the next assembly skips its reset. (The entries the gather does not read
+    are those of locked coordinates, which nothing reads while this workspace lives;
+    zeroing them keeps ``A`` exactly zero, so that no reader needs to know which entries
+    are stale.) If the arrowhead elimination meets a small pivot, ``A`` is assembled again
+    for the dense fallback: onto zeros if it was cleared, with its reset if not (the flag
+    says which; ``test_refactor_dense_fallback_factors_the_matrix_itself``), and left
+    assembled (flag 0)."""
+    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
+    left = ws.leftover
+    a_zero = sc.a_zero
+    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
+    for a in range(perm.size):
+        Rf[a] = R[perm[a]]
+    lr = fac.lowrank
+    if lr.link.size:
+        gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
+    else:
+        gather_arrow(A, perm, arrow, Af, True)
+    for e in range(left.shape[0]):
+        A[left[e, 0], left[e, 1]] = 0.0
+    a_zero[0] = True
+    st = factor_arrow(Af, arrow, fac)
+    if st == 1:
+        # the dense LU needs every entry: assembled without the low-rank form
+        lr_on = sc.lr_on
+        on = lr_on[0]
+        lr_on[0] = False
+        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
+        lr_on[0] = on
+        ok = factor_dense(A, perm, fac)
+    else:
+        ok = st == 0
+    ws.factors_valid[0] = ok
+    ws.factors_h[0] = h
+    return ok
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
+                x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
+    """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
+    method on the factored matrix in
+    the :class:`NewtonWorkspace` ``ws``; writes
+    the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
+    on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
+    acceleration.
+
+    When the matrix is evaluated (see the module notes):
+
+    * ``reuse = False`` (``solver.newton_matrix = "fresh"``): at the predictor, then at
+      every iterate, except that after an iteration that contracted the increment by
+      ``theta <= theta_chord`` (Newton's quadratic regime, or a chord step from it; the
+      first increment from the predictor's own matrix counts as contracted) the next
+      solve uses the same factors. A step done so that needed more than three solves or
+      a second factorization starts a pause of ``B_PAUSE`` steps (``ws.pause_steps`` counts
+      them down) in which the first increment comes from the previous step's factors
+      instead (a corrector of the predictor, never accepted as the last one), and the
+      matrix is then evaluated at the corrected iterate;
+    * ``reuse = True`` (``"reuse"``): only when the step length changed or an iteration
+      contracted by more than ``theta_max`` (modified Newton).
+
+    Stopping rule: ``|dx| <= tol`` (the increment is applied) and, for an increment from
+    a matrix not evaluated at that iterate, ``theta |dx| <= kappa (1 - theta) tol``: the
+    error left, estimated from the observed contraction ``theta``, is below ``kappa tol``
+    (a first increment from a kept matrix has no observed contraction: taken as 1, it is
+    never accepted).
+
+    Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
+    contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
+    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
+    x, q_base, v_base, dx = ws.x, ws.q_base, ws.v_base, ws.dx
+    x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
+    c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
+    _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base)
+    nf = perm.size
+    if aux_guess.size:
+        for a in range(nf):
+            x[a] = q_base[perm[a]] + h * h * beta * aux_guess[perm[a]]
+    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+    n_fact = 0
+    # fresh mode: the matrix at the predictor while that converges within one
+    # factorization and three solves (it saves the corrector's residual and solve when the
+    # predictor is good); after a step that did not, B_PAUSE steps from the previous
+    # factors (ws.pause_steps: steps left)
+    pause = ws.pause_steps
+    at_predictor = not reuse and pause[0] <= 0
+    if pause[0] > 0:
+        pause[0] -= 1
+    if at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h:
+        n_fact += 1
+        if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+            return 1, 0, n_fact
+        fresh = True  # the matrix is that of the current iterate
+    else:
+        _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
+        fresh = False
+    prev = np.inf
+    its = 0
+    while its < max_iter:
+        for a in range(nf):
+            dx[a] = -Rf[a]
+        apply_free_inplace(Af, arrow, fac, dx)
+        its += 1
+        dxn = max_abs(dx) if nf else 0.0
+        if not np.isfinite(dxn):
+            return 1, its, n_fact
+        # contraction of this iteration; unknown (taken as 1: never accepted) for a first
+        # increment from a kept matrix
+        theta = dxn / prev if prev < np.inf else (0.0 if fresh else 1.0)
+        if dxn <= x_tol and (fresh or theta * dxn <= kappa * (1.0 - theta) * x_tol):
+            for a in range(nf):
+                x[a] += dx[a]
+            _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+            if at_predictor and (its > 3 or n_fact > 1):
+                pause[0] = B_PAUSE
+            return 0, its, n_fact
+        if dxn >= prev:
+            if fresh:
+                return 1, its, n_fact
+            # an old matrix that no longer contracts: evaluate it here and redo the iteration
+            n_fact += 1
+            if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+                return 1, its, n_fact
+            fresh = True
+            prev = np.inf
+            continue
+        for a in range(nf):
+            x[a] += dx[a]
+        _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+        if reuse:
+            keep = theta <= theta_max or (prev == np.inf and not fresh)  # a first increment: measure it first
+        else:
+            # Newton's quadratic regime (a fresh matrix that contracted by theta_chord), or a
+            # chord step from it that contracted as well: the next solve keeps the factors
+            keep = (prev < np.inf or at_predictor) and theta <= theta_chord
+        if keep:
+            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
+            fresh = False
+        else:
+            n_fact += 1
+            if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+                return 1, its, n_fact
+            fresh = True
+        prev = dxn
+    return 1, its, n_fact
+
+
+class NewtonWorkspace(NamedTuple):
+    """The work arrays of :func:`newton_step` for ``nf`` free coordinates of ``nq``, so
+    that a step allocates nothing."""
+
+    R: np.ndarray  # (nq,) residual
+    A: np.ndarray  # (nq, nq) Newton matrix as assembled (zeroed at the start)
+    Rf: np.ndarray  # (nf,) residual on the free coordinates, arrowhead order
+    Af: np.ndarray  # (nf, nf) Newton matrix on them, then its arrowhead factors
+    factors: Factors
+    factors_valid: np.ndarray  # (1,) bool: the factors hold a matrix of this run
+    factors_h: np.ndarray  # (1,) the step length they were evaluated for
+    pause_steps: np.ndarray  # (1,) int: steps left to start from the previous factors (B_PAUSE)
+    scratch: Scratch
+    x: np.ndarray  # (nf,) the free coordinates' iterate
+    q_base: np.ndarray  # (nq,) Newmark's predictor parts
+    v_base: np.ndarray  # (nq,)
+    dx: np.ndarray  # (nf,) the Newton increment
+    leftover: np.ndarray  # (m, 2) int: the pattern entries of A the gather does not read (see _refactor)

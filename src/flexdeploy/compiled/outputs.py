@@ -1,0 +1,193 @@
+"""The quantities of output rows, compiled: kinetic and potential energy, tip positions and
+deflections, the largest strain of each link (:func:`point_outputs` for one state,
+:func:`point_outputs_many` for many), and whole rows of ``series`` (:func:`output_rows`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .elastic_products import _diag_axpy
+from .link_terms import tip_w
+
+
+@njit(cache=True)
+def point_outputs(lay, q, qd):
+    """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
+    energy)`` of the state ``(q, qd)``: :func:`_point_outputs_into` with a new ``tips``."""
+    tips = np.empty((lay.B.shape[0], 2))
+    ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips, np.empty((4, q.size)))
+    return ke, pot, hm, tips, strain
+
+
+@njit(cache=True, inline="always")
+def _point_outputs_into(lay, q, qd, tips, y):
+    """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
+    energy)`` (the output row of every step), from the inertia invariants of
+    :func:`_assemble_inv`: with ``R, V`` the root position and velocity of link ``i``,
+    ``T`` its frame, ``w`` its rate, ``mc = sum m c``, ``mv = sum m c'``,
+    ``Ic = sum m |c|^2`` and ``s = sum m (S c) . c' = sum m c x c'``,
+
+    * ``sum m |v|^2 / 2 = (m |V|^2 + 2 V . T (w S mc + mv) + w^2 Ic + 2 w s + e'.M_E e') / 2``,
+    * ``-sum m r . g = -(m R + T mc) . g``,
+    * ``sum m r x v = m R x V + R x T (w S mc + mv) + (T mc) x V + w Ic + s``;
+
+    plus the joint and tip rotary inertias, and ``q^T K q / 2`` from ``K``; the tip positions
+    go to ``tips`` (n, 2), the rest is returned as ``(ke, pot, hm, strain)``. ``y`` (4, nq):
+    work array for the products ``M_E e, G_E e, M_E e', K q`` (by diagonals, as in
+    :func:`.elastic_products._band_products`)."""
+    B, L, tc, tcy, fc, sl_lo, sl_hi, rc = lay.B, lay.L, lay.tc, lay.tcy, lay.fc, lay.sl_lo, lay.sl_hi, lay.rc
+    rv, rJ, grav, mtot, MCx, MCy = lay.rv, lay.rJ, lay.grav, lay.mtot, lay.MCx, lay.MCy
+    Cd, CSd, md = lay.Cd, lay.CSd, lay.md
+    Id = lay.Id
+    n, nq = B.shape
+    nf = fc.shape[1]
+    R0 = 0.0
+    R1 = 0.0
+    V0 = 0.0
+    V1 = 0.0
+    ke = 0.0
+    pot = 0.0
+    hm = 0.0
+    strain = 0.0  # 0.5 q^T K q, on the pattern K shares with M_E, G_E (joint rows: none)
+    D_off, D_val = lay.D_off, lay.D_val
+    for r in range(nq):
+        y[0, r] = 0.0
+        y[1, r] = 0.0
+        y[2, r] = 0.0
+        y[3, r] = 0.0
+    for d in range(D_off.size):
+        o = D_off[d]
+        _diag_axpy(y[0], D_val[0, d], q, o)
+        _diag_axpy(y[1], D_val[1, d], q, o)
+        _diag_axpy(y[2], D_val[0, d], qd, o)
+        _diag_axpy(y[3], D_val[2, d], q, o)
+    for i in range(n):
+        beta = 0.0
+        w = 0.0
+        for k in range(nf):
+            f = fc[i, k]
+            if f < 0:
+                continue
+            beta += B[i, f] * q[f]
+            w += B[i, f] * qd[f]
+        cb = np.cos(beta)
+        sb = np.sin(beta)
+        Ic = Id[i]
+        s_scd = 0.0
+        s_vv = 0.0
+        mc0 = md[i, 0]
+        mc1 = md[i, 1]
+        mv0 = 0.0
+        mv1 = 0.0
+        for r in range(sl_lo[i], sl_hi[i]):
+            yM = y[0, r]  # (M_E e)_r
+            yG = y[1, r]  # (G_E e)_r
+            yMd = y[2, r]  # (M_E e')_r
+            kq = y[3, r]  # (K q)_r
+            strain += q[r] * kq
+            e = q[r]
+            ed = qd[r]
+            Ic += 2.0 * Cd[i, r] * e + e * yM
+            s_scd += CSd[i, r] * ed + ed * yG
+            s_vv += ed * yMd
+            mc0 += MCx[i, r] * e
+            mc1 += MCy[i, r] * e
+            mv0 += MCx[i, r] * ed
+            mv1 += MCy[i, r] * ed
+        mt = mtot[i]
+        # u = w S mc + mv in the link frame, then T u
+        u0 = -w * mc1 + mv0
+        u1 = w * mc0 + mv1
+        tu0 = cb * u0 - sb * u1
+        tu1 = sb * u0 + cb * u1
+        tm0 = cb * mc0 - sb * mc1  # T mc
+        tm1 = sb * mc0 + cb * mc1
+        ke += 0.5 * (mt * (V0 * V0 + V1 * V1) + 2.0 * (V0 * tu0 + V1 * tu1) + w * w * Ic + 2.0 * w * s_scd + s_vv)
+        pot -= (mt * R0 + tm0) * grav[0] + (mt * R1 + tm1) * grav[1]
+        hm += mt * (R0 * V1 - R1 * V0) + (R0 * tu1 - R1 * tu0) + (tm0 * V1 - tm1 * V0) + w * Ic + s_scd
+        c0 = L[i]
+        c1 = tip_w(tc, tcy, i, q)
+        d1 = tip_w(tc, tcy, i, qd)
+        l0 = -c1 * w
+        l1 = c0 * w + d1
+        R0, R1 = R0 + cb * c0 - sb * c1, R1 + sb * c0 + cb * c1
+        V0, V1 = V0 + cb * l0 - sb * l1, V1 + sb * l0 + cb * l1
+        tips[i, 0] = R0
+        tips[i, 1] = R1
+    for r in range(rJ.size):
+        om = 0.0
+        for k in range(rc.shape[1]):
+            if rc[r, k] < 0:
+                continue
+            om += rv[r, k] * qd[rc[r, k]]
+        ke += 0.5 * rJ[r] * om * om
+        hm += rJ[r] * om
+    return ke, pot, hm, 0.5 * strain
+
+
+@njit(cache=True)
+def point_outputs_many(lay, Q, QD):
+    """:func:`point_outputs` of each row of ``Q``, ``QD``: arrays ``(ke, pot, hm, tips, strain)``."""
+    m = Q.shape[0]
+    n = lay.B.shape[0]
+    ke = np.empty(m)
+    pot = np.empty(m)
+    hm = np.empty(m)
+    strain = np.empty(m)
+    tips = np.empty((m, n, 2))
+    y = np.empty((4, Q.shape[1]))
+    for r in range(m):
+        ke[r], pot[r], hm[r], strain[r] = _point_outputs_into(lay, Q[r], QD[r], tips[r], y)
+    return ke, pot, hm, tips, strain
+
+
+@njit(cache=True)
+def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, kappa_EI, rigid, out):
+    """The output rows (``results.column_names``) of the states ``Q[k], QD[k]`` at ``t[k]``
+    with the joint-torque work and damping dissipation ``work[k]``, ``damped[k]``, written
+    into ``out`` (m, columns), with the energy balance column holding the *total* energy
+    (the caller subtracts its initial value): the numbers of ``simulate._Recorder.rows_of``
+    on the numpy path (``kappa_EI``: the root-moment rows of the chain, ``rigid``: links
+    without elastic DOFs; the tip deflections from the layout's tip columns, as
+    :func:`tip_w`), in one pass instead of some twenty array operations per batch."""
+    m, nq = Q.shape
+    n = lay.B.shape[0]
+    tc, tcy, joint = lay.tc, lay.tcy, lay.joint
+    tips = np.empty((n, 2))
+    y = np.empty((4, nq))
+    to_deg = 180.0 / np.pi
+    for r in range(m):
+        q = Q[r]
+        qd = QD[r]
+        ke, pot, hm, strain = _point_outputs_into(lay, q, qd, tips, y)
+        if not has_gravity:
+            pot = 0.0
+        row = out[r]
+        row[0] = t[r]
+        row[1] = phase
+        spring = 0.0
+        for i in range(n):
+            d = joint[1, i] - q[i]
+            spring += d * d * (0.5 * joint[0, i])
+            mom = 0.0
+            for c in range(nq):
+                mom += kappa_EI[i, c] * q[c]
+            row[2 + i] = q[i] * to_deg
+            row[2 + n + i] = qd[i] * to_deg
+            row[2 + 2 * n + i] = tip_w(tc, tcy, i, q)
+            row[2 + 3 * n + i] = tip_w(tc, tcy, i, qd)
+            row[2 + 4 * n + i] = tips[i, 0]
+            row[2 + 5 * n + i] = tips[i, 1]
+            row[2 + 6 * n + i] = np.nan if rigid[i] else mom
+        c0 = 2 + 7 * n
+        row[c0] = ke
+        row[c0 + 1] = strain
+        row[c0 + 2] = spring
+        row[c0 + 3] = work[r]
+        row[c0 + 4] = lost
+        row[c0 + 5] = pot
+        row[c0 + 6] = damped[r]
+        row[c0 + 7] = ke + strain + spring + pot - work[r] + damped[r] + lost
+        row[c0 + 8] = hm
