@@ -54,33 +54,32 @@ def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
 
 
 @njit
-def _loop_gather(n, A, Af, perm, arrow, fac, lay, sc):
-    lr = fac.lowrank
+def _loop_gather(n, A, Af, perm, arrow, lr, lay, sc):
     for _ in range(n):
-        if lr.link.size:
+        if lr is not None:
             lowrank.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, False)
         else:
             arrowhead.gather_arrow(A, perm, arrow, Af)
 
 
 @njit
-def _loop_factor(n, Af0, Z0, Af, A, perm, arrow, fac, factor):
-    Z = fac.lowrank.Xr
+def _loop_factor(n, Af0, Z0, Af, A, perm, arrow, fac, lr, factor):
     for _ in range(n):
         Af[:, :] = Af0
-        Z[:, :] = Z0  # the low-rank factorization overwrites Xr with A_II^-1 Xr
+        if lr is not None:
+            lr.Xr[:, :] = Z0  # the low-rank factorization overwrites Xr with A_II^-1 Xr
         if factor:
-            free_system.factor_free(Af, A, perm, arrow, fac)
+            free_system.factor_free(Af, A, perm, arrow, fac, lr)
 
 
 @njit
-def _loop_apply(n, Af, arrow, fac, x):
+def _loop_apply(n, Af, arrow, fac, lr, x):
     # a fresh right-hand side each time: repeated solves in place shrink x into denormals
     # (c_qdd M dominates the matrix), which made this figure 3-5x too high at 32 links
     x0 = x.copy()
     for _ in range(n):
         x[:] = x0
-        free_system.apply_free_inplace(Af, arrow, fac, x)
+        free_system.apply_free_inplace(Af, arrow, fac, x, lr)
 
 
 def components(model, calls: int) -> None:
@@ -95,9 +94,9 @@ def components(model, calls: int) -> None:
     R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((nf, nf))
     # as the compiled step: the low-rank arrowhead where layout.use_lowrank
     lr = layout.lowrank_structure(lay, perm, arrow)
-    fac = free_system.new_factors(nf, arrow.n_int, lr)
-    sc.lr_on[0] = lr.link.size > 0
-    form = "low-rank" if lr.link.size else "dense-coupled"
+    fac = free_system.new_factors(nf, arrow.n_int)
+    sc.lr_on[0] = lr is not None
+    form = "low-rank" if lr is not None else "dense-coupled"
     print(f"{nq} DOFs, {arrow.n_int} interior, border {nq - arrow.n_int} ({form} arrowhead); {calls} calls each,"
           " compiled loop")
 
@@ -109,13 +108,13 @@ def components(model, calls: int) -> None:
 
     timed("residual only", _loop_assemble, lay, sc, q, qd, qdd, R, A, False)
     timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True)
-    timed("gather the free matrix", _loop_gather, A, Af, perm, arrow, fac, lay, sc)
+    timed("gather the free matrix", _loop_gather, A, Af, perm, arrow, lr, lay, sc)
     # the whole gathered matrix: the copy below restores every entry
-    Af0 = Af.copy() if lr.link.size else A[np.ix_(perm, perm)].copy()
-    Z0 = lr.Xr.copy()
-    timed("copy of the matrix", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, False)
-    timed("copy + arrowhead factorization", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, True)
-    timed("solve with stored factors", _loop_apply, Af, arrow, fac, np.ones(nf))
+    Af0 = Af.copy() if lr is not None else A[np.ix_(perm, perm)].copy()
+    Z0 = lr.Xr.copy() if lr is not None else np.zeros((0, 0))
+    timed("copy of the matrix", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, lr, False)
+    timed("copy + arrowhead factorization", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, lr, True)
+    timed("solve with stored factors", _loop_apply, Af, arrow, fac, lr, np.ones(nf))
 
 
 def predictor_errors() -> None:

@@ -387,11 +387,12 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         assert np.max(np.abs(got - want)) <= 1e-13 * np.max(np.abs(want))
         # every structural zero of the form is a zero of the dense matrix
         assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
-        ws = loop.new_workspace(lay, perm, arrow).newton
-        assert newton._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, 4e6, 1e-3)
+        wk = loop.new_workspace(lay, perm, arrow)
+        ws = wk.newton
+        assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, 4e6, 1e-3)
         assert ws.factors.mode[0] == 2  # the low-rank factors
         x = -ws.Rf.copy()
-        free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x)
+        free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
         sol = np.linalg.solve(want, -R_ref[perm])
         assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -456,17 +457,18 @@ def test_lowrank_solve_on_mixed_models(kind):
     for locked in ([], [2], [0], list(range(1, n))):
         free = np.array([k for k in range(nq) if k not in locked])
         perm, arrow = ch.arrow_order(free)
-        ws = loop.new_workspace(lay, perm, arrow).newton
-        assert ws.factors.lowrank.link.size  # interior blocks: the low-rank form
+        wk = loop.new_workspace(lay, perm, arrow)
+        ws = wk.newton
+        assert wk.lowrank is not None and wk.lowrank.link.size  # interior blocks: the low-rank form
         for c_v, c_qdd in ((2e3, 4e6), (1e2, 1e4)):
             q = ch.initial_state()[0] + rng.normal(0, 0.1, nq)
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
             assembly._assemble_inv(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
-            assert newton._refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, 1e-3)
+            assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, c_v, c_qdd, 1e-3)
             assert ws.factors.mode[0] == 2
             x = -ws.Rf.copy()
-            free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x)
+            free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
             sol = np.linalg.solve(A[np.ix_(perm, perm)], -R[perm])
             assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -541,12 +543,14 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
         lo, hi = (mid, hi) if fresh(mid)[1][p0, p0] * fresh(lo)[1][p0, p0] > 0 else (lo, mid)
     c_qdd = lo if abs(fresh(lo)[1][p0, p0]) < abs(fresh(hi)[1][p0, p0]) else hi
     R_ref, A_ref = fresh(c_qdd)
-    ws = loop.new_workspace(lay, perm, arrow).newton
+    wk = loop.new_workspace(lay, perm, arrow)
+    ws = wk.newton
+    assert (wk.lowrank is not None) == (name == "chain8_lowrank")
     for _ in range(2):  # the second time from what the first left in A
-        assert newton._refactor(lay, perm, arrow, ws, q, qd, qdd, 2e3, c_qdd, 1e-3)
+        assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, c_qdd, 1e-3)
         fac = ws.factors
         assert fac.mode[0] == 1  # the dense fallback
         x = -ws.Rf.copy()
-        free_system.apply_free_inplace(ws.Af, arrow, fac, x)
+        free_system.apply_free_inplace(ws.Af, arrow, fac, x, wk.lowrank)
         want = np.linalg.solve(A_ref[np.ix_(perm, perm)], -R_ref[perm])
         assert np.max(np.abs(x - want)) <= 1e-8 * np.max(np.abs(want))

@@ -131,8 +131,9 @@ def test_arrowhead_solve_and_its_dense_fallback():
     arrow = layout.Arrow(blk_lo=lo, blk_hi=hi, blk_hb=hb, blk_nb=bnb, n_int=n_int)
     fac = free_system.new_factors(nf, n_int)
     Af = A.copy()
-    assert free_system.factor_free(Af, A, perm, arrow, fac) and fac.mode[0] == 1
-    assert np.allclose(free_system.apply_free(Af, arrow, fac, rhs), np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+    assert free_system.factor_free(Af, A, perm, arrow, fac, None) and fac.mode[0] == 1
+    x = free_system.apply_free(Af, arrow, fac, rhs, None)
+    assert np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("nb", [14, 20])

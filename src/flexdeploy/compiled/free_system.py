@@ -15,7 +15,7 @@ from numba import njit
 from .arrowhead import arrow_apply_inplace, arrow_factor, gather_arrow
 from .assembly import _assemble_inv, runtime
 from .dense_lu import lu_factor, lu_solve
-from .lowrank import LowRank, empty_lowrank, lowrank_apply_inplace, lowrank_factor
+from .lowrank import lowrank_apply_inplace, lowrank_factor
 from .numba_internals import NO_REFCOUNT
 
 
@@ -41,37 +41,40 @@ class Factors(NamedTuple):
     Sd: np.ndarray  # (nf, nf) the dense LU of the fallback
     pivd: np.ndarray  # (nf,) int: its pivots
     mode: np.ndarray  # (1,) int: which factors hold: 0 the arrowhead, 1 the dense LU, 2 the low-rank arrowhead
-    lowrank: LowRank
 
 
-def new_factors(nf: int, n_int: int, lowrank: LowRank | None = None) -> Factors:
-    """Work arrays for :func:`factor_free` (``lowrank``: those of :func:`lowrank_structure`)."""
+def new_factors(nf: int, n_int: int) -> Factors:
+    """Work arrays for :func:`factor_free`."""
     nb = nf - n_int
     return Factors(S=np.empty((nb, nb)), piv=np.empty(nb, dtype=np.int64), Sd=np.empty((nf, nf)),
-                   pivd=np.empty(nf, dtype=np.int64), mode=np.zeros(1, dtype=np.int64),
-                   lowrank=empty_lowrank() if lowrank is None else lowrank)
+                   pivd=np.empty(nf, dtype=np.int64), mode=np.zeros(1, dtype=np.int64))
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def factor_free(Af, A, perm, arrow, fac):
+def factor_free(Af, A, perm, arrow, fac, lr):
     """Factor the free Newton matrix ``Af`` (gathered from ``A``) in place: by the
     arrowhead elimination, or when that meets a small pivot, by a dense LU with partial
-    pivoting of ``Af`` gathered again. ``fac = (S, piv, mode)`` receives the factors;
-    ``mode[0]`` 0 = arrowhead, 1 = dense. Returns False if the matrix is singular."""
-    st = factor_arrow(Af, arrow, fac)
+    pivoting of ``Af`` gathered again. ``fac`` (:class:`Factors`) receives the factors;
+    ``lr``: the low-rank arrays (:class:`.lowrank.LowRank`) or None for the dense-coupled
+    arrowhead. Returns False if the matrix is singular.
+
+    ``lr`` is an argument, never a record field, wherever the code branches on it: numba
+    compiles a None argument's branch away (``if lr is not None``), so a chain without the
+    low-rank form compiles none of its kernels."""
+    st = factor_arrow(Af, arrow, fac, lr)
     if st == 1:
         return factor_dense(A, perm, fac)
     return st == 0
 
 
 @njit(cache=True, inline="always")
-def factor_arrow(Af, arrow, fac):
+def factor_arrow(Af, arrow, fac, lr):
     """The arrowhead part of :func:`factor_free`: :func:`arrow_factor`'s status (0 done,
     1 a small pivot: the dense fallback :func:`factor_dense` is needed, 2 singular)."""
     blk_lo, blk_hi, blk_hb, blk_nb = arrow.blk_lo, arrow.blk_hi, arrow.blk_hb, arrow.blk_nb
     n_int = arrow.n_int
-    S, piv, mode, lr = fac.S, fac.piv, fac.mode, fac.lowrank
-    if lr.link.size:
+    S, piv, mode = fac.S, fac.piv, fac.mode
+    if lr is not None:
         st = lowrank_factor(Af, S, piv, arrow, lr)
         if st == 0:
             mode[0] = 2
@@ -96,22 +99,22 @@ def factor_dense(A, perm, fac):
 
 
 @njit(cache=True)
-def apply_free(Af, arrow, fac, rhs):
+def apply_free(Af, arrow, fac, rhs, lr):
     """``Af^-1 rhs`` from the factors of :func:`factor_free` (a new array)."""
     x = rhs.copy()
-    apply_free_inplace(Af, arrow, fac, x)
+    apply_free_inplace(Af, arrow, fac, x, lr)
     return x
 
 
 @njit(cache=True, inline="always")
-def apply_free_inplace(Af, arrow, fac, x):
+def apply_free_inplace(Af, arrow, fac, x, lr):
     """Overwrite ``x`` with ``Af^-1 x`` (:func:`apply_free`)."""
     blk_lo, blk_hi, blk_hb, blk_nb = arrow.blk_lo, arrow.blk_hi, arrow.blk_hb, arrow.blk_nb
     n_int = arrow.n_int
-    S, piv, Sd, pivd, mode, lr = fac.S, fac.piv, fac.Sd, fac.pivd, fac.mode, fac.lowrank
+    S, piv, Sd, pivd, mode = fac.S, fac.piv, fac.Sd, fac.pivd, fac.mode
     if mode[0] == 0:
         arrow_apply_inplace(Af, S, piv, x, blk_lo, blk_hi, blk_hb, blk_nb, n_int)
-    elif mode[0] == 2:
+    elif lr is not None and mode[0] == 2:
         lowrank_apply_inplace(Af, S, piv, x, arrow, lr)
     else:
         lu_solve(Sd, pivd, x)

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .lowrank import LowRank, empty_lowrank
+from .lowrank import LowRank
 
 
 class Arrow(NamedTuple):
@@ -437,17 +437,19 @@ def _border_mask(lay) -> np.ndarray:
     return border
 
 
-def lowrank_structure(lay, perm: np.ndarray, arrow: tuple) -> tuple:
+def lowrank_structure(lay, perm: np.ndarray, arrow: Arrow) -> LowRank | None:
     """The arrays of :func:`gather_lowrank` for the free coordinates ``perm`` in arrowhead
-    order (:func:`empty_lowrank` unless :func:`use_lowrank`): per interior block its link,
+    order (None unless :func:`use_lowrank` and there are interior blocks: the dense-coupled
+    arrowhead, whose kernels are then compiled without the low-rank code): per interior
+    block its link,
     ``bslot[b, a]`` the frame slot (index in ``Layout.fc``) of border coordinate ``a`` of its
     prefix (-1: not a frame column of the link), ``tpos[b, j]`` the prefix positions of the
     link's own DOFs in the border (-1 padded), and the factor arrays."""
-    if not use_lowrank(lay):
-        return empty_lowrank()
     blk_lo, blk_nb, n_int = arrow.blk_lo, arrow.blk_nb, arrow.n_int
-    fc, E_link = lay.fc, lay.E_link
     nblk = blk_lo.size
+    if not use_lowrank(lay) or nblk == 0:
+        return None
+    fc, E_link = lay.fc, lay.E_link
     nbm = int(blk_nb.max(initial=0))
     link = E_link[perm[blk_lo]].astype(np.int64) if nblk else np.zeros(0, dtype=np.int64)
     bslot = np.full((nblk, max(nbm, 1)), -1, dtype=np.int64)

@@ -57,31 +57,45 @@ class LoopWorkspace(NamedTuple):
     qdn: np.ndarray  # (nq,)
     qddn: np.ndarray  # (nq,)
     auxn: np.ndarray  # (nq,)
+    lowrank: LowRank | None  # the low-rank arrays, None for the dense-coupled arrowhead
 
 
-def new_workspace(lay, perm: np.ndarray, arrow: Arrow, leftover: np.ndarray | None = None,
-                  lowrank: LowRank | None = None) -> LoopWorkspace:
+class FreeSetStructure(NamedTuple):
+    """What a set of free coordinates (in arrowhead order) fixes for :func:`new_workspace`,
+    kept per free set by :class:`CompiledLoop`."""
+
+    leftover: np.ndarray  # :func:`.layout.arrow_leftover`
+    lowrank: LowRank | None  # :func:`.layout.lowrank_structure`
+
+
+def free_set_structure(lay, perm: np.ndarray, arrow: Arrow) -> FreeSetStructure:
+    """The :class:`FreeSetStructure` of the free coordinates ``perm`` (arrowhead order ``arrow``)."""
+    return FreeSetStructure(leftover=arrow_leftover(lay, perm, arrow), lowrank=lowrank_structure(lay, perm, arrow))
+
+
+def new_workspace(lay, perm: np.ndarray, arrow: Arrow, structure: FreeSetStructure | None = None) -> LoopWorkspace:
     """Work arrays of :func:`advance` for the free coordinates ``perm`` in arrowhead order
-    (structure ``arrow``; ``A`` zeroed, factors marked invalid).
-    ``leftover``: :func:`.layout.arrow_leftover` of ``perm`` if known; ``lowrank``: its
-    :func:`.layout.lowrank_structure` if known (the low-rank arrowhead where
-    :func:`.layout.use_lowrank`; the scratch's ``lr_on`` then tells the assembly)."""
+    (structure ``arrow``; ``A`` zeroed, factors marked invalid). ``structure``:
+    :func:`free_set_structure` of ``perm`` if known (with the low-rank arrowhead, the
+    scratch's ``lr_on`` tells the assembly)."""
+    st = free_set_structure(lay, perm, arrow) if structure is None else structure
+    lr = st.lowrank
     nq = lay.B.shape[1]
     nf = perm.size
-    lr = lowrank_structure(lay, perm, arrow) if lowrank is None else lowrank
     sc = new_scratch(lay)
-    sc.lr_on[0] = lr.link.size > 0
+    sc.lr_on[0] = lr is not None
     ws = NewtonWorkspace(R=np.empty(nq), A=np.zeros((nq, nq)), Rf=np.empty(nf), Af=np.empty((nf, nf)),
-                         factors=new_factors(nf, arrow.n_int, lr), factors_valid=np.zeros(1, dtype=np.bool_),
+                         factors=new_factors(nf, arrow.n_int), factors_valid=np.zeros(1, dtype=np.bool_),
                          factors_h=np.zeros(1), pause_steps=np.zeros(1, dtype=np.int64), scratch=sc,
                          x=np.empty(nf), q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf),
-                         leftover=arrow_leftover(lay, perm, arrow) if leftover is None else leftover)
+                         leftover=st.leftover)
     return LoopWorkspace(newton=ws, hist=np.zeros((3, nq)), guess=np.empty(nq), no_guess=np.empty(0),
-                         qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq))
+                         qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq),
+                         lowrank=lr)
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
+def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
             max_iter, reuse, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally, n_hist):
     """Take steps ``k0 .. k1`` (to ``t_k = k dt``) from the state ``(q, qd, qdd, aux)`` at
     time ``t`` (after step ``k0 - 1``), updating that state in place.
@@ -95,7 +109,9 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
     ``out_q``, ``out_qd`` and ``out_w`` (joint-torque work and damping dissipation so far);
     ``tally``: a :class:`LoopTally`, accumulated.
 
-    ``wk``: :func:`new_workspace` (fresh: the first step evaluates the Newton matrix).
+    ``wk``: :func:`new_workspace` (fresh: the first step evaluates the Newton matrix);
+    ``lr``: its ``lowrank`` (an argument of its own, so that numba compiles the dense-coupled
+    case without the low-rank code: :func:`.free_system.factor_free`).
 
     Returns ``(k, t, rows, code, n_hist)``: the next step to take, the time reached, the rows
     recorded, why it stopped (``OK``: after ``k1``; ``CROSSING``: step ``k`` may cross a
@@ -125,7 +141,7 @@ def advance(lay, perm, arrow, wk, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, a
         if n_hist >= 3:
             for r in range(nq):
                 guess[r] = 2.0 * hist[(k - 1) % 3, r] - hist[(k - 3) % 3, r]
-        st, its, nfa = newton_step(lay, perm, arrow, ws, q, qd, qdd, aux, guess if n_hist >= 3 else no_guess, h,
+        st, its, nfa = newton_step(lay, perm, arrow, ws, lr, q, qd, qdd, aux, guess if n_hist >= 3 else no_guess, h,
                                    beta, gamma, alpha_m, alpha_f, x_rtol, x_atol, max_iter, reuse, THETA_MAX,
                                    THETA_CHORD, KAPPA, qn, qdn, qddn, auxn)
         tally.iterations[0] += its
@@ -243,7 +259,7 @@ class CompiledLoop:
         self.out_t = np.empty(rows_per_call)
         self.out_w = np.empty((rows_per_call, 2))
         self._out_q = self._out_qd = None  # made at the first run that needs them
-        self._per_free: dict[bytes, tuple] = {}  # per set of free coordinates: leftover, low-rank arrays
+        self._per_free: dict[bytes, FreeSetStructure] = {}
         self._continuation: _Continuation | None = None
 
     def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, lockable: np.ndarray,
@@ -276,11 +292,10 @@ class CompiledLoop:
             wk, n_hist = cont.workspace, cont.n_hist
         else:
             if key not in self._per_free:
-                self._per_free[key] = (arrow_leftover(ch._layout, perm, arrow),
-                                       lowrank_structure(ch._layout, perm, arrow))
-            wk, n_hist = new_workspace(ch._layout, perm, arrow, *self._per_free[key]), 0
-        k, t, nr, code, n_hist = advance(ch._layout, perm, arrow, wk, q, qd, qdd, aux, float(state.t), int(k0),
-                                         int(k1), float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m,
+                self._per_free[key] = free_set_structure(ch._layout, perm, arrow)
+            wk, n_hist = new_workspace(ch._layout, perm, arrow, self._per_free[key]), 0
+        k, t, nr, code, n_hist = advance(ch._layout, perm, arrow, wk, wk.lowrank, q, qd, qdd, aux, float(state.t),
+                                         int(k0), int(k1), float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m,
                                          st.alpha_f, float(st.x_rtol), float(st.x_atol), int(st.max_iter),
                                          self.solver.newton_matrix == "reuse",
                                          np.ascontiguousarray(lockable, dtype=np.int64), self.theta_lock,

@@ -38,16 +38,6 @@ class LowRank(NamedTuple):
     Ul: np.ndarray  # (nblk, nbm, 3) the frame-frame factor of each block's link
 
 
-def empty_lowrank() -> LowRank:
-    """The low-rank structure of a dense-coupled arrowhead (:func:`lowrank_structure`): none."""
-    i1 = np.zeros(0, dtype=np.int64)
-    i2 = np.zeros((0, 0), dtype=np.int64)
-    f2 = np.zeros((0, 0))
-    f3 = np.zeros((0, 0, 0))
-    return LowRank(link=i1, bslot=i2, tpos=i2.copy(), Xr=f2, Xl=f2.copy(), YrT=f3, Yl=f3.copy(), T=f2.copy(),
-                   core=f2.copy(), u=np.zeros(0), Ul=f3.copy())
-
-
 @njit(cache=True, **NO_REFCOUNT)
 def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
     """(Not inlined, as ``lowrank_apply_inplace``: compiled once rather than into each

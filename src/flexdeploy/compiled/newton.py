@@ -106,8 +106,9 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
-    """Residual and Newton matrix at the current iterate, matrix factored; False if singular.
+def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
+    """Residual and Newton matrix at the current iterate, matrix factored (``lr``: the
+    low-rank arrays or None, see :func:`.free_system.factor_free`); False if singular.
 
     The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
     read, ``ws.leftover``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
@@ -124,15 +125,14 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
     _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
-    lr = fac.lowrank
-    if lr.link.size:
+    if lr is not None:
         gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
     else:
         gather_arrow(A, perm, arrow, Af, True)
     for e in range(left.shape[0]):
         A[left[e, 0], left[e, 1]] = 0.0
     a_zero[0] = True
-    st = factor_arrow(Af, arrow, fac)
+    st = factor_arrow(Af, arrow, fac, lr)
     if st == 1:
         # the dense LU needs every entry: assembled without the low-rank form
         lr_on = sc.lr_on
@@ -149,13 +149,13 @@ def _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
+def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
-    method on the factored matrix in
-    the :class:`NewtonWorkspace` ``ws``; writes
-    the new state into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero
-    on locked coordinates). ``aux_guess`` (empty: none) replaces the predictor's
+    method on the factored matrix in the :class:`NewtonWorkspace` ``ws`` (``lr``: the
+    low-rank arrays or None, see :func:`.free_system.factor_free`); writes the new state
+    into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero on locked
+    coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
 
     When the matrix is evaluated (see the module notes):
@@ -201,7 +201,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
         pause[0] -= 1
     if at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h:
         n_fact += 1
-        if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+        if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
             return 1, 0, n_fact
         fresh = True  # the matrix is that of the current iterate
     else:
@@ -212,7 +212,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
     while its < max_iter:
         for a in range(nf):
             dx[a] = -Rf[a]
-        apply_free_inplace(Af, arrow, fac, dx)
+        apply_free_inplace(Af, arrow, fac, dx, lr)
         its += 1
         dxn = max_abs(dx) if nf else 0.0
         if not np.isfinite(dxn):
@@ -232,7 +232,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
                 return 1, its, n_fact
             # an old matrix that no longer contracts: evaluate it here and redo the iteration
             n_fact += 1
-            if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+            if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
                 return 1, its, n_fact
             fresh = True
             prev = np.inf
@@ -251,7 +251,7 @@ def newton_step(lay, perm, arrow, ws, sq, sqd, sqdd, saux, aux_guess, h, beta, g
             fresh = False
         else:
             n_fact += 1
-            if not _refactor(lay, perm, arrow, ws, q, qd, qdd, c_v, c_qdd, h):
+            if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
                 return 1, its, n_fact
             fresh = True
         prev = dxn
