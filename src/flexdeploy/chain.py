@@ -354,9 +354,10 @@ class Chain:
             M = np.zeros((self.n_q, self.n_q)) if want_mass else np.empty((0, 0))
             if self._scratch is None:
                 self._scratch = new_scratch(self._layout)
-            assemble(self._layout, self._scratch, np.ascontiguousarray(q, dtype=float),
-                     np.ascontiguousarray(qd, dtype=float), np.ascontiguousarray(qdd, dtype=float),
-                     float(c_q), float(c_qd), float(c_qdd), bool(want_mass), R, A, M)
+            q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in (q, qd, qdd))
+            if want_mass:
+                assemble(self._layout, self._scratch, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, False)
+            assemble(self._layout, self._scratch, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, False)
             return R, A, (M if want_mass else None)
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 

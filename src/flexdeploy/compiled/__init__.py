@@ -10,12 +10,12 @@ products. One concept per module, callees before callers::
     link_terms        one link's sums: inertia from per-link invariants, geometric terms,
                       joints and elastic forces, the frame recursion to the next root
     elastic_products  M_E, G_E, K, C times a vector, by diagonals
-    assembly          residual and Newton matrix of all coordinates (assemble, _assemble_inv)
+    assembly          residual and Newton matrix of all coordinates (assemble, assemble)
     dense_lu          LU with partial pivoting
     numba_internals   the one private numba feature the step uses, and its fallback
     arrowhead         banded interior blocks + dense border: gather, factor, solve
     lowrank           the arrowhead with each link's couplings kept as rank-3 factors
-    free_system       the Newton system of the free coordinates: assemble, gather, factor
+    free_system       the Newton system of the free coordinates: factor
                       (arrowhead, low-rank or dense fallback), solve
     newton            one Newton step (predictor, matrix policy, increment tolerance)
     loop              runs of ordinary steps (advance) and their Python driver (CompiledLoop)

@@ -1,8 +1,8 @@
 """The residual and the Newton matrix of all coordinates, compiled.
 
-:func:`assemble` is the entry point from Python (``Chain.residual_and_tangent`` with the
-compiled backend); :func:`_assemble_inv` is the assembly itself, from the per-link
-invariants of :mod:`.link_terms` and the elastic products of :mod:`.elastic_products`: the
+:func:`assemble`, from Python (``Chain.residual_and_tangent`` with the compiled backend)
+and from the compiled step alike, works from the per-link invariants of :mod:`.link_terms`
+and the elastic products of :mod:`.elastic_products`: the
 Jacobian row of a mass point of link ``i`` is nonzero only in the *frame columns* of link
 ``i`` (the joint angles ``theta_1..theta_i`` and the tip ``w, psi`` of links ``1..i-1``) and
 in the DOFs of its own element, so nothing of size ``n_q x n_q`` is formed but the matrix's
@@ -19,28 +19,18 @@ from .link_terms import _geometric, _joints_and_internal, _link_sums_invariants,
 from .numba_internals import NO_REFCOUNT
 
 
-@njit(cache=True)
-def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, want_M, R, A, M):
-    """Fill ``R`` (nq), ``A = c_q dR/dq + c_qd dR/dqd + c_qdd dR/dqdd`` (nq, nq) and, with
-    ``want_M``, the mass matrix ``M`` (= ``A`` at ``c = (0, 0, 1)``). The terms of
-    ``Chain.residual_and_tangent``, by :func:`_assemble_inv` in the work arrays ``sc``
-    (:func:`new_scratch`, reused from call to call)."""
-    if want_M:
-        _assemble_inv(lay, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, runtime(True), runtime(False))
-    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, runtime(True), runtime(False))
-
-
 @njit(cache=True, inline="always")
 def runtime(flag):
     """``flag`` as a run-time boolean. numba compiles a function once for each *literal*
     value of a flag argument (a constant ``True`` at the call); passed through here, the
-    assembly is compiled once for every use (measured: 15.9 s of compilation for the two
-    literal versions of ``_assemble_inv`` and their callees)."""
+    assembly is compiled once for every use, and for the booleans a call from Python passes
+    (measured: 15.9 s of compilation for two literal versions of the assembly and its
+    callees)."""
     return bool(flag)
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums):
+def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
     pattern of ``A``, ``Layout.Z_ptr``, ``Z_idx``, are reset: ``A`` must be zero elsewhere, as from
     ``np.zeros``; without ``tangent`` ``A`` is not touched; the reset is skipped when the
@@ -208,7 +198,9 @@ def _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_su
                     A[fa, k] += jy0 * MCx[i, k] + jy1 * MCy[i, k] + ba * w_own[k]
                     A[k, fa] += MCx[i, k] * XRl[0, a] + MCy[i, k] * XRl[1, a] + v_own[k] * ba
         if i < n - 1:
-            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent)
+            # (the columns as a slice, not a count: a count that starts at 0 made numba compile
+            # this twice, once for the literal 0)
+            _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols[:nfi], JR, ER, DR, AR, tangent)
     if tangent:
         # own-own blocks: sum m C^T Y C = a sum m C^T C + b sum m C^T S C (constant matrices),
         # with the stiffness and damping c_q K + c_qd C on the same pattern

@@ -1,5 +1,5 @@
-"""The Newton system of the free coordinates (those not locked): :func:`_free_system`
-assembles it in arrowhead order, :class:`Factors` holds its factorization
+"""The Newton system of the free coordinates (those not locked), in arrowhead order:
+:class:`Factors` holds its factorization
 (:func:`factor_arrow`: arrowhead or low-rank; :func:`factor_dense`: the dense LU with
 partial pivoting that a small arrowhead pivot falls back to) and :func:`apply_free_inplace`
 solves with it.
@@ -12,24 +12,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .arrowhead import arrow_apply_inplace, arrow_factor, gather_arrow
-from .assembly import _assemble_inv, runtime
+from .arrowhead import arrow_apply_inplace, arrow_factor
 from .dense_lu import lu_factor, lu_solve
 from .lowrank import lowrank_apply_inplace, lowrank_factor
 from .numba_internals import NO_REFCOUNT
-
-
-@njit(cache=True, **NO_REFCOUNT)
-def _free_system(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, perm, arrow, Rf, Af, tangent):
-    """The residual (and with ``tangent`` the Newton matrix) of the free coordinates
-    ``perm``, gathered in that order into ``Rf`` (``Af``: only the arrowhead pattern of
-    ``arrow``, see :func:`gather_arrow`); ``sc``: :func:`new_scratch`."""
-    _assemble_inv(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, runtime(tangent), runtime(False))
-    nf = perm.size
-    for a in range(nf):
-        Rf[a] = R[perm[a]]
-    if tangent:
-        gather_arrow(A, perm, arrow, Af)
 
 
 class Factors(NamedTuple):

@@ -74,13 +74,13 @@ class Layout(NamedTuple):
     md: np.ndarray  # (n, 2) sum m d
     Id: np.ndarray  # (n,) sum m |d|^2
     Z_ptr: np.ndarray  # CSR pattern of the Newton matrix: every entry the assembly adds to
-    Z_idx: np.ndarray  # (the rest of A stays zero; A must start zeroed, see _assemble_inv)
+    Z_idx: np.ndarray  # (the rest of A stays zero; A must start zeroed, see assemble)
     D_off: np.ndarray  # (nd,) int: M_E, G_E, K, C by diagonals (DIA):
     D_val: np.ndarray  # (4, nd, nq): D_val[s, d, r] = X_s[r, r + D_off[d]]; empty where it does not pay
 
 
 class Scratch(NamedTuple):
-    """Work arrays of :func:`_assemble_inv` and the compiled Newton step (allocated once
+    """Work arrays of :func:`assemble` and the compiled Newton step (allocated once
     per chain or workspace by :func:`new_scratch`, not per evaluation). ``n``: links,
     ``nq``: coordinates, ``nf``: the widest set of frame columns of a link."""
 
@@ -315,7 +315,7 @@ def _own_blocks(chain) -> tuple:
     """Per link the constants ``sum m`` (mtot), ``sum m C`` (MCx, MCy rows over all of q),
     ``sum m C^T C``, ``sum m C^T S C`` (dense (nq, nq), block diagonal over the links; the
     layout keeps them as CSR), the link of each coordinate (-1 for the joint angles) and
-    the invariants of :func:`_assemble_inv`."""
+    the invariants of :func:`assemble`."""
     n, nq = chain.n_links, chain.n_q
     mtot = np.array([float(np.sum(fe.m_p)) for fe in chain.fe])
     MCx = np.zeros((n, nq))

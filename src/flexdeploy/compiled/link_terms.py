@@ -21,7 +21,7 @@ from .numba_internals import NO_REFCOUNT
 @njit(cache=True, **NO_REFCOUNT)
 def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y,
                           U0, U1, r0, r1, R, v_own, w_own, g_own, tangent):
-    """Link ``i``'s sums from the invariants (see :func:`_assemble_inv`): adds the own-DOF
+    """Link ``i``'s sums from the invariants (see :func:`assemble`): adds the own-DOF
     residual to ``R``, sets (with ``tangent``) ``v_own = sum m C^T z``, ``w_own = sum m C^T
     Y^T S c``, ``g_own = sum m C^T (-S u)`` on its DOFs, and returns ``(F0, F1, s_R, s2,
     Mz0, Mz1, Mc0, Mc1, s_zz)``: ``sum m (a_p - g)``, ``sum m (S c) . u``, ``sum m c . u``,
@@ -217,7 +217,7 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
 @njit(cache=True, inline="always")
 def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent, lowrank, has_int, Uc, rc_link):
     """Add the joint and tip rotary inertias, the elastic and damping forces ``f_int = K q
-    + C q'`` (their derivatives are in the own-own blocks of :func:`_assemble_inv`), the
+    + C q'`` (their derivatives are in the own-own blocks of :func:`assemble`), the
     springs and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``).
     ``lowrank``: a rotary inertia that turns with link ``i = rc_link[r]`` (its angle is
     ``B_i q`` on link ``i``'s frame columns) adds ``c_qdd J B_f B_g`` to their block, which
@@ -306,10 +306,10 @@ def tip_w(tc, tcy, i, x):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER, DR, AR, tangent):
+def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, JR, ER, DR, AR, tangent):
     """Move the root kinematics from link ``i``'s root to its tip (the root of link
     ``i + 1``): acceleration ``AR`` and Jacobian ``JR``, and with ``tangent`` the
-    derivatives ``ER = d a/d qd`` and ``DR = d a/d q`` (``cols[:nfi]``: link ``i``'s frame
+    derivatives ``ER = d a/d qd`` and ``DR = d a/d q`` (``cols``: link ``i``'s frame
     columns; ``cb, sb, w, al``: its frame angle's cos, sin, rate and acceleration)."""
     c0 = L[i]
     c1 = tip_w(tc, tcy, i, q)
@@ -327,7 +327,7 @@ def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, nfi, JR, ER
     tsg1 = cb * g0 - sb * g1
     AR[0] += cb * g0 - sb * g1
     AR[1] += sb * g0 + cb * g1
-    for k in range(nfi):
+    for k in range(cols.size):
         f = cols[k]
         b = B[i, f]
         JR[0, f] += tsc0 * b

@@ -29,8 +29,8 @@ import numpy as np
 from numba import njit
 
 from .arrowhead import gather_arrow
-from .assembly import _assemble_inv, runtime
-from .free_system import Factors, _free_system, apply_free_inplace, factor_arrow, factor_dense
+from .assembly import assemble, runtime
+from .free_system import Factors, apply_free_inplace, factor_arrow, factor_dense
 from .layout import Scratch
 from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
@@ -105,6 +105,15 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
         qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
+@njit(cache=True, inline="always")
+def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
+    """The residual at the current iterate, of the free coordinates ``perm`` in that order
+    into ``Rf``; the factors are kept (``A`` is not touched)."""
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), runtime(False))
+    for a in range(perm.size):
+        Rf[a] = R[perm[a]]
+
+
 @njit(cache=True, **NO_REFCOUNT)
 def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored (``lr``: the
@@ -122,7 +131,7 @@ def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
     R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
     left = ws.leftover
     a_zero = sc.a_zero
-    _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     if lr is not None:
@@ -138,7 +147,7 @@ def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
         lr_on = sc.lr_on
         on = lr_on[0]
         lr_on[0] = False
-        _assemble_inv(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
+        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
         lr_on[0] = on
         ok = factor_dense(A, perm, fac)
     else:
@@ -148,7 +157,9 @@ def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
     return ok
 
 
-@njit(cache=True, **NO_REFCOUNT)
+# inlined into its one caller, loop.advance: compiled once there instead of as a library of
+# its own that advance links and optimizes again (first compilation 29.9 s against 34.3 s)
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
@@ -205,7 +216,7 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
             return 1, 0, n_fact
         fresh = True  # the matrix is that of the current iterate
     else:
-        _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
+        _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf)
         fresh = False
     prev = np.inf
     its = 0
@@ -247,7 +258,7 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
             # chord step from it that contracted as well: the next solve keeps the factors
             keep = (prev < np.inf or at_predictor) and theta <= theta_chord
         if keep:
-            _free_system(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, perm, arrow, Rf, Af, False)
+            _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf)
             fresh = False
         else:
             n_fact += 1

@@ -25,7 +25,7 @@ def point_outputs(lay, q, qd):
 def _point_outputs_into(lay, q, qd, tips, y):
     """``(kinetic energy, gravity potential, angular momentum about the origin, tips, strain
     energy)`` (the output row of every step), from the inertia invariants of
-    :func:`_assemble_inv`: with ``R, V`` the root position and velocity of link ``i``,
+    :func:`assemble`: with ``R, V`` the root position and velocity of link ``i``,
     ``T`` its frame, ``w`` its rate, ``mc = sum m c``, ``mv = sum m c'``,
     ``Ic = sum m |c|^2`` and ``s = sum m (S c) . c' = sum m c x c'``,
 
