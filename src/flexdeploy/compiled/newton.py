@@ -114,7 +114,9 @@ def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
         Rf[a] = R[perm[a]]
 
 
-@njit(cache=True, **NO_REFCOUNT)
+# inlined at its one call site in newton_step (and so into loop.advance): no library of its
+# own for advance to link and optimize again (first compilation 31 s against 34-36 s)
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
     """Residual and Newton matrix at the current iterate, matrix factored (``lr``: the
     low-rank arrays or None, see :func:`.free_system.factor_free`); False if singular.
@@ -158,7 +160,7 @@ def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
 
 
 # inlined into its one caller, loop.advance: compiled once there instead of as a library of
-# its own that advance links and optimizes again (first compilation 29.9 s against 34.3 s)
+# its own that advance links and optimizes again (first compilation 30-34 s against 34-37 s)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
@@ -210,17 +212,23 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
     at_predictor = not reuse and pause[0] <= 0
     if pause[0] > 0:
         pause[0] -= 1
-    if at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h:
-        n_fact += 1
-        if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
-            return 1, 0, n_fact
-        fresh = True  # the matrix is that of the current iterate
-    else:
+    # refactor: evaluate and factor the matrix at the current iterate before the next solve
+    # (one place for it, so that _refactor is compiled once, inlined here)
+    refactor = at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h
+    fresh = False  # whether the factors are those of the current iterate
+    if not refactor:
         _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf)
-        fresh = False
     prev = np.inf
     its = 0
-    while its < max_iter:
+    while True:
+        if refactor:
+            n_fact += 1
+            if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
+                return 1, its, n_fact
+            fresh = True
+            refactor = False
+        if its >= max_iter:
+            return 1, its, n_fact
         for a in range(nf):
             dx[a] = -Rf[a]
         apply_free_inplace(Af, arrow, fac, dx, lr)
@@ -242,10 +250,7 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
             if fresh:
                 return 1, its, n_fact
             # an old matrix that no longer contracts: evaluate it here and redo the iteration
-            n_fact += 1
-            if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
-                return 1, its, n_fact
-            fresh = True
+            refactor = True
             prev = np.inf
             continue
         for a in range(nf):
@@ -261,12 +266,8 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
             _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf)
             fresh = False
         else:
-            n_fact += 1
-            if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
-                return 1, its, n_fact
-            fresh = True
+            refactor = True
         prev = dxn
-    return 1, its, n_fact
 
 
 class NewtonWorkspace(NamedTuple):
