@@ -8,6 +8,7 @@
     python benchmarks/run_benchmarks.py --scaling  # chains of 2-32 links (+ --cold)
     python benchmarks/run_benchmarks.py --memory   # memory vs t_end, in memory and streamed
     python benchmarks/run_benchmarks.py --compile-times   # compile time per kernel group, empty cache
+    python benchmarks/run_benchmarks.py --against ../old  # this code against another checkout, alternating
 
 Every case runs in a fresh subprocess: one warm-up run of 20 steps (which pays the loading
 of the compiled kernels), then ``--repeat`` timed runs; the row gives the medians, the
@@ -32,6 +33,13 @@ of the run (numpy buffers included) and the process's peak RSS.
 ``--compile-times`` prints the compile time of each kernel group from an empty numba cache
 (the entry points the default benchmark uses, compiled explicitly, callees first) and the
 time to load them from the filled cache; see ``benchmarks/compile_times.py``.
+
+``--against CHECKOUT`` times the cases (the paper cases and the 8- and 32-link chains, or
+``--cases``) in this tree and in another checkout of flexdeploy (its ``src`` and its own
+``benchmarks/run_benchmarks.py --case-child``, with a numba cache of its own), alternating
+case by case over ``--rounds`` rounds (the order of the two flips every round), so that both
+see the same minutes of a machine whose speed drifts; it prints the medians over the rounds
+with their ranges, and whether iterations, factorizations and lock times agree.
 """
 
 from __future__ import annotations
@@ -232,6 +240,43 @@ def memory() -> None:
                   f"{r['traced_peak_mb']:9.2f} {r['maxrss_mb']:11.1f} {r['rss_growth_mb']:8.1f}", flush=True)
 
 
+def against(other: Path, names: list[str], repeat: int, rounds: int) -> None:
+    """The ``--against`` table: this tree and ``other`` alternating (see the module notes)."""
+    trees = {"this": (ROOT, testkit.use_source_keyed_numba_cache() or os.environ.get("NUMBA_CACHE_DIR")),
+             "other": (other, Path(tempfile.mkdtemp(prefix="flexdeploy-against-")))}
+
+    def child(tree: str, name: str) -> dict:
+        root, cache = trees[tree]
+        env = {**os.environ, "PYTHONPATH": str(root / "src"), "NUMBA_CACHE_DIR": str(cache)}
+        out = subprocess.run([sys.executable, str(root / "benchmarks" / "run_benchmarks.py"), "--case-child", name,
+                              "--repeat", str(repeat), "--backend", "numba"], env=env, check=True,
+                             capture_output=True, text=True).stdout
+        return json.loads(out.strip().splitlines()[-1])
+
+    for tree in trees:  # compile (or load) each tree's kernels for every case first: not timed
+        for name in names:
+            child(tree, name)
+    rows: dict[tuple[str, str], list[dict]] = {}
+    for rnd in range(rounds):
+        for name in names:
+            for tree in (("other", "this") if rnd % 2 == 0 else ("this", "other")):
+                rows.setdefault((name, tree), []).append(child(tree, name))
+    print(f"this tree against {other}: us/step, median of {rounds} alternating processes (range), each the "
+          f"median of {repeat} runs")
+    head = f"{'case':36s} {'DOFs':>5s} {'this':>22s} {'other':>22s} {'change':>7s}  same it, fact, lock t"
+    print(head)
+    print("-" * len(head))
+    for name in names:
+        a = [r["us_per_step"] for r in rows[(name, "this")]]
+        b = [r["us_per_step"] for r in rows[(name, "other")]]
+        ra, rb = rows[(name, "this")][0], rows[(name, "other")][0]
+        same = all(ra[k] == rb[k] or (k == "lock_t_s" and math.isnan(ra[k]) and math.isnan(rb[k]))
+                   for k in ("newton", "fact_per_step", "lock_t_s"))
+        ma, mb = statistics.median(a), statistics.median(b)
+        print(f"{name:36s} {ra['dofs']:5d} {ma:9.2f} ({min(a):.1f}-{max(a):.1f}) {mb:9.2f} ({min(b):.1f}-{max(b):.1f}) "
+              f"{100 * (ma / mb - 1):+6.1f}%  {'yes' if same else 'NO'}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -243,6 +288,9 @@ def main() -> None:
     ap.add_argument("--memory", action="store_true", help="peak memory, paper case to 5 s and 20 s")
     ap.add_argument("--compile-times", action="store_true",
                     help="compile time of each kernel group from an empty numba cache")
+    ap.add_argument("--against", type=Path, metavar="CHECKOUT",
+                    help="time this tree against another checkout of flexdeploy, alternating")
+    ap.add_argument("--rounds", type=int, default=3, help="with --against: alternating rounds")
     ap.add_argument("--case-child", help=argparse.SUPPRESS)
     ap.add_argument("--memory-case", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
@@ -260,6 +308,9 @@ def main() -> None:
     if args.cases:
         names = [n for n in names if any(c in n for c in args.cases)]
     repeat = 1 if args.quick else args.repeat
+    if args.against:
+        chains = [] if args.cases or args.quick else ["chain 8", "chain 32"]
+        return against(args.against.resolve(), names + chains, repeat, args.rounds)
     if args.cold or args.scaling:
         cold_start()
     if args.scaling or args.memory:
