@@ -9,6 +9,7 @@
     python benchmarks/run_benchmarks.py --memory   # memory vs t_end, in memory and streamed
     python benchmarks/run_benchmarks.py --compile-times   # compile time per kernel group, empty cache
     python benchmarks/run_benchmarks.py --against ../old  # this code against another checkout, alternating
+    python benchmarks/run_benchmarks.py --against . --against-env FLEXDEPLOY_PLAIN_NUMBA=1  # the private option's worth
 
 Every case runs in a fresh subprocess: one warm-up run of 20 steps (which pays the loading
 of the compiled kernels), then ``--repeat`` timed runs; the row gives the medians, the
@@ -39,7 +40,11 @@ time to load them from the filled cache; see ``benchmarks/compile_times.py``.
 ``benchmarks/run_benchmarks.py --case-child``, with a numba cache of its own), alternating
 case by case over ``--rounds`` rounds (the order of the two flips every round), so that both
 see the same minutes of a machine whose speed drifts; it prints the medians over the rounds
-with their ranges, and whether iterations, factorizations and lock times agree.
+with their ranges, the Newton iterations and factorizations per step of both, and the
+difference of the lock times.
+``--against-env NAME=VALUE`` sets environment variables of the other tree's processes
+(``--against . --against-env FLEXDEPLOY_PLAIN_NUMBA=1``: this code without its private
+numba option).
 """
 
 from __future__ import annotations
@@ -240,14 +245,16 @@ def memory() -> None:
                   f"{r['traced_peak_mb']:9.2f} {r['maxrss_mb']:11.1f} {r['rss_growth_mb']:8.1f}", flush=True)
 
 
-def against(other: Path, names: list[str], repeat: int, rounds: int) -> None:
-    """The ``--against`` table: this tree and ``other`` alternating (see the module notes)."""
+def against(other: Path, names: list[str], repeat: int, rounds: int, other_env: dict[str, str]) -> None:
+    """The ``--against`` table: this tree and ``other`` alternating (see the module notes);
+    ``other_env``: environment variables of the other tree's processes only."""
     trees = {"this": (ROOT, testkit.use_source_keyed_numba_cache() or os.environ.get("NUMBA_CACHE_DIR")),
              "other": (other, Path(tempfile.mkdtemp(prefix="flexdeploy-against-")))}
 
     def child(tree: str, name: str) -> dict:
         root, cache = trees[tree]
-        env = {**os.environ, "PYTHONPATH": str(root / "src"), "NUMBA_CACHE_DIR": str(cache)}
+        env = {**os.environ, "PYTHONPATH": str(root / "src"), "NUMBA_CACHE_DIR": str(cache),
+               **(other_env if tree == "other" else {})}
         out = subprocess.run([sys.executable, str(root / "benchmarks" / "run_benchmarks.py"), "--case-child", name,
                               "--repeat", str(repeat), "--backend", "numba"], env=env, check=True,
                              capture_output=True, text=True).stdout
@@ -261,20 +268,22 @@ def against(other: Path, names: list[str], repeat: int, rounds: int) -> None:
         for name in names:
             for tree in (("other", "this") if rnd % 2 == 0 else ("this", "other")):
                 rows.setdefault((name, tree), []).append(child(tree, name))
-    print(f"this tree against {other}: us/step, median of {rounds} alternating processes (range), each the "
-          f"median of {repeat} runs")
-    head = f"{'case':36s} {'DOFs':>5s} {'this':>22s} {'other':>22s} {'change':>7s}  same it, fact, lock t"
+    env_text = " ".join(f"{k}={v}" for k, v in other_env.items())
+    print(f"this tree against {other} {env_text}: us/step, median of {rounds} alternating processes (range), "
+          f"each the median of {repeat} runs")
+    head = (f"{'case':36s} {'DOFs':>5s} {'this':>22s} {'other':>22s} {'change':>7s}  {'it/step':>11s} "
+            f"{'fact/step':>11s} {'|d lock t| s':>12s}")
     print(head)
     print("-" * len(head))
     for name in names:
         a = [r["us_per_step"] for r in rows[(name, "this")]]
         b = [r["us_per_step"] for r in rows[(name, "other")]]
         ra, rb = rows[(name, "this")][0], rows[(name, "other")][0]
-        same = all(ra[k] == rb[k] or (k == "lock_t_s" and math.isnan(ra[k]) and math.isnan(rb[k]))
-                   for k in ("newton", "fact_per_step", "lock_t_s"))
         ma, mb = statistics.median(a), statistics.median(b)
+        dlock = abs(ra["lock_t_s"] - rb["lock_t_s"])
         print(f"{name:36s} {ra['dofs']:5d} {ma:9.2f} ({min(a):.1f}-{max(a):.1f}) {mb:9.2f} ({min(b):.1f}-{max(b):.1f}) "
-              f"{100 * (ma / mb - 1):+6.1f}%  {'yes' if same else 'NO'}", flush=True)
+              f"{100 * (ma / mb - 1):+6.1f}%  {ra['it_per_step']:5.3f}/{rb['it_per_step']:5.3f} "
+              f"{ra['fact_per_step']:5.3f}/{rb['fact_per_step']:5.3f} {dlock:12.1e}", flush=True)
 
 
 def main() -> None:
@@ -291,6 +300,8 @@ def main() -> None:
     ap.add_argument("--against", type=Path, metavar="CHECKOUT",
                     help="time this tree against another checkout of flexdeploy, alternating")
     ap.add_argument("--rounds", type=int, default=3, help="with --against: alternating rounds")
+    ap.add_argument("--against-env", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="with --against: environment of the other tree's processes (FLEXDEPLOY_PLAIN_NUMBA=1)")
     ap.add_argument("--case-child", help=argparse.SUPPRESS)
     ap.add_argument("--memory-case", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--stream", action="store_true", help=argparse.SUPPRESS)
@@ -310,7 +321,8 @@ def main() -> None:
     repeat = 1 if args.quick else args.repeat
     if args.against:
         chains = [] if args.cases or args.quick else ["chain 8", "chain 32"]
-        return against(args.against.resolve(), names + chains, repeat, args.rounds)
+        other_env = dict(kv.split("=", 1) for kv in args.against_env)
+        return against(args.against.resolve(), names + chains, repeat, args.rounds, other_env)
     if args.cold or args.scaling:
         cold_start()
     if args.scaling or args.memory:
