@@ -50,7 +50,7 @@ from flexdeploy.compiled import arrowhead, assembly, free_system, layout, loop, 
 @njit
 def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
     for _ in range(n):
-        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False)
+        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, None)
 
 
 @njit

@@ -96,7 +96,7 @@ def test_kept_newton_matrix_is_close_and_factors_rarely():
 
 def test_assembly_from_inertia_invariants_is_the_point_sum():
     """R and the Newton matrix from the per-link invariants (assembly.assemble, what
-    runs) equal the point-by-point sums (the same assembly with ``point_sums``) to
+    runs) equal the point-by-point sums (the same assembly with ``points``) to
     round-off, on every reference case and for the residual-only evaluation too."""
     from flexdeploy.compiled import (
         assembly,
@@ -111,11 +111,12 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         R_pts, A_pts = np.empty(nq), np.zeros((nq, nq))
         R_inv, A_inv, R_res = np.empty(nq), np.zeros((nq, nq)), np.empty(nq)
         sc = layout.new_scratch(ch._layout)  # one workspace for every call, as in a run
+        pts = layout.build_points(ch)
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
-            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, True)
-            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, False)
-            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, False)
+            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, pts)
+            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, None)
+            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, None)
             inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name
@@ -147,9 +148,9 @@ def test_newton_matrix_pattern_holds_every_entry_written():
         q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
         sc = layout.new_scratch(ch._layout)
         R, A = np.empty(nq), np.zeros((nq, nq))
-        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
         first = A.copy()
-        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
         assert np.array_equal(A, first), name
         assert not np.any(first[~inside]), name
         assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
@@ -296,10 +297,10 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
         for _ in range(2):
             q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
             sc.a_zero[0] = True  # A is all zero: the assembly skips its reset
-            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
             assert not sc.a_zero[0]
             fresh = np.zeros((nq, nq))
-            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, False)
+            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, None)
             assert np.array_equal(A, fresh)
             want = np.zeros_like(Af)
             arrowhead.gather_arrow(fresh, perm, arrow, want)
@@ -373,12 +374,12 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         q = ch.initial_state()[0] + rng.normal(0, 1e-2, nq)
         qd, qdd = rng.normal(0, 0.3, nq), rng.normal(0, 0.3, nq)
         R_ref, A_ref = np.empty(nq), np.zeros((nq, nq))
-        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, False)
+        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, None)
         want = A_ref[np.ix_(perm, perm)]
         sc = layout.new_scratch(lay)
         sc.lr_on[0] = True
         R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((perm.size, perm.size))
-        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False)
+        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
         assert np.array_equal(R, R_ref)
         lowrank.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
         A[left[:, 0], left[:, 1]] = 0.0
@@ -464,7 +465,7 @@ def test_lowrank_solve_on_mixed_models(kind):
             q = ch.initial_state()[0] + rng.normal(0, 0.1, nq)
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
-            assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False)
+            assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, None)
             assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, c_v, c_qdd, 1e-3)
             assert ws.factors.mode[0] == 2
             x = -ws.Rf.copy()
@@ -532,7 +533,7 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
 
     def fresh(c_qdd):
         R, A = np.empty(nq), np.zeros((nq, nq))
-        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, False)
+        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, None)
         return R, A
 
     p0 = perm[0]

@@ -356,8 +356,8 @@ class Chain:
                 self._scratch = new_scratch(self._layout)
             q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in (q, qd, qdd))
             if want_mass:
-                assemble(self._layout, self._scratch, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, False)
-            assemble(self._layout, self._scratch, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, False)
+                assemble(self._layout, self._scratch, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, None)
+            assemble(self._layout, self._scratch, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, None)
             return R, A, (M if want_mass else None)
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 

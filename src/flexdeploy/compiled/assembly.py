@@ -30,15 +30,16 @@ def runtime(flag):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums):
+def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
     pattern of ``A``, ``Layout.Z_ptr``, ``Z_idx``, are reset: ``A`` must be zero elsewhere, as from
     ``np.zeros``; without ``tangent`` ``A`` is not touched; the reset is skipped when the
     scratch's flag ``a_zero[0]`` says the caller left ``A`` all zero, as
     ``newton._refactor`` does after :func:`gather_arrow` with ``clear``; the
-    assembly sets it back to 0). ``point_sums``: the same per-link
-    sums evaluated point by point instead (:func:`_link_sums_points`), the direct form the
-    invariants are checked against (tests/test_compiled_loop.py).
+    assembly sets it back to 0). ``points``: None, or the mass points
+    (:class:`.layout.Points`) to evaluate the same per-link sums point by point instead
+    (:func:`_link_sums_points`), the direct form the invariants are checked against
+    (tests/test_compiled_loop.py); with None, numba compiles none of that code.
 
     A point of link ``i`` has local coordinates ``c_p = d_p + C_p e`` (``d_p``: its
     undeformed place, ``e``: the link's elastic DOFs) and acceleration
@@ -143,9 +144,9 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, point_sums):
         r1 = AR[1] - grav[1]
         U0 = cb * r0 + sb * r1
         U1 = -sb * r0 + cb * r1
-        if point_sums:
+        if points is not None:
             F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz = _link_sums_points(
-                i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own)
+                i, lay, points, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own)
         else:
             F0, F1, s_R, s2, Mz0, Mz1, Mc0, Mc1, s_zz = _link_sums_invariants(
                 i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q, c_qd, cb, sb, w, al, a_y, b_y, U0, U1,

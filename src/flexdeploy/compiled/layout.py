@@ -35,18 +35,12 @@ class Arrow(NamedTuple):
 
 class Layout(NamedTuple):
     """The constant arrays the kernels need, built once per chain by :func:`build_layout`
-    (``n`` links, ``nq`` coordinates, ``P`` mass points; int arrays pad with -1)."""
+    (``n`` links, ``nq`` coordinates; int arrays pad with -1). The mass points themselves
+    are not among them: the kernels work from per-link invariants (:class:`Points` holds
+    them for the point-by-point oracle)."""
 
     B: np.ndarray  # (n, nq) frame-angle rows: beta = B q
     L: np.ndarray  # (n,) link lengths
-    pt_lo: np.ndarray  # (n,) int: first mass point of each link
-    pt_hi: np.ndarray  # (n,) int: one past its last
-    x_p: np.ndarray  # (P,) undeformed place of each mass point, x
-    y_p: np.ndarray  # (P,) y
-    m_p: np.ndarray  # (P,) mass
-    pc: np.ndarray  # (P, nc) int: own columns of each point (global index)
-    pcx: np.ndarray  # (P, nc) C_p rows: c_p = [x_p, y_p] + [pcx, pcy] . q[pc]
-    pcy: np.ndarray  # (P, nc)
     tc: np.ndarray  # (n, nt) int: tip columns of each link
     tcy: np.ndarray  # (n, nt): w_i(l_i) = tcy . q[tc]
     fc: np.ndarray  # (n, nf) int: frame columns of each link
@@ -188,9 +182,6 @@ def build_layout(chain) -> Layout:
     n, nq = chain.n_links, chain.n_q
     B = np.ascontiguousarray(chain.B, dtype=float)
     L = np.array([fe.length for fe in chain.fe], dtype=float)
-    pt_lo = np.array([rg.start for rg in chain._ranges], dtype=np.int64)
-    pt_hi = np.array([rg.stop for rg in chain._ranges], dtype=np.int64)
-    pc, pcx, pcy = _point_columns(chain)
     tcols, tcy = [], []
     for i, fe in enumerate(chain.fe):
         nz = np.flatnonzero(fe.Nw_tip) if fe.n_dof else np.zeros(0, int)
@@ -232,9 +223,7 @@ def build_layout(chain) -> Layout:
     Z_ptr, Z_idx = _matrix_pattern(chain, fcols, rc, pat)
     D_off, D_val = _diagonals(pat, (EM, EG, chain.K, chain.C_damp))
     return Layout(
-        B=B, L=L, pt_lo=pt_lo, pt_hi=pt_hi,
-        x_p=np.concatenate([fe.x_p for fe in chain.fe]), y_p=np.concatenate([fe.y_p for fe in chain.fe]),
-        m_p=np.ascontiguousarray(chain.m_p), pc=pc, pcx=pcx, pcy=pcy,
+        B=B, L=L,
         tc=_pad(tcols, -1, np.int64), tcy=_pad(tcy, 0.0, float), fc=_pad(fcols, -1, np.int64),
         sl_lo=np.array([sl.start for sl in chain.slices], dtype=np.int64),
         sl_hi=np.array([sl.stop for sl in chain.slices], dtype=np.int64),
@@ -243,6 +232,31 @@ def build_layout(chain) -> Layout:
         grav=np.ascontiguousarray(chain.gravity, dtype=float), mtot=mtot, MCx=MCx, MCy=MCy,
         E_ptr=ptr, E_idx=idx, E_M=values(EM), E_G=values(EG), E_link=E_link, Cd=Cd, CSd=CSd, md=md, Id=Id,
         Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val)
+
+
+class Points(NamedTuple):
+    """The mass points of a chain, for the point-by-point form of the assembly
+    (:func:`.assembly.assemble` with ``points``, the oracle the per-link invariants are
+    tested against; runs pass None and compile none of it). ``P`` points; int arrays pad
+    with -1."""
+
+    pt_lo: np.ndarray  # (n,) int: first mass point of each link
+    pt_hi: np.ndarray  # (n,) int: one past its last
+    x_p: np.ndarray  # (P,) undeformed place of each mass point, x
+    y_p: np.ndarray  # (P,) y
+    m_p: np.ndarray  # (P,) mass
+    pc: np.ndarray  # (P, nc) int: own columns of each point (global index)
+    pcx: np.ndarray  # (P, nc) C_p rows: c_p = [x_p, y_p] + [pcx, pcy] . q[pc]
+    pcy: np.ndarray  # (P, nc)
+
+
+def build_points(chain) -> Points:
+    """The :class:`Points` of ``chain``."""
+    pc, pcx, pcy = _point_columns(chain)
+    return Points(pt_lo=np.array([rg.start for rg in chain._ranges], dtype=np.int64),
+                  pt_hi=np.array([rg.stop for rg in chain._ranges], dtype=np.int64),
+                  x_p=np.concatenate([fe.x_p for fe in chain.fe]), y_p=np.concatenate([fe.y_p for fe in chain.fe]),
+                  m_p=np.ascontiguousarray(chain.m_p), pc=pc, pcx=pcx, pcy=pcy)
 
 
 def _diagonals(pat: np.ndarray, mats: tuple) -> tuple:
@@ -367,7 +381,7 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     is_free[free] = True
     border = _border_mask(lay)
     # structural pattern of the Newton matrix within a link: elements and stiffness
-    pc = lay.pc
+    pc = _point_columns(chain)[0]
     pat = (chain.K != 0) | (chain.C_damp != 0)
     a = np.repeat(pc, pc.shape[1], axis=1).ravel()  # every (column, column) pair of a point
     b = np.tile(pc, (1, pc.shape[1])).ravel()

@@ -86,14 +86,15 @@ def _link_sums_invariants(i, lay, yM, yG, yMd, yGd, yMdd, yGdd, q, qd, qdd, c_q,
 
 
 @njit(cache=True, inline="always")
-def _link_sums_points(i, lay, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own):
-    """The sums of :func:`_link_sums_invariants` (with ``tangent``), summed point by point:
+def _link_sums_points(i, lay, pts, q, qd, qdd, c_q, c_qd, c_qdd, cb, sb, w, al, a_y, b_y, AR, R, v_own, w_own, g_own):
+    """The sums of :func:`_link_sums_invariants` (with ``tangent``), summed point by point
+    over the mass points ``pts`` (:class:`.layout.Points`):
     for a point with local coordinates ``c_p = d_p + C_p e``, local acceleration
     ``g_p = (al S - w^2 I) c_p + 2 w S c_p' + c_p''`` and ``u_p = T^T (AR + T g_p - g)``,
     ``z_p = c_q S g_p + c_qd (-2 w c_p + 2 S c_p') + c_qdd S c_p`` and
     ``Y^T S c_p = a_y S c_p + b_y c_p``."""
-    pt_lo, pt_hi, x_p, y_p, m_p = lay.pt_lo, lay.pt_hi, lay.x_p, lay.y_p, lay.m_p
-    pc, pcx, pcy = lay.pc, lay.pcx, lay.pcy
+    pt_lo, pt_hi, x_p, y_p, m_p = pts.pt_lo, pts.pt_hi, pts.x_p, pts.y_p, pts.m_p
+    pc, pcx, pcy = pts.pc, pts.pcx, pts.pcy
     sl_lo, sl_hi, grav = lay.sl_lo, lay.sl_hi, lay.grav
     nc = pc.shape[1]
     for k in range(sl_lo[i], sl_hi[i]):

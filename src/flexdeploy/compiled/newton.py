@@ -109,7 +109,7 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
 def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
     """The residual at the current iterate, of the free coordinates ``perm`` in that order
     into ``Rf``; the factors are kept (``A`` is not touched)."""
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), runtime(False))
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), None)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
 
@@ -133,7 +133,7 @@ def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
     R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
     left = ws.leftover
     a_zero = sc.a_zero
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     if lr is not None:
@@ -149,7 +149,7 @@ def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
         lr_on = sc.lr_on
         on = lr_on[0]
         lr_on[0] = False
-        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), runtime(False))
+        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
         lr_on[0] = on
         ok = factor_dense(A, perm, fac)
     else:
