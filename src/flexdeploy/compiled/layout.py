@@ -36,12 +36,11 @@ class Arrow(NamedTuple):
 class Layout(NamedTuple):
     """The constant arrays the kernels need, built once per chain by :func:`build_layout`
     (``n`` links, ``nq`` coordinates; int arrays pad with -1). The mass points themselves
-    are not among them (but for their columns, which :func:`arrow_order` reads): the kernels
-    work from per-link invariants (:class:`Points` holds them for the point-by-point oracle)."""
+    are not among them: the kernels work from per-link invariants (:class:`Points` holds
+    them for the point-by-point oracle)."""
 
     B: np.ndarray  # (n, nq) frame-angle rows: beta = B q
     L: np.ndarray  # (n,) link lengths
-    pc: np.ndarray  # (P, nc) int: own columns of each mass point (global index; for arrow_order)
     tc: np.ndarray  # (n, nt) int: tip columns of each link
     tcy: np.ndarray  # (n, nt): w_i(l_i) = tcy . q[tc]
     fc: np.ndarray  # (n, nf) int: frame columns of each link
@@ -224,7 +223,7 @@ def build_layout(chain) -> Layout:
     Z_ptr, Z_idx = _matrix_pattern(chain, fcols, rc, pat)
     D_off, D_val = _diagonals(pat, (EM, EG, chain.K, chain.C_damp))
     return Layout(
-        B=B, L=L, pc=_point_columns(chain)[0],
+        B=B, L=L,
         tc=_pad(tcols, -1, np.int64), tcy=_pad(tcy, 0.0, float), fc=_pad(fcols, -1, np.int64),
         sl_lo=np.array([sl.start for sl in chain.slices], dtype=np.int64),
         sl_hi=np.array([sl.stop for sl in chain.slices], dtype=np.int64),
@@ -382,7 +381,7 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     is_free[free] = True
     border = _border_mask(lay)
     # structural pattern of the Newton matrix within a link: elements and stiffness
-    pc = lay.pc
+    pc = _point_columns(chain)[0]
     pat = (chain.K != 0) | (chain.C_damp != 0)
     a = np.repeat(pc, pc.shape[1], axis=1).ravel()  # every (column, column) pair of a point
     b = np.tile(pc, (1, pc.shape[1])).ravel()
