@@ -166,6 +166,7 @@ class Chain:
         self._layout = None
         self._scratch = None  # the compiled assembly's work arrays, made at its first use
         self._arrow: dict[bytes, tuple] = {}
+        self._own_columns = None  # the mass points' own columns, for arrow_order (made at its first use)
         if backend == "numba":
             from .compiled.layout import build_layout
 
@@ -368,9 +369,11 @@ class Chain:
         key = free.tobytes()
         arrow = self._arrow.get(key)
         if arrow is None:
-            from .compiled.layout import arrow_order
+            from .compiled.layout import arrow_order, own_columns
 
-            arrow = arrow_order(self, self._layout, free)
+            if self._own_columns is None:
+                self._own_columns = own_columns(self)
+            arrow = arrow_order(self, self._layout, free, self._own_columns)
             self._arrow[key] = arrow
         return arrow
 

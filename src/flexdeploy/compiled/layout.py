@@ -250,6 +250,12 @@ class Points(NamedTuple):
     pcy: np.ndarray  # (P, nc)
 
 
+def own_columns(chain) -> np.ndarray:
+    """``(P, nc)`` int: the own columns of each mass point (global index, -1 padded), the
+    argument ``pc`` of :func:`arrow_order`."""
+    return _point_columns(chain)[0]
+
+
 def build_points(chain) -> Points:
     """The :class:`Points` of ``chain``."""
     pc, pcx, pcy = _point_columns(chain)
@@ -365,9 +371,9 @@ def _own_blocks(chain) -> tuple:
     return mtot, MCx, MCy, EM, EG, link, Cd, CSd, md, Id
 
 
-def arrow_order(chain, lay, free: np.ndarray) -> tuple:
-    """``(perm, (blk_lo, blk_hi, blk_hb, blk_nb, n_int))``: the free coordinates in
-    arrowhead order and the structure of the interior blocks.
+def arrow_order(chain, lay, free: np.ndarray, pc: np.ndarray) -> tuple:
+    """``(perm, arrow)``: the free coordinates in arrowhead order and the structure of the
+    interior blocks (:class:`Arrow`; ``pc``: :func:`own_columns` of ``chain``).
 
     Each link's interior DOFs come first (one banded block per link, half-bandwidth
     ``blk_hb``), then the border: the free joint angles and the tip DOFs that later links
@@ -381,7 +387,6 @@ def arrow_order(chain, lay, free: np.ndarray) -> tuple:
     is_free[free] = True
     border = _border_mask(lay)
     # structural pattern of the Newton matrix within a link: elements and stiffness
-    pc = _point_columns(chain)[0]
     pat = (chain.K != 0) | (chain.C_damp != 0)
     a = np.repeat(pc, pc.shape[1], axis=1).ravel()  # every (column, column) pair of a point
     b = np.tile(pc, (1, pc.shape[1])).ravel()
