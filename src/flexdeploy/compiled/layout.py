@@ -470,7 +470,7 @@ def lowrank_structure(lay, perm: np.ndarray, arrow: Arrow) -> LowRank | None:
         return None
     fc, E_link = lay.fc, lay.E_link
     nbm = int(blk_nb.max(initial=0))
-    link = E_link[perm[blk_lo]].astype(np.int64) if nblk else np.zeros(0, dtype=np.int64)
+    link = E_link[perm[blk_lo]].astype(np.int64)
     bslot = np.full((nblk, max(nbm, 1)), -1, dtype=np.int64)
     tp: list[list[int]] = []
     for b in range(nblk):
@@ -480,7 +480,7 @@ def lowrank_structure(lay, perm: np.ndarray, arrow: Arrow) -> LowRank | None:
         bslot[b, :pref.size] = [slot.get(int(f), -1) for f in pref]
         tp.append([a for a, f in enumerate(pref) if E_link[f] == i])
     nt = max([len(t) for t in tp] + [1])
-    tpos = _pad(tp, -1, np.int64) if nblk else np.zeros((0, nt), dtype=np.int64)
+    tpos = _pad(tp, -1, np.int64)
     if tpos.shape[1] < nt:
         tpos = np.pad(tpos, ((0, 0), (0, nt - tpos.shape[1])), constant_values=-1)
     nr = 3 + nt
