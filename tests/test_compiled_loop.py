@@ -24,7 +24,7 @@ SIM = importlib.import_module("flexdeploy.simulate")
 
 
 def _python_loop(model):
-    with mock.patch.object(SIM, "_compiled_loop", lambda *a: None):
+    with mock.patch.object(SIM, "_ordinary_loop", lambda *a: None):
         return simulate(model)
 
 
@@ -270,7 +270,7 @@ def test_diagonal_products_are_the_matrix_products():
 
 
 def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
-    """Where the compiled step skips the assembly's reset (``_refactor``):
+    """Where the compiled step skips the assembly's reset (``evaluation.newton_matrix``):
     gathering with ``clear`` and zeroing ``arrow_leftover`` leaves ``A`` all zero, with every
     coordinate free and with a joint locked (whose pattern entries the gather does not
     read), and the next assembly into it (scratch flag ``a_zero`` set: no reset) is bit for
@@ -348,14 +348,14 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
     frame-frame blocks) ``Ul YrT^T`` are the dense assembly's free matrix to round-off,
     with every coordinate free and with joints locked;
     with ``clear`` and ``arrow_leftover`` A is all zero after the gather; its factorization
-    (``newton._refactor``) solves the system as a dense solve does."""
+    (``evaluation.newton_matrix``) solves the system as a dense solve does."""
     from flexdeploy.compiled import (
         assembly,
+        evaluation,
         free_system,
         layout,
         loop,
         lowrank,
-        newton,
     )
 
     ch = Chain(_lowrank_chain(8, theory, t_end=0.03))
@@ -390,7 +390,7 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
         wk = loop.new_workspace(lay, perm, arrow)
         ws = wk.newton
-        assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, 4e6, 1e-3)
+        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, 4e6)
         assert ws.factors.mode[0] == 2  # the low-rank factors
         x = -ws.Rf.copy()
         free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
@@ -433,10 +433,10 @@ def test_lowrank_solve_on_mixed_models(kind):
     from conftest import chain_model
     from flexdeploy.compiled import (
         assembly,
+        evaluation,
         free_system,
         layout,
         loop,
-        newton,
     )
 
     n, timo = 5, kind == "timo_p2_no_joint_J"
@@ -466,7 +466,7 @@ def test_lowrank_solve_on_mixed_models(kind):
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
             assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, None)
-            assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, c_v, c_qdd, 1e-3)
+            assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, c_v, c_qdd)
             assert ws.factors.mode[0] == 2
             x = -ws.Rf.copy()
             free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
@@ -505,8 +505,8 @@ def test_compiled_output_rows_are_the_numpy_rows():
 
 
 @pytest.mark.parametrize("name", ["chain3_eb_kitchen_sink", "paper", "chain8_lowrank"])
-def test_refactor_dense_fallback_factors_the_matrix_itself(name):
-    """``newton._refactor`` with a zero first interior pivot (``c_qdd`` found by
+def test_newton_matrix_dense_fallback_factors_the_matrix_itself(name):
+    """``evaluation.newton_matrix`` with a zero first interior pivot (``c_qdd`` found by
     bisection): the arrowhead elimination gives up and the dense fallback must factor the
     Newton matrix of the iterate, from the ``A`` the gather cleared (a small chain, the
     paper case, the low-rank arrowhead). The increment it gives is the dense solve's, and an
@@ -514,10 +514,10 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
     from flexdeploy import load_model
     from flexdeploy.compiled import (
         assembly,
+        evaluation,
         free_system,
         layout,
         loop,
-        newton,
     )
 
     model = {"paper": lambda: load_model()[0], "chain8_lowrank": lambda: _lowrank_chain(8, t_end=0.03)}.get(
@@ -548,7 +548,7 @@ def test_refactor_dense_fallback_factors_the_matrix_itself(name):
     ws = wk.newton
     assert (wk.lowrank is not None) == (name == "chain8_lowrank")
     for _ in range(2):  # the second time from what the first left in A
-        assert newton._refactor(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, c_qdd, 1e-3)
+        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, c_qdd)
         fac = ws.factors
         assert fac.mode[0] == 1  # the dense fallback
         x = -ws.Rf.copy()

@@ -167,7 +167,7 @@ def test_steps_return_to_the_grid_after_a_lock(theory):
     sim = importlib.import_module("flexdeploy.simulate")
     model = paper(f'model.beam_theory="{theory}"', "mesh.elements_per_link=2", "solver.t_end_s=3.2")
     for compiled in (True, False):
-        with mock.patch.object(sim, "_compiled_loop", sim._compiled_loop if compiled else (lambda *a: None)):
+        with mock.patch.object(sim, "_ordinary_loop", sim._ordinary_loop if compiled else (lambda *a: None)):
             r = simulate(model)
         s = r.summary
         assert s["step_cuts"] == 0 and len(r.events) == 1

@@ -145,7 +145,7 @@ def test_progress_bar_and_chunks_change_no_number(tmp_path, monkeypatch):
     model = fd.load_model(overrides=["solver.t_end_s=3.2"])[0]
     runs = {"quiet": fd.simulate(model), "bar": fd.simulate(model, progress=True)}
     monkeypatch.setattr(loop, "ROWS_PER_CALL", 37)
-    monkeypatch.setattr(loop.CompiledLoop.__init__, "__defaults__", (37,))
+    monkeypatch.setattr(loop.OrdinaryLoop.__init__, "__defaults__", (37,))
     runs["small buffers"] = fd.simulate(model)
     files = {}
     for name, r in runs.items():

@@ -317,6 +317,20 @@ class Chain:
         th = np.tanh(w / self.omega_reg)
         return np.where(self.is_friction, -self.tau / self.omega_reg * (1.0 - th * th), 0.0)
 
+    def energy_flows(self, q0, qd0, q1, qd1) -> tuple[float, float]:
+        """``(work, dissipation)`` over a step from ``(q0, qd0)`` to ``(q1, qd1)`` [J]: the
+        work of the joint torques and the energy dissipated by damping, by the trapezoidal
+        rule on the coordinate increments (exact for the average-acceleration scheme on
+        linear forces)."""
+        n = self.n_links
+        dq = q1 - q0
+        tau = 0.5 * (self.joint_torque(qd0) + self.joint_torque(qd1))
+        work = float(tau @ dq[:n])
+        if not self.has_damping:
+            return work, 0.0
+        fd = 0.5 * (self.C_damp @ qd0 + self.C_damp @ qd1)
+        return work, float(fd @ dq)
+
     def spring_torque(self, q: np.ndarray) -> np.ndarray:
         return self.k_s * (self.theta0 - q[: self.n_links])
 

@@ -192,14 +192,13 @@ class _Recorder:
                      for f, w in zip(self._files, widths))
 
 
-def _compiled_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, direction):
-    """The compiled runner of ordinary steps, or None on the numpy reference path (which
-    keeps the whole loop in Python, the reference the compiled loop is tested against)."""
-    if chain.backend != "numba":
-        return None
-    from .compiled.loop import CompiledLoop
+def _ordinary_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, direction):
+    """The runner of ordinary steps (compiled on the numba backend, interpreted on the
+    numpy one: the same code). The tests replace it by None to take every step with
+    :meth:`GeneralizedAlpha.step` instead, the full Newton iteration it is checked against."""
+    from .compiled.loop import OrdinaryLoop
 
-    return CompiledLoop(chain, stepper, sv, theta_lock, direction)
+    return OrdinaryLoop(chain, stepper, sv, theta_lock, direction)
 
 
 def _stepper(model: Model) -> GeneralizedAlpha:
@@ -329,13 +328,13 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
 
         bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
     h_ok = sv.dt_s
-    fast = _compiled_loop(chain, stepper, sv, theta_lock, direction)
+    fast = _ordinary_loop(chain, stepper, sv, theta_lock, direction)
     k = 1
     try:
         while k <= n_steps:
             if fast is not None and k < n_steps and free.size and 2.0 * h_ok >= k * sv.dt_s - state.t \
                     and abs(state.t - (k - 1) * sv.dt_s) <= 1e-12 * max(1.0, state.t):
-                # a run of ordinary steps, compiled; it stops before any step that needs more
+                # a run of ordinary steps; it stops before any step that needs more
                 k1 = min(n_steps - 1, k + (n_steps // 50 + 1 if bar is not None else n_steps))
                 dest = rec.reserve(min(fast.rows_per_call, (k1 - k) // every + 1))
                 state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
@@ -518,15 +517,10 @@ def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, dire
 
 
 def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:
-    """Work of joint torques and damping over a step, by the trapezoidal rule on the
-    coordinate increments (exact for the average-acceleration scheme on linear forces)."""
-    n = chain.n_links
-    dq = s1.q - s0.q
-    tau = 0.5 * (chain.joint_torque(s0.qd) + chain.joint_torque(s1.qd))
-    tally.work_torque += float(tau @ dq[:n])
-    if chain.has_damping:
-        fd = 0.5 * (chain.C_damp @ s0.qd + chain.C_damp @ s1.qd)
-        tally.damped += float(fd @ dq)
+    """Work of joint torques and damping over a step (:meth:`Chain.energy_flows`)."""
+    work, dissipation = chain.energy_flows(s0.q, s0.qd, s1.q, s1.qd)
+    tally.work_torque += work
+    tally.damped += dissipation
 
 
 def _track_tips(chain: Chain, s: StepState, tally: _Tally) -> None:

@@ -18,7 +18,7 @@ products. One concept per module, callees before callers::
     free_system       the Newton system of the free coordinates: factor
                       (arrowhead, low-rank or dense fallback), solve
     newton            one Newton step (predictor, matrix policy, increment tolerance)
-    loop              runs of ordinary steps (advance) and their Python driver (CompiledLoop)
+    loop              runs of ordinary steps (advance) and their Python driver (OrdinaryLoop)
     outputs           energies, tip positions and deflections, strain of output rows
 
 Contract of every compiled function: arrays are C-contiguous float64 (int64 for indices),

@@ -35,7 +35,7 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     pattern of ``A``, ``Layout.Z_ptr``, ``Z_idx``, are reset: ``A`` must be zero elsewhere, as from
     ``np.zeros``; without ``tangent`` ``A`` is not touched; the reset is skipped when the
     scratch's flag ``a_zero[0]`` says the caller left ``A`` all zero, as
-    ``newton._refactor`` does after :func:`gather_arrow` with ``clear``; the
+    ``evaluation.newton_matrix`` does after :func:`gather_arrow` with ``clear``; the
     assembly sets it back to 0). ``points``: None, or the mass points
     (:class:`.layout.Points`) to evaluate the same per-link sums point by point instead
     (:func:`_link_sums_points`), the direct form the invariants are checked against

@@ -1,7 +1,7 @@
-"""The time loop, compiled: runs of ordinary steps in one call.
+"""The loop of ordinary steps: runs of them in one call.
 
 :func:`flexdeploy.simulate.simulate` hands a run of *ordinary* steps to :func:`advance`
-(through :class:`CompiledLoop`): steps on the grid ``t_k = k dt`` at the nominal step, with
+(through :class:`OrdinaryLoop`): steps on the grid ``t_k = k dt`` at the nominal step, with
 nothing happening. It takes control back for anything else, before that step is taken:
 
 * a joint may cross its lock angle within the step (the cubic-Hermite bound of
@@ -13,6 +13,11 @@ nothing happening. It takes control back for anything else, before that step is 
 Within the run the step is :func:`.newton.newton_step` and the bookkeeping that of
 ``simulate`` (joint-torque work and damping dissipation by the trapezoidal rule, the largest
 tip deflection of each link, an output row every ``output.every`` steps).
+
+Like the Newton step, :func:`advance` is written once for both backends and reaches the
+model only through :mod:`.evaluation`: compiled on the numba backend (the system is the
+chain's layout), interpreted on the numpy backend (:data:`advance_numpy`, the system is the
+chain itself).
 """
 
 from __future__ import annotations
@@ -24,9 +29,9 @@ from numba import njit
 
 from ..integrate import StepState
 from ..locking import HERMITE_SLOPE_BOUND
+from .evaluation import DenseFactors, energy_flows, interpreted, track_tips
 from .free_system import new_factors
 from .layout import Arrow, arrow_leftover, lowrank_structure, new_scratch
-from .link_terms import tip_w
 from .lowrank import LowRank
 from .newton import KAPPA, THETA_CHORD, THETA_MAX, NewtonWorkspace, newton_step
 from .numba_internals import NO_REFCOUNT
@@ -35,14 +40,6 @@ ROWS_PER_CALL = 1024  # output rows buffered in one call of advance
 
 
 OK, CROSSING, NEWTON, BUFFER_FULL = 0, 1, 2, 3
-
-
-@njit(cache=True, inline="always")
-def _joint_torque(joint, j, w):
-    """Joint ``j``'s torque at rate ``w`` (as ``Chain.joint_torque``)."""
-    if joint[3, j] != 0.0:
-        return -joint[2, j] * np.tanh(w / joint[4, j])
-    return joint[2, j]
 
 
 class LoopWorkspace(NamedTuple):
@@ -62,7 +59,7 @@ class LoopWorkspace(NamedTuple):
 
 class FreeSetStructure(NamedTuple):
     """What a set of free coordinates (in arrowhead order) fixes for :func:`new_workspace`,
-    kept per free set by :class:`CompiledLoop`."""
+    kept per free set by :class:`OrdinaryLoop`."""
 
     leftover: np.ndarray  # :func:`.layout.arrow_leftover`
     lowrank: LowRank | None  # :func:`.layout.lowrank_structure`
@@ -94,8 +91,21 @@ def new_workspace(lay, perm: np.ndarray, arrow: Arrow, structure: FreeSetStructu
                          lowrank=lr)
 
 
+def reference_workspace(nq: int, perm: np.ndarray) -> LoopWorkspace:
+    """Work arrays of :func:`advance` on the numpy backend (the evaluation's are made by
+    it: :mod:`.evaluation`), for the free coordinates ``perm``."""
+    nf = perm.size
+    ws = NewtonWorkspace(R=None, A=None, Rf=np.empty(nf), Af=None, factors=DenseFactors(),
+                         factors_valid=np.zeros(1, dtype=np.bool_), factors_h=np.zeros(1),
+                         pause_steps=np.zeros(1, dtype=np.int64), scratch=None, x=np.empty(nf),
+                         q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf), leftover=None)
+    return LoopWorkspace(newton=ws, hist=np.zeros((3, nq)), guess=np.empty(nq), no_guess=np.empty(0),
+                         qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq),
+                         lowrank=None)
+
+
 @njit(cache=True, **NO_REFCOUNT)
-def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
+def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamma, alpha_m, alpha_f, x_rtol, x_atol,
             max_iter, reuse, lockable, theta_lock, direction, every, out_t, out_q, out_qd, out_w, tally, n_hist):
     """Take steps ``k0 .. k1`` (to ``t_k = k dt``) from the state ``(q, qd, qdd, aux)`` at
     time ``t`` (after step ``k0 - 1``), updating that state in place.
@@ -109,9 +119,11 @@ def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamm
     ``out_q``, ``out_qd`` and ``out_w`` (joint-torque work and damping dissipation so far);
     ``tally``: a :class:`LoopTally`, accumulated.
 
-    ``wk``: :func:`new_workspace` (fresh: the first step evaluates the Newton matrix);
-    ``lr``: its ``lowrank`` (an argument of its own, so that numba compiles the dense-coupled
-    case without the low-rank code: :func:`.free_system.factor_free`).
+    ``system``: the model as :mod:`.evaluation` evaluates it (compiled: the chain's layout;
+    interpreted: the chain); ``wk``: :func:`new_workspace` (:func:`reference_workspace` on the
+    numpy backend; fresh: the first step evaluates the Newton matrix); ``lr``: its
+    ``lowrank`` (an argument of its own, so that numba compiles the dense-coupled case
+    without the low-rank code: :func:`.free_system.factor_free`).
 
     Returns ``(k, t, rows, code, n_hist)``: the next step to take, the time reached, the rows
     recorded, why it stopped (``OK``: after ``k1``; ``CROSSING``: step ``k`` may cross a
@@ -119,15 +131,9 @@ def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamm
 
     Compiled without reference counting (``numba_internals.NO_REFCOUNT``), as is everything it
     calls: it allocates nothing, every array belongs to the caller."""
-    B, tc, tcy = lay.B, lay.tc, lay.tcy
-    K_ptr, K_idx, C_val, joint = lay.K_ptr, lay.K_idx, lay.C_val, lay.joint
-    n, nq = B.shape
+    nq = q.size
     ws, hist, guess, no_guess, qn, qdn = wk.newton, wk.hist, wk.guess, wk.no_guess, wk.qn, wk.qdn
     qddn, auxn = wk.qddn, wk.auxn
-    damped = False
-    for v in C_val:
-        if v != 0.0:
-            damped = True
     # aux of the last steps: the predictor extrapolates every other step, 2 aux_(n-1) - aux_(n-3)
     # (the unresolved high modes of a flexible chain alternate from one step to the next)
     rows = 0
@@ -141,7 +147,7 @@ def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamm
         if n_hist >= 3:
             for r in range(nq):
                 guess[r] = 2.0 * hist[(k - 1) % 3, r] - hist[(k - 3) % 3, r]
-        st, its, nfa = newton_step(lay, perm, arrow, ws, lr, q, qd, qdd, aux, guess if n_hist >= 3 else no_guess, h,
+        st, its, nfa = newton_step(system, perm, arrow, ws, lr, q, qd, qdd, aux, guess if n_hist >= 3 else no_guess, h,
                                    beta, gamma, alpha_m, alpha_f, x_rtol, x_atol, max_iter, reuse, THETA_MAX,
                                    THETA_CHORD, KAPPA, qn, qdn, qddn, auxn)
         tally.iterations[0] += its
@@ -155,18 +161,9 @@ def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamm
             if not max(g0, g1) + HERMITE_SLOPE_BOUND * h * (abs(qd[j]) + abs(qdn[j])) < 0.0:
                 return k, t, rows, CROSSING, n_hist
         # work of the joint torques and of damping over the step, trapezoidal (simulate._account)
-        work = 0.0
-        for j in range(n):
-            work += 0.5 * (_joint_torque(joint, j, qd[j]) + _joint_torque(joint, j, qdn[j])) * (qn[j] - q[j])
+        work, dis = energy_flows(system, q, qd, qn, qdn)
         tally.work[0] += work
-        if damped:
-            dis = 0.0
-            for r in range(nq):
-                f = 0.0
-                for m in range(K_ptr[r], K_ptr[r + 1]):
-                    f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
-                dis += 0.5 * f * (qn[r] - q[r])
-            tally.dissipation[0] += dis
+        tally.dissipation[0] += dis
         # (element loops: a slice assignment may allocate a copy of its source, which a
         # kernel without reference counting cannot)
         for r in range(nq):
@@ -178,8 +175,7 @@ def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamm
         n_hist += 1
         t = t + h
         tally.steps[0] += 1
-        for i in range(n):
-            tally.max_tip[i] = max(tally.max_tip[i], abs(tip_w(tc, tcy, i, q)))
+        track_tips(system, q, tally.max_tip)
         if k % every == 0:
             out_t[rows] = t
             for r in range(nq):
@@ -189,6 +185,10 @@ def advance(lay, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, gamm
             out_w[rows, 1] = tally.dissipation[0]
             rows += 1
     return k1 + 1, t, rows, OK, n_hist
+
+
+#: :func:`advance` as plain Python with the numpy evaluation: the numpy backend's loop
+advance_numpy = interpreted(advance)
 
 
 class LoopTally(NamedTuple):
@@ -204,7 +204,7 @@ class LoopTally(NamedTuple):
 
 
 class LoopRows(NamedTuple):
-    """The output rows a call of :meth:`CompiledLoop.run` recorded (views into buffers)."""
+    """The output rows a call of :meth:`OrdinaryLoop.run` recorded (views into buffers)."""
 
     t: np.ndarray
     q: np.ndarray
@@ -214,7 +214,7 @@ class LoopRows(NamedTuple):
 
 
 class LoopRun(NamedTuple):
-    """What a call of :meth:`CompiledLoop.run` returns: the state reached, the next step
+    """What a call of :meth:`OrdinaryLoop.run` returns: the state reached, the next step
     to take, why it stopped (``OK``, ``CROSSING``, ``NEWTON``, ``BUFFER_FULL``), the rows
     recorded and the tally."""
 
@@ -226,7 +226,7 @@ class LoopRun(NamedTuple):
 
 
 class _Continuation(NamedTuple):
-    """What a call of :meth:`CompiledLoop.run` that stopped between ordinary steps (``OK``,
+    """What a call of :meth:`OrdinaryLoop.run` that stopped between ordinary steps (``OK``,
     ``BUFFER_FULL``) leaves for the next call to continue from: the state it returned, the
     free set's key, its workspace (factors, predictor history) and the history length."""
 
@@ -236,9 +236,10 @@ class _Continuation(NamedTuple):
     n_hist: int
 
 
-class CompiledLoop:
-    """Runs of ordinary steps of one chain, compiled (:func:`advance`), with the output
-    buffers kept between calls.
+class OrdinaryLoop:
+    """Runs of ordinary steps of one chain (:func:`advance`: compiled on the numba backend,
+    interpreted with the numpy evaluation on the numpy backend), with the output buffers
+    kept between calls.
 
     A call that starts from the state the previous call returned (it stopped with ``OK`` or
     ``BUFFER_FULL``, the free set unchanged) continues that call: same workspace, same
@@ -281,7 +282,11 @@ class CompiledLoop:
         if not (m <= self.rows_per_call and out_qd.shape[0] == m and out_q.flags.c_contiguous
                 and out_qd.flags.c_contiguous):
             raise ValueError(f"out: two C-contiguous arrays of the same 1..{self.rows_per_call} rows expected")
-        perm, arrow = ch.arrow_order(free)
+        compiled = ch.backend == "numba"
+        if compiled:
+            perm, arrow = ch.arrow_order(free)
+        else:
+            perm, arrow = np.ascontiguousarray(free, dtype=np.int64), None
         q, qd, qdd, aux = (np.array(a, dtype=float) for a in (state.q, state.qd, state.qdd, state.aux))
         tally = LoopTally(work=np.array([work]), dissipation=np.array([dissipation]),
                           iterations=np.zeros(1, dtype=np.int64), factorizations=np.zeros(1, dtype=np.int64),
@@ -290,11 +295,14 @@ class CompiledLoop:
         cont = self._continuation
         if cont is not None and cont.state is state and cont.key == key:
             wk, n_hist = cont.workspace, cont.n_hist
-        else:
+        elif compiled:
             if key not in self._per_free:
                 self._per_free[key] = free_set_structure(ch._layout, perm, arrow)
             wk, n_hist = new_workspace(ch._layout, perm, arrow, self._per_free[key]), 0
-        k, t, nr, code, n_hist = advance(ch._layout, perm, arrow, wk, wk.lowrank, q, qd, qdd, aux, float(state.t),
+        else:
+            wk, n_hist = reference_workspace(ch.n_q, perm), 0
+        step_run, system = (advance, ch._layout) if compiled else (advance_numpy, ch)
+        k, t, nr, code, n_hist = step_run(system, perm, arrow, wk, wk.lowrank, q, qd, qdd, aux, float(state.t),
                                          int(k0), int(k1), float(self.solver.dt_s), st.beta, st.gamma, st.alpha_m,
                                          st.alpha_f, float(st.x_rtol), float(st.x_atol), int(st.max_iter),
                                          self.solver.newton_matrix == "reuse",

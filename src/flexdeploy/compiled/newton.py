@@ -1,7 +1,12 @@
-"""One Newton step of the compiled loop (:func:`newton_step`), with the update formulas and
-the increment tolerance of :class:`flexdeploy.integrate.GeneralizedAlpha`. Two things are its
-own (neither moves the converged state beyond far below the Newton tolerance;
-tests/test_compiled_loop.py, tests/test_regression.py):
+"""One Newton step of the loop of ordinary steps (:func:`newton_step`), with the update
+formulas and the increment tolerance of :class:`flexdeploy.integrate.GeneralizedAlpha`.
+
+Written once for both backends: the model is reached only through :mod:`.evaluation`. On
+the numba backend it runs compiled inside :func:`.loop.advance`, on the numpy backend
+interpreted with the numpy evaluation (:func:`.evaluation.interpreted`).
+
+Two things are its own (neither moves the converged state beyond far below the Newton
+tolerance; tests/test_compiled_loop.py, tests/test_regression.py):
 
 * **predictor**: ``aux_(n+1) = 2 aux_(n-1) - aux_(n-3)``, a linear extrapolation over every
   other step. Under the undamped Newmark rule the unresolved high modes of a flexible chain
@@ -28,11 +33,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .arrowhead import gather_arrow
-from .assembly import assemble, runtime
-from .free_system import Factors, apply_free_inplace, factor_arrow, factor_dense
+from .evaluation import newton_matrix, newton_residual, newton_solve
+from .free_system import Factors
 from .layout import Scratch
-from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
 
 THETA_MAX = 0.03  # reuse: refactor when an iteration contracts the increment by less than this
@@ -105,68 +108,15 @@ def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha
         qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
-@njit(cache=True, inline="always")
-def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
-    """The residual at the current iterate, of the free coordinates ``perm`` in that order
-    into ``Rf``; the factors are kept (``A`` is not touched)."""
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), None)
-    for a in range(perm.size):
-        Rf[a] = R[perm[a]]
-
-
-# inlined at its one call site in newton_step (and so into loop.advance): no library of its
-# own for advance to link and optimize again (first compilation 31 s against 34-36 s)
-@njit(cache=True, inline="always", **NO_REFCOUNT)
-def _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
-    """Residual and Newton matrix at the current iterate, matrix factored (``lr``: the
-    low-rank arrays or None, see :func:`.free_system.factor_free`); False if singular.
-
-    The matrix is gathered out of ``A`` with ``clear`` (and the pattern entries it does not
-    read, ``ws.leftover``, zeroed): ``A`` is then all zero, which the scratch's flag ``a_zero``
-    records, and the next assembly skips its reset. (The entries the gather does not read
-    are those of locked coordinates, which nothing reads while this workspace lives;
-    zeroing them keeps ``A`` exactly zero, so that no reader needs to know which entries
-    are stale.) If the arrowhead elimination meets a small pivot, ``A`` is assembled again
-    for the dense fallback: onto zeros if it was cleared, with its reset if not (the flag
-    says which; ``test_refactor_dense_fallback_factors_the_matrix_itself``), and left
-    assembled (flag 0)."""
-    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
-    left = ws.leftover
-    a_zero = sc.a_zero
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
-    for a in range(perm.size):
-        Rf[a] = R[perm[a]]
-    if lr is not None:
-        gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
-    else:
-        gather_arrow(A, perm, arrow, Af, True)
-    for e in range(left.shape[0]):
-        A[left[e, 0], left[e, 1]] = 0.0
-    a_zero[0] = True
-    st = factor_arrow(Af, arrow, fac, lr)
-    if st == 1:
-        # the dense LU needs every entry: assembled without the low-rank form
-        lr_on = sc.lr_on
-        on = lr_on[0]
-        lr_on[0] = False
-        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
-        lr_on[0] = on
-        ok = factor_dense(A, perm, fac)
-    else:
-        ok = st == 0
-    ws.factors_valid[0] = ok
-    ws.factors_h[0] = h
-    return ok
-
-
 # inlined into its one caller, loop.advance: compiled once there instead of as a library of
 # its own that advance links and optimizes again (first compilation 30-34 s against 34-37 s)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
+def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
                 x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
-    method on the factored matrix in the :class:`NewtonWorkspace` ``ws`` (``lr``: the
-    low-rank arrays or None, see :func:`.free_system.factor_free`); writes the new state
+    method, the model evaluated by ``system`` (:mod:`.evaluation`), the work arrays in the
+    :class:`NewtonWorkspace` ``ws`` (``lr``: the low-rank arrays or None, see
+    :func:`.free_system.factor_free`); writes the new state
     into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero on locked
     coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
@@ -193,7 +143,7 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
 
     Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
-    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
+    Rf = ws.Rf
     x, q_base, v_base, dx = ws.x, ws.q_base, ws.v_base, ws.dx
     x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
     c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
@@ -213,17 +163,20 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
     if pause[0] > 0:
         pause[0] -= 1
     # refactor: evaluate and factor the matrix at the current iterate before the next solve
-    # (one place for it, so that _refactor is compiled once, inlined here)
+    # (one place for it, so that the compiled evaluation is inlined here once)
     refactor = at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h
     fresh = False  # whether the factors are those of the current iterate
     if not refactor:
-        _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf)
+        newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
     prev = np.inf
     its = 0
     while True:
         if refactor:
             n_fact += 1
-            if not _refactor(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd, h):
+            ok = newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd)
+            ws.factors_valid[0] = ok
+            ws.factors_h[0] = h
+            if not ok:
                 return 1, its, n_fact
             fresh = True
             refactor = False
@@ -231,7 +184,7 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
             return 1, its, n_fact
         for a in range(nf):
             dx[a] = -Rf[a]
-        apply_free_inplace(Af, arrow, fac, dx, lr)
+        newton_solve(system, arrow, ws, lr, dx)
         its += 1
         dxn = max_abs(dx) if nf else 0.0
         if not np.isfinite(dxn):
@@ -263,7 +216,7 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
             # chord step from it that contracted as well: the next solve keeps the factors
             keep = (prev < np.inf or at_predictor) and theta <= theta_chord
         if keep:
-            _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf)
+            newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
             fresh = False
         else:
             refactor = True
@@ -272,11 +225,13 @@ def newton_step(lay, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, bet
 
 class NewtonWorkspace(NamedTuple):
     """The work arrays of :func:`newton_step` for ``nf`` free coordinates of ``nq``, so
-    that a step allocates nothing."""
+    that a compiled step allocates nothing. ``R``, ``A``, ``Af``, ``scratch`` and
+    ``leftover`` belong to the compiled evaluation (None on the numpy backend, whose
+    ``factors`` are :class:`.evaluation.DenseFactors`)."""
 
     R: np.ndarray  # (nq,) residual
     A: np.ndarray  # (nq, nq) Newton matrix as assembled (zeroed at the start)
-    Rf: np.ndarray  # (nf,) residual on the free coordinates, arrowhead order
+    Rf: np.ndarray  # (nf,) residual on the free coordinates, in the order of perm
     Af: np.ndarray  # (nf, nf) Newton matrix on them, then its arrowhead factors
     factors: Factors
     factors_valid: np.ndarray  # (1,) bool: the factors hold a matrix of this run
@@ -287,4 +242,4 @@ class NewtonWorkspace(NamedTuple):
     q_base: np.ndarray  # (nq,) Newmark's predictor parts
     v_base: np.ndarray  # (nq,)
     dx: np.ndarray  # (nf,) the Newton increment
-    leftover: np.ndarray  # (m, 2) int: the pattern entries of A the gather does not read (see _refactor)
+    leftover: np.ndarray  # (m, 2) int: the entries of A the gather does not read (evaluation.factor_newton_matrix)

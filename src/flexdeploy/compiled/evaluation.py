@@ -1,0 +1,211 @@
+"""What the step algorithm asks of the model, behind one interface with two implementations.
+
+The Newton step (:mod:`.newton`) and the loop of ordinary steps (:mod:`.loop`) are written
+once, in the subset of Python that numba compiles. Everything they need from the model goes
+through the five functions of this module, whose first argument is the *system*::
+
+    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd) -> bool
+        residual and Newton matrix at the iterate (the residual of the free coordinates
+        into ws.Rf), the matrix of the free coordinates factored; False if singular
+    newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
+        the residual only, into ws.Rf (the factors are kept)
+    newton_solve(system, arrow, ws, lr, dx)
+        dx <- (the factored matrix)^-1 dx
+    energy_flows(system, q, qd, qn, qdn) -> (work, dissipation)
+        work of the joint torques and energy dissipated by damping over a step from
+        (q, qd) to (qn, qdn), trapezoidal on the coordinate increments [J]
+    track_tips(system, q, max_tip)
+        max_tip <- max(max_tip, |tip deflection of each link|) [m]
+
+``perm``: the free coordinates (in arrowhead order on the compiled backend), ``arrow``, ``lr``:
+their block structure and low-rank arrays (None on the numpy backend), ``ws``: the
+:class:`.newton.NewtonWorkspace`, ``c_v``, ``c_qdd``: the Newton matrix's weights of
+``dR/dqd`` and ``dR/dqdd`` (that of ``dR/dq`` is 1).
+
+Two implementations:
+
+* **compiled** (``backend="numba"``): the functions of this module; the system is the
+  chain's :class:`.layout.Layout` (the assembly of :mod:`.assembly`, the arrowhead
+  factorization of :mod:`.free_system`), inlined into the compiled step;
+* **numpy** (``backend="numpy"``): :data:`NUMPY_EVALUATION`; the system is the
+  :class:`~flexdeploy.chain.Chain` (the numpy equations of :mod:`flexdeploy.chain`, a dense
+  LU). :func:`interpreted` runs the step's own code as plain Python with these in place.
+
+So the two backends take the same steps by the same code; only the evaluation differs.
+"""
+
+from __future__ import annotations
+
+from types import FunctionType
+
+import numpy as np
+import scipy.linalg
+from numba import njit
+from numba.core.registry import CPUDispatcher
+
+from .arrowhead import gather_arrow
+from .assembly import assemble, runtime
+from .free_system import apply_free_inplace, factor_arrow, factor_dense
+from .link_terms import tip_w
+from .lowrank import gather_lowrank
+from .numba_internals import NO_REFCOUNT
+
+# -- compiled (the system: a Layout) --------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
+    """The residual at the current iterate, of the free coordinates ``perm`` in that order
+    into ``Rf``; the factors are kept (``A`` is not touched)."""
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), None)
+    for a in range(perm.size):
+        Rf[a] = R[perm[a]]
+
+
+# inlined at its one call site (in newton.newton_step, and so into loop.advance): no library
+# of its own for advance to link and optimize again (first compilation 31 s against 34-36 s)
+@njit(cache=True, inline="always", **NO_REFCOUNT)
+def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
+    """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix factored into
+    ``ws.factors``; False if it is singular (``lr``: the low-rank arrays or None, see
+    :func:`.free_system.factor_free`).
+
+    The matrix is gathered out of ``ws.A`` with ``clear`` (and the pattern entries it does
+    not read, ``ws.leftover``, zeroed): ``A`` is then all zero, which the scratch's flag
+    ``a_zero`` records, and the next assembly skips its reset. (The entries the gather does
+    not read are those of locked coordinates, which nothing reads while this workspace
+    lives; zeroing them keeps ``A`` exactly zero, so that no reader needs to know which
+    entries are stale.) If the arrowhead elimination meets a small pivot, ``A`` is
+    assembled again for the dense fallback: onto zeros if it was cleared, with its reset if
+    not (the flag says which; ``test_newton_matrix_dense_fallback_factors_the_matrix_itself``),
+    and left assembled (flag 0)."""
+    R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
+    left = ws.leftover
+    a_zero = sc.a_zero
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
+    for a in range(perm.size):
+        Rf[a] = R[perm[a]]
+    if lr is not None:
+        gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
+    else:
+        gather_arrow(A, perm, arrow, Af, True)
+    for e in range(left.shape[0]):
+        A[left[e, 0], left[e, 1]] = 0.0
+    a_zero[0] = True
+    st = factor_arrow(Af, arrow, fac, lr)
+    if st == 1:
+        # the dense LU needs every entry: assembled without the low-rank form
+        lr_on = sc.lr_on
+        on = lr_on[0]
+        lr_on[0] = False
+        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
+        lr_on[0] = on
+        return factor_dense(A, perm, fac)
+    return st == 0
+
+
+@njit(cache=True, inline="always")
+def _joint_torque(joint, j, w):
+    """Joint ``j``'s torque at rate ``w`` (``Chain.joint_torque``)."""
+    if joint[3, j] != 0.0:
+        return -joint[2, j] * np.tanh(w / joint[4, j])
+    return joint[2, j]
+
+
+@njit(cache=True, inline="always")
+def newton_residual(lay, perm, ws, q, qd, qdd, c_v, c_qdd):
+    """The residual at ``(q, qd, qdd)`` of the free coordinates into ``ws.Rf``."""
+    _free_residual(lay, ws.scratch, perm, q, qd, qdd, c_v, c_qdd, ws.R, ws.A, ws.Rf)
+
+
+@njit(cache=True, inline="always")
+def newton_solve(lay, arrow, ws, lr, dx):
+    """Overwrite ``dx`` with the solution of the factored matrix's system."""
+    apply_free_inplace(ws.Af, arrow, ws.factors, dx, lr)
+
+
+@njit(cache=True, inline="always")
+def energy_flows(lay, q, qd, qn, qdn):
+    """``(work, dissipation)`` of the step from ``(q, qd)`` to ``(qn, qdn)`` [J]
+    (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
+    joint, K_ptr, K_idx, C_val = lay.joint, lay.K_ptr, lay.K_idx, lay.C_val
+    work = 0.0
+    for j in range(joint.shape[1]):
+        work += 0.5 * (_joint_torque(joint, j, qd[j]) + _joint_torque(joint, j, qdn[j])) * (qn[j] - q[j])
+    dis = 0.0
+    if joint[5, 0] != 0.0:  # damping
+        for r in range(q.size):
+            f = 0.0
+            for m in range(K_ptr[r], K_ptr[r + 1]):
+                f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
+            dis += 0.5 * f * (qn[r] - q[r])
+    return work, dis
+
+
+@njit(cache=True, inline="always")
+def track_tips(lay, q, max_tip):
+    """Raise ``max_tip`` to each link's ``|tip deflection|`` at ``q`` where larger."""
+    for i in range(max_tip.size):
+        max_tip[i] = max(max_tip[i], abs(tip_w(lay.tc, lay.tcy, i, q)))
+
+
+# -- numpy (the system: a Chain) -------------------------------------------------------------
+
+
+def _numpy_newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
+    """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix LU-factored into
+    ``ws.factors`` (:class:`DenseFactors`); False if it is singular."""
+    R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd, want_mass=False)
+    ws.Rf[:] = R[perm]
+    lu, piv = scipy.linalg.lu_factor(A[np.ix_(perm, perm)], check_finite=False)
+    ws.factors.lu, ws.factors.piv = lu, piv
+    return bool(np.all(np.diag(lu) != 0.0))
+
+
+def _numpy_newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd):
+    """The residual at ``(q, qd, qdd)`` of the free coordinates into ``ws.Rf``."""
+    ws.Rf[:] = system.residual(q, qd, qdd)[perm]
+
+
+def _numpy_newton_solve(system, arrow, ws, lr, dx):
+    """Overwrite ``dx`` with the solution of the factored matrix's system."""
+    dx[:] = scipy.linalg.lu_solve((ws.factors.lu, ws.factors.piv), dx, check_finite=False)
+
+
+def _numpy_energy_flows(system, q, qd, qn, qdn):
+    """``(work, dissipation)`` of the step (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
+    return system.energy_flows(q, qd, qn, qdn)
+
+
+def _numpy_track_tips(system, q, max_tip):
+    """Raise ``max_tip`` to each link's ``|tip deflection|`` at ``q`` where larger."""
+    np.maximum(max_tip, np.abs(system.tip_deflection(q)), out=max_tip)
+
+
+class DenseFactors:
+    """The numpy backend's factors of the free Newton matrix (``scipy.linalg.lu_factor``)."""
+
+    lu: np.ndarray | None = None
+    piv: np.ndarray | None = None
+
+
+#: The numpy evaluation: what :func:`interpreted` puts in place of this module's functions.
+NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
+                    "newton_solve": _numpy_newton_solve, "energy_flows": _numpy_energy_flows,
+                    "track_tips": _numpy_track_tips}
+
+
+def interpreted(kernel, evaluation=NUMPY_EVALUATION):
+    """The compiled function ``kernel`` of the step as plain Python: its own code (the
+    same code object), run by the interpreter, with every compiled function it calls
+    interpreted likewise and the evaluation's functions (by name) replaced by
+    ``evaluation``'s. Nothing is compiled."""
+    f = kernel.py_func
+    scope = dict(f.__globals__)
+    for name in f.__code__.co_names:
+        if name in evaluation:
+            scope[name] = evaluation[name]
+        elif isinstance(scope.get(name), CPUDispatcher):
+            scope[name] = interpreted(scope[name], evaluation)
+    return FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
+
