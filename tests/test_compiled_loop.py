@@ -1,10 +1,12 @@
-"""The compiled time loop (flexdeploy.compiled.loop) against the Python loop it replaces.
+"""The loop of ordinary steps (flexdeploy.compiled.loop) against the Python loop, and the
+two backends against each other.
 
 The Python loop (every step through GeneralizedAlpha.step, the output row by row) stays
-in simulate.py: it takes the steps the compiled loop hands back (lock location, step
-cuts, the last step) and it is the whole loop on the numpy reference backend. Here both
-run the same models and must agree: to round-off with the full Newton iteration, and to
-a small multiple of the Newton tolerance with the kept Newton matrix.
+in simulate.py: it takes the steps the loop of ordinary steps hands back (lock location,
+step cuts, the last step). Here the Python loop alone and the two together run the same
+models and must agree: to round-off with the full Newton iteration, and to a small
+multiple of the Newton tolerance with the kept Newton matrix. The numpy backend runs the
+same code as the compiled one and must take the same steps.
 """
 
 from __future__ import annotations
@@ -197,7 +199,7 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
 def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypatch):
     """An 8-link chain (border of 22 coordinates: the low-rank arrowhead inside the compiled
     Newton step, or with it switched off the dense couplings)
-    against the numpy reference backend (dense numpy linear algebra, the Python loop): the
+    against the numpy backend (the same steps on the numpy evaluation, a dense LU): the
     same states over 30 steps, to the Newton tolerance (1e-10 of the largest coordinate; the
     rates to 1e-7, Newmark's ``2 / h`` times that), and Newton contracting as fast as it should (a wrong border
     solve that still contracts would need many more iterations)."""
@@ -218,6 +220,58 @@ def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypat
     assert fast.summary["step_cuts"] == 0 and fast.summary["newton_iterations_per_step"] < 4.0
     assert np.max(np.abs(fast.q - ref.q)) < 1e-10 * np.max(np.abs(ref.q))
     assert np.max(np.abs(fast.qd - ref.qd)) < 1e-7 * np.max(np.abs(ref.qd))
+
+
+@pytest.mark.parametrize("name", ["paper_rigid", "paper_timoshenko_p3", "paper_timoshenko_galpha",
+                                  "chain3_eb_kitchen_sink"])
+def test_numpy_backend_takes_the_same_steps(name):
+    """``backend="numpy"`` runs the step's own code (predictor, Newton-matrix policy, lock
+    checks, lock location, latch) with the numpy evaluation in place of the compiled one:
+    the same steps, step cuts, lock-location trials and phases; Newton solves and
+    factorizations within 1 % (round-off in the evaluation moves a contraction across a
+    threshold now and then: measured 0 to 0.3 %); lock times within 1e-9 s and the states
+    within 1e-9 of their size (measured 2e-11 s and 7e-11 on the reference cases). A
+    different Newton policy on one side would miss the counts by far more: with every step
+    taken by the full Newton iteration (GeneralizedAlpha.step) these cases need 4 to 23 %
+    more or fewer solves."""
+    model = testkit.cases()[name]
+    fast, ref = simulate(model), simulate(model, backend="numpy")
+    for key in ("steps", "step_cuts", "lock_location_trial_steps", "phases"):
+        assert fast.summary[key] == ref.summary[key], key
+    for key in ("newton_iterations", "newton_matrix_factorizations"):
+        assert abs(fast.summary[key] - ref.summary[key]) <= 0.01 * ref.summary[key], key
+    assert [e["joint"] for e in fast.events] == [e["joint"] for e in ref.events]
+    assert [e["t_s"] for e in fast.events] == pytest.approx([e["t_s"] for e in ref.events], abs=1e-9)
+    assert fast.q.shape == ref.q.shape
+    assert np.max(np.abs(fast.q - ref.q)) <= 1e-9 * np.max(np.abs(ref.q))
+
+
+def test_numpy_loop_is_the_compiled_loop_code_interpreted():
+    """``loop.advance_numpy`` is :func:`loop.advance`'s code object run by the interpreter:
+    every function it reaches is the same code as a compiled one, the evaluation's names
+    resolve to the numpy implementations, and no compiled function is left to call."""
+    from types import FunctionType
+
+    from numba.core.registry import CPUDispatcher
+
+    from flexdeploy.compiled import evaluation, loop
+
+    assert loop.advance_numpy.__code__ is loop.advance.py_func.__code__
+    seen, todo = set(), [loop.advance_numpy]
+    while todo:
+        f = todo.pop()
+        if f.__code__ in seen:
+            continue
+        seen.add(f.__code__)
+        for name in f.__code__.co_names:
+            g = f.__globals__.get(name)
+            assert not isinstance(g, CPUDispatcher), (f.__name__, name)
+            if name in evaluation.NUMPY_EVALUATION:
+                assert g is evaluation.NUMPY_EVALUATION[name]
+            elif isinstance(g, FunctionType) and g.__module__.startswith("flexdeploy.compiled"):
+                todo.append(g)
+    names = {c.co_name for c in seen}
+    assert {"advance", "newton_step", "_predictor", "_unpack", "max_abs"} <= names
 
 
 @pytest.mark.parametrize("dt, max_solves", [(2.5e-4, 2.7), (1e-3, 3.3)])

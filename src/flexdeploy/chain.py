@@ -62,7 +62,8 @@ class Chain:
 
     ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and the output
     quantities with the compiled, sparsity-exploiting kernels of :mod:`flexdeploy.compiled`
-    (and :func:`flexdeploy.simulate.simulate` runs the ordinary steps compiled);
+    (and :func:`flexdeploy.simulate.simulate` runs the ordinary steps compiled, with the
+    numpy backend the same steps interpreted);
     ``"numpy"`` is the reference path written in this module, which the kernels reproduce
     to round-off (``tests/test_regression.py``). The stepper is the same for both: only
     the evaluation differs. The mass matrix at locks is the numpy code for both."""

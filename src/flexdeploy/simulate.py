@@ -32,7 +32,7 @@ class SimulationError(RuntimeError):
 class _Tally:
     steps: int = 0
     newton_iterations: int = 0  # linear solves
-    factorizations: int = 0  # of the Newton matrix, in the compiled loop
+    factorizations: int = 0  # of the Newton matrix, in the loop of ordinary steps
     step_cuts: int = 0
     location_trials: int = 0
     work_torque: float = 0.0
@@ -245,10 +245,12 @@ def simulate(model: Model, progress: bool = False, backend: str = "numba") -> Re
     """Run the deployment of ``model`` from t = 0 to ``model.solver.t_end_s``.
 
     ``progress``: show a progress bar (tqdm); it never changes a number. ``backend``:
-    ``"numba"`` (default) evaluates the chain and runs the ordinary steps compiled;
-    ``"numpy"`` is the reference implementation in numpy (slow; the tests compare the
-    two). ``result.summary["backend"]`` says which ran, ``summary["compile_s"]`` the time
-    spent compiling or loading compiled kernels (not part of ``wall_s``), and
+    ``"numba"`` (default) evaluates the chain with the compiled kernels and runs the
+    ordinary steps compiled; ``"numpy"`` takes the same steps by the same code, evaluated
+    by the numpy equations of :mod:`flexdeploy.chain` and run by the interpreter (slow,
+    nothing compiled; the tests compare the two, docs/theory.md).
+    ``result.summary["backend"]`` says which ran, ``summary["compile_s"]`` the time spent
+    compiling or loading compiled kernels (not part of ``wall_s``), and
     ``summary["status"]`` the run's verdict (``ok``, ``warning`` or ``failed``, with
     ``summary["status_reasons"]``; see :class:`flexdeploy.model.Solver`).
 
