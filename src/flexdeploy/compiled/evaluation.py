@@ -29,19 +29,17 @@ Two implementations:
   factorization of :mod:`.free_system`), inlined into the compiled step;
 * **numpy** (``backend="numpy"``): :data:`NUMPY_EVALUATION`; the system is the
   :class:`~flexdeploy.chain.Chain` (the numpy equations of :mod:`flexdeploy.chain`, a dense
-  LU). :func:`interpreted` runs the step's own code as plain Python with these in place.
+  LU). :func:`flexdeploy.interpreted.interpreted` runs the step's own code as plain Python
+  with these in place.
 
 So the two backends take the same steps by the same code; only the evaluation differs.
 """
 
 from __future__ import annotations
 
-from types import FunctionType
-
 import numpy as np
 import scipy.linalg
 from numba import njit
-from numba.core.registry import CPUDispatcher
 
 from .arrowhead import gather_arrow
 from .assembly import assemble, runtime
@@ -189,23 +187,8 @@ class DenseFactors:
     piv: np.ndarray | None = None
 
 
-#: The numpy evaluation: what :func:`interpreted` puts in place of this module's functions.
+#: The numpy evaluation: what :func:`flexdeploy.interpreted.interpreted` puts in place of this
+#: module's functions for the numpy backend.
 NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
                     "newton_solve": _numpy_newton_solve, "energy_flows": _numpy_energy_flows,
                     "track_tips": _numpy_track_tips}
-
-
-def interpreted(kernel, evaluation=NUMPY_EVALUATION):
-    """The compiled function ``kernel`` of the step as plain Python: its own code (the
-    same code object), run by the interpreter, with every compiled function it calls
-    interpreted likewise and the evaluation's functions (by name) replaced by
-    ``evaluation``'s. Nothing is compiled."""
-    f = kernel.py_func
-    scope = dict(f.__globals__)
-    for name in f.__code__.co_names:
-        if name in evaluation:
-            scope[name] = evaluation[name]
-        elif isinstance(scope.get(name), CPUDispatcher):
-            scope[name] = interpreted(scope[name], evaluation)
-    return FunctionType(f.__code__, scope, f.__name__, f.__defaults__, f.__closure__)
-

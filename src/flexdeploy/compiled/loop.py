@@ -28,8 +28,9 @@ import numpy as np
 from numba import njit
 
 from ..integrate import StepState
+from ..interpreted import interpreted
 from ..locking import HERMITE_SLOPE_BOUND
-from .evaluation import DenseFactors, energy_flows, interpreted, track_tips
+from .evaluation import NUMPY_EVALUATION, DenseFactors, energy_flows, track_tips
 from .free_system import new_factors
 from .layout import Arrow, arrow_leftover, lowrank_structure, new_scratch
 from .lowrank import LowRank
@@ -188,7 +189,7 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, dt, beta, g
 
 
 #: :func:`advance` as plain Python with the numpy evaluation: the numpy backend's loop
-advance_numpy = interpreted(advance)
+advance_numpy = interpreted(advance, NUMPY_EVALUATION)
 
 
 class LoopTally(NamedTuple):

@@ -1,9 +1,10 @@
-"""One Newton step of the loop of ordinary steps (:func:`newton_step`), with the update
-formulas and the increment tolerance of :class:`flexdeploy.integrate.GeneralizedAlpha`.
+"""One Newton step of the loop of ordinary steps (:func:`newton_step`), on the update
+formulas and the increment tolerance of :mod:`flexdeploy.integrate.newmark` (those of
+:class:`~flexdeploy.integrate.GeneralizedAlpha` too).
 
 Written once for both backends: the model is reached only through :mod:`.evaluation`. On
 the numba backend it runs compiled inside :func:`.loop.advance`, on the numpy backend
-interpreted with the numpy evaluation (:func:`.evaluation.interpreted`).
+interpreted with the numpy evaluation (:func:`flexdeploy.interpreted.interpreted`).
 
 Two things are its own (neither moves the converged state beyond far below the Newton
 tolerance; tests/test_compiled_loop.py, tests/test_regression.py):
@@ -33,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ..integrate.newmark import increment_tolerance, max_abs, newmark_predictor, newton_weights, state_from_free
 from .evaluation import newton_matrix, newton_residual, newton_solve
 from .free_system import Factors
 from .layout import Scratch
@@ -48,64 +50,6 @@ KAPPA = 1e-3  # an increment from an older matrix: the error left must be below 
 
 
 B_PAUSE = 32  # fresh: steps to start from the previous factors after one the predictor served badly
-
-
-@njit(cache=True, inline="always")
-def _x_tol(sq, sqd, h, x_rtol, x_atol):
-    """Newton's increment tolerance: ``x_rtol (max|q| + h max|qd|) + x_atol``."""
-    if sq.size == 0:
-        return x_rtol + x_atol
-    return x_rtol * (max_abs(sq) + h * max_abs(sqd)) + x_atol
-
-
-@njit(cache=True, inline="always")
-def max_abs(x):
-    """``max |x|`` of a non-empty vector, without the temporary of ``np.max(np.abs(x))``
-    (the compiled step allocates nothing); NaN if ``x`` holds a NaN, as ``np.max``."""
-    m = 0.0
-    for a in range(x.size):
-        v = abs(x[a])
-        if v > m:
-            m = v
-        elif v != v:
-            return np.nan
-    return m
-
-
-@njit(cache=True, inline="always")
-def _newton_coefficients(h, beta, gamma, alpha_m, alpha_f):
-    """``(c_v, c_qdd)``: d qd / d q and d qdd / d q of the step (see integrate.newmark)."""
-    return gamma / (beta * h), (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
-
-
-@njit(cache=True, inline="always")
-def _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base):
-    """Fill ``x`` (free coordinates) with the predictor (keep the acceleration) and
-    ``q_base``, ``v_base`` (all coordinates) with the known parts of ``q_{n+1}``,
-    ``qd_{n+1}``; returns them."""
-    c_q = h * h * (0.5 - beta)
-    c_v = h * (1.0 - gamma)
-    for k in range(sq.size):
-        q_base[k] = sq[k] + h * sqd[k] + c_q * saux[k]
-        v_base[k] = sqd[k] + c_v * saux[k]
-    for a in range(perm.size):
-        k = perm[a]
-        aux_pred = (sqdd[k] - alpha_m * saux[k]) / (1.0 - alpha_m)
-        x[a] = q_base[k] + h * h * beta * aux_pred
-    return x, q_base, v_base
-
-
-@njit(cache=True, **NO_REFCOUNT)
-def _unpack(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux):
-    """The state at ``t + h`` from the free coordinates ``xf`` (locked ones keep ``q``,
-    zero rate)."""
-    c_a = 1.0 / (beta * h * h)
-    for a in range(perm.size):
-        k = perm[a]
-        q[k] = xf[a]
-        aux[k] = c_a * (xf[a] - q_base[k])
-        qd[k] = v_base[k] + h * gamma * aux[k]
-        qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
 # inlined into its one caller, loop.advance: compiled once there instead of as a library of
@@ -145,14 +89,14 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
     contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
     Rf = ws.Rf
     x, q_base, v_base, dx = ws.x, ws.q_base, ws.v_base, ws.dx
-    x_tol = _x_tol(sq, sqd, h, x_rtol, x_atol)
-    c_v, c_qdd = _newton_coefficients(h, beta, gamma, alpha_m, alpha_f)
-    _predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base)
+    x_tol = increment_tolerance(sq, sqd, h, x_rtol, x_atol)
+    c_v, c_qdd = newton_weights(h, beta, gamma, alpha_m, alpha_f)
+    newmark_predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base)
     nf = perm.size
     if aux_guess.size:
         for a in range(nf):
             x[a] = q_base[perm[a]] + h * h * beta * aux_guess[perm[a]]
-    _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+    state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
     n_fact = 0
     # fresh mode: the matrix at the predictor while that converges within one
     # factorization and three solves (it saves the corrector's residual and solve when the
@@ -195,7 +139,7 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
         if dxn <= x_tol and (fresh or theta * dxn <= kappa * (1.0 - theta) * x_tol):
             for a in range(nf):
                 x[a] += dx[a]
-            _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+            state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             if at_predictor and (its > 3 or n_fact > 1):
                 pause[0] = B_PAUSE
             return 0, its, n_fact
@@ -208,7 +152,7 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
             continue
         for a in range(nf):
             x[a] += dx[a]
-        _unpack(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
+        state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
         if reuse:
             keep = theta <= theta_max or (prev == np.inf and not fresh)  # a first increment: measure it first
         else:

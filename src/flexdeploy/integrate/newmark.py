@@ -18,14 +18,91 @@ acceleration rule (``a = qdd``): second order, no numerical dissipation. From ``
 
 The unknown of Newton's method is ``q_{n+1}`` on the free coordinates; its matrix is
 ``dR/dq + gamma/(beta h) dR/dqd + (1 - alpha_m)/((1 - alpha_f) beta h^2) dR/dqdd``.
+
+These formulas are written once, element by element in the subset of Python that numba
+compiles (:func:`newmark_predictor`, :func:`state_from_free`, :func:`newton_weights`,
+:func:`increment_tolerance`): the compiled Newton step (``flexdeploy.compiled.newton``)
+runs them compiled, :meth:`GeneralizedAlpha.step` interpreted
+(:func:`flexdeploy.interpreted.interpreted`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
+from ..compiled.numba_internals import NO_REFCOUNT
+from ..interpreted import interpreted
 from .base import MechanicalSystem, StepState
 from .newton import NewtonStatus, newton
+
+
+@njit(cache=True, inline="always")
+def max_abs(x):
+    """``max |x|`` of a non-empty vector, without the temporary of ``np.max(np.abs(x))``
+    (the compiled step allocates nothing); NaN if ``x`` holds a NaN, as ``np.max``."""
+    m = 0.0
+    for a in range(x.size):
+        v = abs(x[a])
+        if v > m:
+            m = v
+        elif v != v:
+            return np.nan
+    return m
+
+
+@njit(cache=True, inline="always")
+def increment_tolerance(sq, sqd, h, x_rtol, x_atol):
+    """Newton's increment tolerance for a step from ``(sq, sqd)``:
+    ``x_rtol (max|q| + h max|qd|) + x_atol``."""
+    if sq.size == 0:
+        return x_rtol + x_atol
+    return x_rtol * (max_abs(sq) + h * max_abs(sqd)) + x_atol
+
+
+@njit(cache=True, inline="always")
+def newton_weights(h, beta, gamma, alpha_m, alpha_f):
+    """``(c_v, c_qdd)``: ``d qd / d q`` and ``d qdd / d q`` of the step, the Newton matrix's
+    weights of ``dR/dqd`` and ``dR/dqdd``."""
+    return gamma / (beta * h), (1.0 - alpha_m) / ((1.0 - alpha_f) * beta * h * h)
+
+
+@njit(cache=True, inline="always")
+def newmark_predictor(sq, sqd, sqdd, saux, h, beta, gamma, alpha_m, perm, x, q_base, v_base):
+    """Fill ``q_base``, ``v_base`` (all coordinates) with the known parts of ``q_{n+1}``,
+    ``qd_{n+1}`` of a step from ``(sq, sqd, sqdd, saux)``, and ``x`` (the free coordinates
+    ``perm``) with the predictor that keeps the acceleration; returns them."""
+    c_q = h * h * (0.5 - beta)
+    c_v = h * (1.0 - gamma)
+    for k in range(sq.size):
+        q_base[k] = sq[k] + h * sqd[k] + c_q * saux[k]
+        v_base[k] = sqd[k] + c_v * saux[k]
+    for a in range(perm.size):
+        k = perm[a]
+        aux_pred = (sqdd[k] - alpha_m * saux[k]) / (1.0 - alpha_m)
+        x[a] = q_base[k] + h * h * beta * aux_pred
+    return x, q_base, v_base
+
+
+@njit(cache=True, **NO_REFCOUNT)
+def state_from_free(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux):
+    """The state at ``t + h`` from the free coordinates' values ``xf`` into ``q, qd, qdd,
+    aux`` (their entries of the free coordinates ``perm``; locked ones keep theirs: ``q``
+    its value, the others zero)."""
+    c_a = 1.0 / (beta * h * h)
+    for a in range(perm.size):
+        k = perm[a]
+        q[k] = xf[a]
+        aux[k] = c_a * (xf[a] - q_base[k])
+        qd[k] = v_base[k] + h * gamma * aux[k]
+        qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
+
+
+# the same formulas, run by the interpreter (GeneralizedAlpha.step: nothing compiled)
+_increment_tolerance = interpreted(increment_tolerance)
+_newton_weights = interpreted(newton_weights)
+_newmark_predictor = interpreted(newmark_predictor)
+_state_from_free = interpreted(state_from_free)
 
 
 class GeneralizedAlpha:
@@ -67,23 +144,16 @@ class GeneralizedAlpha:
     def step(self, system: MechanicalSystem, s: StepState, h: float, free
              ) -> tuple[StepState, NewtonStatus]:
         b, g, am, af = self.beta, self.gamma, self.alpha_m, self.alpha_f
-        scale = float(np.max(np.abs(s.q))) if s.q.size else 1.0
-        tol = self.x_rtol * (scale + h * float(np.max(np.abs(s.qd), initial=0.0))) + self.x_atol
-        q_base = s.q + h * s.qd + h * h * (0.5 - b) * s.aux
-        v_base = s.qd + h * (1.0 - g) * s.aux
-        c_a = 1.0 / (b * h * h)
-        c_v = g / (b * h)
-        c_qdd = (1.0 - am) / ((1.0 - af) * b * h * h)
+        nq = s.q.size
+        tol = _increment_tolerance(s.q, s.qd, h, self.x_rtol, self.x_atol)
+        c_v, c_qdd = _newton_weights(h, b, g, am, af)
+        # the predictor keeps the acceleration
+        q0, q_base, v_base = _newmark_predictor(s.q, s.qd, s.qdd, s.aux, h, b, g, am, free, np.empty(free.size),
+                                                np.empty(nq), np.empty(nq))
 
         def unpack(qf):
-            q = s.q.copy()
-            q[free] = qf
-            aux = np.zeros_like(s.aux)
-            aux[free] = c_a * (qf - q_base[free])
-            qd = np.zeros_like(s.qd)
-            qd[free] = v_base[free] + h * g * aux[free]
-            qdd = np.zeros_like(s.qdd)
-            qdd[free] = ((1.0 - am) * aux[free] + am * s.aux[free] - af * s.qdd[free]) / (1.0 - af)
+            q, qd, qdd, aux = s.q.copy(), np.zeros(nq), np.zeros(nq), np.zeros(nq)
+            _state_from_free(qf, free, q_base, v_base, s.qdd, s.aux, h, b, g, am, af, q, qd, qdd, aux)
             return q, qd, qdd, aux
 
         def fun(qf):
@@ -91,9 +161,6 @@ class GeneralizedAlpha:
             R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd, want_mass=False)
             return R[free], A[np.ix_(free, free)]
 
-        # predictor: keep the acceleration
-        aux_pred = (s.qdd[free] - am * s.aux[free]) / (1.0 - am)
-        q0 = q_base[free] + h * h * b * aux_pred
         qf, status = newton(fun, q0, tol, self.max_iter)
         q, qd, qdd, aux = unpack(qf)
         return StepState(s.t + h, q, qd, qdd, aux), status
