@@ -247,17 +247,23 @@ def test_numpy_backend_takes_the_same_steps(name):
 
 
 def test_numpy_loop_is_the_compiled_loop_code_interpreted():
-    """``loop.advance_numpy`` is :func:`loop.advance`'s code object run by the interpreter:
-    every function it reaches is the same code as a compiled one, the evaluation's names
-    resolve to the numpy implementations, and no compiled function is left to call."""
+    """``loop.advance_numpy`` is :func:`loop.advance`'s code object run by the interpreter
+    (and GeneralizedAlpha.step's formulas are the compiled step's): every function they
+    reach is the same code as a compiled one, the evaluation's names resolve to the numpy
+    implementations, and no compiled function is left to call."""
     from types import FunctionType
 
     from numba.core.registry import CPUDispatcher
 
     from flexdeploy.compiled import evaluation, loop
+    from flexdeploy.integrate import newmark
 
     assert loop.advance_numpy.__code__ is loop.advance.py_func.__code__
-    seen, todo = set(), [loop.advance_numpy]
+    # GeneralizedAlpha.step's formulas too: the compiled step's, interpreted
+    formulas = [newmark._increment_tolerance, newmark._newton_weights, newmark._newmark_predictor,
+                newmark._state_from_free]
+    assert newmark._state_from_free.__code__ is newmark.state_from_free.py_func.__code__
+    seen, todo = set(), [loop.advance_numpy, *formulas]
     while todo:
         f = todo.pop()
         if f.__code__ in seen:
@@ -268,10 +274,10 @@ def test_numpy_loop_is_the_compiled_loop_code_interpreted():
             assert not isinstance(g, CPUDispatcher), (f.__name__, name)
             if name in evaluation.NUMPY_EVALUATION:
                 assert g is evaluation.NUMPY_EVALUATION[name]
-            elif isinstance(g, FunctionType) and g.__module__.startswith("flexdeploy.compiled"):
+            elif isinstance(g, FunctionType) and g.__module__.startswith("flexdeploy."):
                 todo.append(g)
     names = {c.co_name for c in seen}
-    assert {"advance", "newton_step", "_predictor", "_unpack", "max_abs"} <= names
+    assert {"advance", "newton_step", "newmark_predictor", "state_from_free", "max_abs", "increment_tolerance"} <= names
 
 
 @pytest.mark.parametrize("dt, max_solves", [(2.5e-4, 2.7), (1e-3, 3.3)])
