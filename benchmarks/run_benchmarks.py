@@ -320,7 +320,8 @@ def main() -> None:
         names = [n for n in names if any(c in n for c in args.cases)]
     repeat = 1 if args.quick else args.repeat
     if args.against:
-        chains = [] if args.cases or args.quick else ["chain 8", "chain 32"]
+        chains = [] if args.quick else [c for c in ("chain 8", "chain 32")
+                                        if not args.cases or any(x in c for x in args.cases)]
         other_env = dict(kv.split("=", 1) for kv in args.against_env)
         return against(args.against.resolve(), names + chains, repeat, args.rounds, other_env)
     if args.cold or args.scaling:

@@ -331,13 +331,16 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
         bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
     h_ok = sv.dt_s
     fast = _ordinary_loop(chain, stepper, sv, theta_lock, direction)
+    # the last step is an ordinary one when it ends on the grid exactly (else it is shortened
+    # to end at t_end_s, and the Python loop takes it)
+    k_last = n_steps if n_steps * sv.dt_s == sv.t_end_s else n_steps - 1
     k = 1
     try:
         while k <= n_steps:
-            if fast is not None and k < n_steps and free.size and 2.0 * h_ok >= k * sv.dt_s - state.t \
+            if fast is not None and k <= k_last and free.size and 2.0 * h_ok >= k * sv.dt_s - state.t \
                     and abs(state.t - (k - 1) * sv.dt_s) <= 1e-12 * max(1.0, state.t):
                 # a run of ordinary steps; it stops before any step that needs more
-                k1 = min(n_steps - 1, k + (n_steps // 50 + 1 if bar is not None else n_steps))
+                k1 = min(k_last, k + (n_steps // 50 + 1 if bar is not None else n_steps))
                 dest = rec.reserve(min(fast.rows_per_call, (k1 - k) // every + 1))
                 state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
                                                           tally.damped, every, out=dest)
@@ -356,6 +359,8 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                     bar.update(k_next - k)
                 k = k_next
                 h_ok = sv.dt_s
+                if k > n_steps and n_steps % every:
+                    rec.record(state, tally)  # the last state, off the recording schedule
                 if code in (fast.OK, fast.BUFFER_FULL):
                     continue
             t_target = min(k * sv.dt_s, sv.t_end_s)
