@@ -259,10 +259,10 @@ def test_numpy_loop_is_the_compiled_loop_code_interpreted():
     from flexdeploy.integrate import newmark
 
     assert loop.advance_numpy.__code__ is loop.advance.py_func.__code__
-    # GeneralizedAlpha.step's formulas too: the compiled step's, interpreted
-    formulas = [newmark._increment_tolerance, newmark._newton_weights, newmark._newmark_predictor,
-                newmark._state_from_free]
-    assert newmark._state_from_free.__code__ is newmark.state_from_free.py_func.__code__
+    # GeneralizedAlpha.step's formulas on the numpy backend too: the compiled step's, interpreted
+    formulas = SIM._stepper(testkit.cases()["paper_rigid"], "numpy").formulas
+    assert formulas is newmark.INTERPRETED
+    assert formulas.state_from_free.__code__ is newmark.state_from_free.py_func.__code__
     seen, todo = set(), [loop.advance_numpy, *formulas]
     while todo:
         f = todo.pop()

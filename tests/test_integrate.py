@@ -111,3 +111,25 @@ def test_newton_failure_stops_with_a_clear_message():
         simulate(m)
     msg = str(info.value)
     assert "t = 0.000000 s" in msg and "residual" in msg and "solver.dt_s" in msg
+
+
+@pytest.mark.parametrize("scheme", ["newmark", "generalized-alpha"])
+def test_update_formulas_compiled_and_interpreted_take_the_same_step(scheme):
+    """GeneralizedAlpha.step with the update formulas compiled (the numba backend) and run by
+    the interpreter (the numpy backend): the same step bit for bit, with a joint locked."""
+    from flexdeploy.chain import Chain
+    from flexdeploy.integrate import GeneralizedAlpha
+
+    model = paper("mesh.elements_per_link=2", f'solver.scheme="{scheme}"')
+    ch = Chain(model, backend="numpy")
+    rho = None if scheme == "newmark" else model.solver.rho_inf
+    steppers = [GeneralizedAlpha(rho, 1e-10, 1e-12, 20, compiled=c) for c in (False, True)]
+    q, qd = ch.initial_state()
+    qd[: ch.n_links] = [1.0, -2.0]
+    free = np.array([k for k in range(ch.n_q) if k != 1])
+    s0 = steppers[0].start(ch, 0.0, q, qd, free)
+    (a, st_a), (b, st_b) = (st.step(ch, s0, 1e-3, free) for st in steppers)
+    assert st_a.converged and st_a == st_b
+    for x, y in ((a.q, b.q), (a.qd, b.qd), (a.qdd, b.qdd), (a.aux, b.aux)):
+        assert np.array_equal(x, y)
+    assert a.q[1] == s0.q[1] and a.qd[1] == 0.0

@@ -201,10 +201,10 @@ def _ordinary_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, dire
     return OrdinaryLoop(chain, stepper, sv, theta_lock, direction)
 
 
-def _stepper(model: Model) -> GeneralizedAlpha:
+def _stepper(model: Model, backend: str = "numba") -> GeneralizedAlpha:
     sv = model.solver
     rho = None if sv.scheme == "newmark" else sv.rho_inf
-    return GeneralizedAlpha(rho, sv.newton_rtol, sv.newton_atol, sv.newton_max_iter)
+    return GeneralizedAlpha(rho, sv.newton_rtol, sv.newton_atol, sv.newton_max_iter, compiled=backend == "numba")
 
 
 def _failure_message(s: StepState, h: float, status: NewtonStatus, cuts: int, model: Model) -> str:
@@ -285,7 +285,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
     chain = Chain(model, backend=backend)
     sv = model.solver
     n = chain.n_links
-    stepper = _stepper(model)
+    stepper = _stepper(model, backend)
     theta_lock = np.array([j.theta_lock if j.theta_lock is not None else np.nan for j in model.joints])
     direction = np.array([j.lock_direction for j in model.joints])
     q0, v0 = chain.initial_state()

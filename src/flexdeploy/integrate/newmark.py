@@ -22,11 +22,14 @@ The unknown of Newton's method is ``q_{n+1}`` on the free coordinates; its matri
 These formulas are written once, element by element in the subset of Python that numba
 compiles (:func:`newmark_predictor`, :func:`state_from_free`, :func:`newton_weights`,
 :func:`increment_tolerance`): the compiled Newton step (``flexdeploy.compiled.newton``)
-runs them compiled, :meth:`GeneralizedAlpha.step` interpreted
-(:func:`flexdeploy.interpreted.interpreted`).
+runs them compiled, :meth:`GeneralizedAlpha.step` compiled (``compiled=True``) or
+interpreted (:func:`flexdeploy.interpreted.interpreted`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -98,18 +101,28 @@ def state_from_free(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_
         qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
-# the same formulas, run by the interpreter (GeneralizedAlpha.step: nothing compiled)
-_increment_tolerance = interpreted(increment_tolerance)
-_newton_weights = interpreted(newton_weights)
-_newmark_predictor = interpreted(newmark_predictor)
-_state_from_free = interpreted(state_from_free)
+class UpdateFormulas(NamedTuple):
+    """The update formulas as :meth:`GeneralizedAlpha.step` calls them."""
+
+    increment_tolerance: Callable
+    newton_weights: Callable
+    newmark_predictor: Callable
+    state_from_free: Callable
+
+
+#: compiled (with the numba backend: about 4 us a step of the paper case instead of 0.3 ms)
+COMPILED = UpdateFormulas(increment_tolerance=increment_tolerance, newton_weights=newton_weights,
+                          newmark_predictor=newmark_predictor, state_from_free=state_from_free)
+#: the same code run by the interpreter (with the numpy backend: nothing compiled)
+INTERPRETED = UpdateFormulas(**{k: interpreted(f) for k, f in COMPILED._asdict().items()})
 
 
 class GeneralizedAlpha:
-    """Stepper; ``rho_inf=None`` gives plain Newmark (average acceleration)."""
+    """Stepper; ``rho_inf=None`` gives plain Newmark (average acceleration); ``compiled``:
+    run the update formulas compiled (the same numbers as interpreted)."""
 
     def __init__(self, rho_inf: float | None = None, x_rtol: float = 1e-10, x_atol: float = 1e-12,
-                 max_iter: int = 20):
+                 max_iter: int = 20, compiled: bool = False):
         if rho_inf is None:
             self.alpha_m = self.alpha_f = 0.0
             self.gamma, self.beta = 0.5, 0.25
@@ -121,6 +134,7 @@ class GeneralizedAlpha:
         self.x_rtol = x_rtol
         self.x_atol = x_atol
         self.max_iter = max_iter
+        self.formulas = COMPILED if compiled else INTERPRETED
 
     def _accelerations(self, system: MechanicalSystem, q, qd, free) -> np.ndarray:
         """Solve ``M_ff qdd_f = -R(q, qd, 0)_f`` (R is affine in qdd)."""
@@ -144,16 +158,16 @@ class GeneralizedAlpha:
     def step(self, system: MechanicalSystem, s: StepState, h: float, free
              ) -> tuple[StepState, NewtonStatus]:
         b, g, am, af = self.beta, self.gamma, self.alpha_m, self.alpha_f
-        nq = s.q.size
-        tol = _increment_tolerance(s.q, s.qd, h, self.x_rtol, self.x_atol)
-        c_v, c_qdd = _newton_weights(h, b, g, am, af)
+        nq, f = s.q.size, self.formulas
+        tol = f.increment_tolerance(s.q, s.qd, h, self.x_rtol, self.x_atol)
+        c_v, c_qdd = f.newton_weights(h, b, g, am, af)
         # the predictor keeps the acceleration
-        q0, q_base, v_base = _newmark_predictor(s.q, s.qd, s.qdd, s.aux, h, b, g, am, free, np.empty(free.size),
-                                                np.empty(nq), np.empty(nq))
+        q0, q_base, v_base = f.newmark_predictor(s.q, s.qd, s.qdd, s.aux, h, b, g, am, free, np.empty(free.size),
+                                                 np.empty(nq), np.empty(nq))
 
         def unpack(qf):
             q, qd, qdd, aux = s.q.copy(), np.zeros(nq), np.zeros(nq), np.zeros(nq)
-            _state_from_free(qf, free, q_base, v_base, s.qdd, s.aux, h, b, g, am, af, q, qd, qdd, aux)
+            f.state_from_free(qf, free, q_base, v_base, s.qdd, s.aux, h, b, g, am, af, q, qd, qdd, aux)
             return q, qd, qdd, aux
 
         def fun(qf):
