@@ -3,21 +3,26 @@ and runs of ordinary steps in one call.
 
 The same equations as the numpy path of :class:`flexdeploy.chain.Chain` (``backend="numpy"``),
 written point by point so that the sparsity of the kinematics is used instead of dense
-products. One concept per module, callees before callers::
+products. The Newton step and the loop (``newton``, ``loop``) are the stepping code of both
+backends: they reach the model only through ``evaluation``, and the numpy backend runs their
+code interpreted (:func:`flexdeploy.interpreted.interpreted`). One concept per module,
+callees before callers::
 
     layout            constant arrays of a chain (Layout), work arrays (Scratch), the
                       arrowhead order of the free coordinates (Arrow), set-up in Python
     link_terms        one link's sums: inertia from per-link invariants, geometric terms,
                       joints and elastic forces, the frame recursion to the next root
     elastic_products  M_E, G_E, K, C times a vector, by diagonals
-    assembly          residual and Newton matrix of all coordinates (assemble, assemble)
+    assembly          residual and Newton matrix of all coordinates (assemble)
     dense_lu          LU with partial pivoting
     numba_internals   the one private numba feature the step uses, and its fallback
     arrowhead         banded interior blocks + dense border: gather, factor, solve
     lowrank           the arrowhead with each link's couplings kept as rank-3 factors
     free_system       the Newton system of the free coordinates: factor
                       (arrowhead, low-rank or dense fallback), solve
-    newton            one Newton step (predictor, matrix policy, increment tolerance)
+    evaluation        what the step asks of the model, compiled and in numpy
+    newton            one Newton step (predictor, matrix policy; the update formulas of
+                      flexdeploy.integrate.newmark)
     loop              runs of ordinary steps (advance) and their Python driver (OrdinaryLoop)
     outputs           energies, tip positions and deflections, strain of output rows
 

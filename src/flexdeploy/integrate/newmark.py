@@ -110,11 +110,16 @@ class UpdateFormulas(NamedTuple):
     state_from_free: Callable
 
 
-#: compiled (with the numba backend: about 4 us a step of the paper case instead of 0.3 ms)
-COMPILED = UpdateFormulas(increment_tolerance=increment_tolerance, newton_weights=newton_weights,
-                          newmark_predictor=newmark_predictor, state_from_free=state_from_free)
-#: the same code run by the interpreter (with the numpy backend: nothing compiled)
-INTERPRETED = UpdateFormulas(**{k: interpreted(f) for k, f in COMPILED._asdict().items()})
+#: the code run by the interpreter (with the numpy backend: nothing compiled)
+INTERPRETED = UpdateFormulas(increment_tolerance=interpreted(increment_tolerance),
+                             newton_weights=interpreted(newton_weights),
+                             newmark_predictor=interpreted(newmark_predictor),
+                             state_from_free=interpreted(state_from_free))
+#: with the numba backend: ``state_from_free`` (called at every evaluation of the residual)
+#: compiled, which the loop compiles anyway. A GeneralizedAlpha.step of the paper case takes
+#: 1.35 ms all interpreted, 0.79 so, 0.62 all compiled (a script, alternating); compiling the
+#: three called once a step as well would add 0.4 s to the first run.
+COMPILED = INTERPRETED._replace(state_from_free=state_from_free)
 
 
 class GeneralizedAlpha:
