@@ -37,10 +37,13 @@ So the two backends take the same steps by the same code; only the evaluation di
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.linalg
 from numba import njit
 
+from ..chain import Chain
 from .arrowhead import gather_arrow
 from .assembly import assemble, runtime
 from .free_system import apply_free_inplace, factor_arrow, factor_dense
@@ -170,16 +173,12 @@ def _numpy_newton_solve(system, arrow, ws, lr, dx):
     dx[:] = scipy.linalg.lu_solve((ws.factors.lu, ws.factors.piv), dx, check_finite=False)
 
 
-def _numpy_energy_flows(system, q, qd, qn, qdn):
-    """``(work, dissipation)`` of the step (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
-    return system.energy_flows(q, qd, qn, qdn)
-
-
 def _numpy_track_tips(system, q, max_tip):
     """Raise ``max_tip`` to each link's ``|tip deflection|`` at ``q`` where larger."""
     np.maximum(max_tip, np.abs(system.tip_deflection(q)), out=max_tip)
 
 
+@dataclass
 class DenseFactors:
     """The numpy backend's factors of the free Newton matrix (``scipy.linalg.lu_factor``)."""
 
@@ -190,5 +189,5 @@ class DenseFactors:
 #: The numpy evaluation: what :func:`flexdeploy.interpreted.interpreted` puts in place of this
 #: module's functions for the numpy backend.
 NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
-                    "newton_solve": _numpy_newton_solve, "energy_flows": _numpy_energy_flows,
+                    "newton_solve": _numpy_newton_solve, "energy_flows": Chain.energy_flows,
                     "track_tips": _numpy_track_tips}

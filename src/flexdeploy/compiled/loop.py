@@ -87,9 +87,7 @@ def new_workspace(lay, perm: np.ndarray, arrow: Arrow, structure: FreeSetStructu
                          factors_h=np.zeros(1), pause_steps=np.zeros(1, dtype=np.int64), scratch=sc,
                          x=np.empty(nf), q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf),
                          leftover=st.leftover)
-    return LoopWorkspace(newton=ws, hist=np.zeros((3, nq)), guess=np.empty(nq), no_guess=np.empty(0),
-                         qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq),
-                         lowrank=lr)
+    return _loop_workspace(ws, nq, lr)
 
 
 def reference_workspace(nq: int, perm: np.ndarray) -> LoopWorkspace:
@@ -100,9 +98,14 @@ def reference_workspace(nq: int, perm: np.ndarray) -> LoopWorkspace:
                          factors_valid=np.zeros(1, dtype=np.bool_), factors_h=np.zeros(1),
                          pause_steps=np.zeros(1, dtype=np.int64), scratch=None, x=np.empty(nf),
                          q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf), leftover=None)
+    return _loop_workspace(ws, nq, None)
+
+
+def _loop_workspace(ws: NewtonWorkspace, nq: int, lowrank: LowRank | None) -> LoopWorkspace:
+    """The :class:`LoopWorkspace` around the Newton step's work arrays ``ws``."""
     return LoopWorkspace(newton=ws, hist=np.zeros((3, nq)), guess=np.empty(nq), no_guess=np.empty(0),
                          qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq),
-                         lowrank=None)
+                         lowrank=lowrank)
 
 
 @njit(cache=True, **NO_REFCOUNT)
