@@ -253,27 +253,64 @@ def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
     assert np.all(np.isfinite(lock)) and np.all(np.diff(lock) != 0)
 
 
+def _abort_with_stacks(procs: list[subprocess.Popen], logs: dict[str, Path]) -> str:
+    """SIGABRT every process of these trees (with ``PYTHONFAULTHANDLER=1`` each prints the
+    stacks of all its threads to its stderr), then the tails of their stderr files."""
+    import psutil
+
+    tree = []
+    for p in procs:
+        try:
+            tree += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            pass
+    for q in tree:
+        try:
+            q.send_signal(signal.SIGABRT)
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(tree, timeout=10)
+    return "\n".join(f"--- {name} stderr:\n{path.read_text(errors='replace')[-20000:]}" for name, path in logs.items())
+
+
 def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path, mc_tables):
-    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    """``flexdeploy sweep --scheduler`` in a process of its own, as a user runs it, against a
+    ``dask scheduler`` and a ``dask worker`` started here. Each process writes its stderr to
+    a file, with the fault handler on; a sweep that has not ended within 300 s (it takes a
+    few seconds) fails the test with the stacks of every thread of the three processes."""
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""), PYTHONFAULTHANDLER="1")
+    logs: dict[str, Path] = {}
+    procs: list[subprocess.Popen] = []
+
+    def start(name: str, *args: str) -> subprocess.Popen:
+        logs[name] = tmp_path / f"{name}.stderr"
+        with open(logs[name], "wb") as err:
+            procs.append(subprocess.Popen([sys.executable, *args], env=env, cwd=tmp_path,
+                                          stdout=subprocess.DEVNULL, stderr=err))
+        return procs[-1]
+
     sched_file = tmp_path / "scheduler.json"
-    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(sched_file)], env=env, cwd=tmp_path,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    start("scheduler", "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+          "--scheduler-file", str(sched_file))
     try:
         deadline = time.time() + 60
         while not sched_file.exists() and time.time() < deadline:
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
-        procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1",
-                                       "--nworkers", "1", "--no-dashboard"], env=env, cwd=tmp_path,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        start("worker", "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard")
         from distributed import Client
 
         with Client(address, timeout="30s") as c:
             c.wait_for_workers(1, timeout=60)
         (tmp_path / "mc.toml").write_text(MC)
         out = tmp_path / "out"
-        assert main(["sweep", str(tmp_path / "mc.toml"), "--out", str(out), "--scheduler", address, "--quiet"]) == 0
+        sweep = start("sweep", "-m", "flexdeploy.cli", "sweep", str(tmp_path / "mc.toml"), "--out", str(out),
+                      "--scheduler", address, "--quiet")
+        try:
+            code = sweep.wait(timeout=300)
+        except subprocess.TimeoutExpired:
+            pytest.fail("the sweep did not end within 300 s\n" + _abort_with_stacks(procs, logs))
+        assert code == 0, logs["sweep"].read_text()
         table = rows(out / "cases.csv")
         assert len(table) == 8 and all(r["status"] == "ok" for r in table)
         assert without_wall(table) == without_wall(rows(mc_tables[0] / "w2" / "cases.csv"))  # a LocalCluster's

@@ -234,8 +234,9 @@ def _start_workers(client, base_config: dict) -> float:
     t0 = time.perf_counter()
     addrs = sorted(client.nthreads())
     if addrs and not all(client.run(cache_is_warm, workers=addrs[:1]).values()):
-        # a task (in the worker's thread pool, not its event loop) on the first worker only
-        first = client.submit(warm_up, base_config, workers=addrs[:1], allow_other_workers=False, pure=False)
+        # a task (in the worker's thread pool, not its event loop) on the first worker; on
+        # another if that one leaves (a task held to a worker that is gone would wait forever)
+        first = client.submit(warm_up, base_config, workers=addrs[:1], allow_other_workers=True, pure=False)
         try:
             first.result()
         except Exception:  # a model that fails to run fails its cases, with their errors
