@@ -253,73 +253,107 @@ def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
     assert np.all(np.isfinite(lock)) and np.all(np.diff(lock) != 0)
 
 
-def _abort_with_stacks(procs: list[subprocess.Popen], logs: dict[str, Path]) -> str:
-    """SIGABRT every process of these trees (with ``PYTHONFAULTHANDLER=1`` each prints the
-    stacks of all its threads to its stderr), then the tails of their stderr files."""
-    import psutil
+class Processes:
+    """Processes started for a test, terminated at the end (a context manager). Each writes
+    its stderr to ``TMP/NAME.stderr`` with the fault handler on, so that SIGABRT makes it
+    print the stacks of all its threads (:meth:`abort_with_stacks`)."""
 
-    tree = []
-    for p in procs:
+    def __init__(self, tmp_path: Path):
+        self.tmp = tmp_path
+        self.env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                        PYTHONFAULTHANDLER="1")
+        self.procs: list[subprocess.Popen] = []
+        self.logs: dict[str, Path] = {}
+
+    def start(self, name: str, *args: str) -> subprocess.Popen:
+        self.logs[name] = self.tmp / f"{name}.stderr"
+        with open(self.logs[name], "wb") as err:
+            self.procs.append(subprocess.Popen([sys.executable, *args], env=self.env, cwd=self.tmp,
+                                               stdout=subprocess.DEVNULL, stderr=err))
+        return self.procs[-1]
+
+    def scheduler(self, *command: str) -> str:
+        """Start ``python COMMAND`` (a dask scheduler's command line) on a free port of
+        127.0.0.1 and return its address."""
+        path = self.tmp / "scheduler.json"
+        self.start("scheduler", *command, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                   "--scheduler-file", str(path))
+        deadline = time.time() + 60
+        while not path.exists() and time.time() < deadline:
+            time.sleep(0.1)
+        return json.loads(path.read_text())["address"]
+
+    def sweep(self, *args: str, timeout_s: float = 300) -> int:
+        """``flexdeploy sweep ARGS`` in a process of its own; its exit code. One that has not
+        ended within ``timeout_s`` fails the test with the stacks of every process here."""
+        p = self.start("sweep", "-m", "flexdeploy.cli", "sweep", *args)
         try:
-            tree += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
-        except psutil.NoSuchProcess:
-            pass
-    for q in tree:
-        try:
-            q.send_signal(signal.SIGABRT)
-        except psutil.NoSuchProcess:
-            pass
-    psutil.wait_procs(tree, timeout=10)
-    return "\n".join(f"--- {name} stderr:\n{path.read_text(errors='replace')[-20000:]}" for name, path in logs.items())
+            return p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the sweep did not end within {timeout_s} s\n" + self.abort_with_stacks())
+
+    def abort_with_stacks(self) -> str:
+        """SIGABRT every process of these trees, then the tails of their stderr files."""
+        import psutil
+
+        tree = []
+        for p in self.procs:
+            try:
+                tree += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
+            except psutil.NoSuchProcess:
+                pass
+        for q in tree:
+            try:
+                q.send_signal(signal.SIGABRT)
+            except psutil.NoSuchProcess:
+                pass
+        psutil.wait_procs(tree, timeout=10)
+        return "\n".join(f"--- {name} stderr:\n{path.read_text(errors='replace')[-20000:]}"
+                         for name, path in self.logs.items())
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in reversed(self.procs):
+            p.terminate()
+        for p in self.procs:
+            p.wait(timeout=30)
 
 
 def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path, mc_tables):
     """``flexdeploy sweep --scheduler`` in a process of its own, as a user runs it, against a
-    ``dask scheduler`` and a ``dask worker`` started here. Each process writes its stderr to
-    a file, with the fault handler on; a sweep that has not ended within 300 s (it takes a
-    few seconds) fails the test with the stacks of every thread of the three processes."""
-    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""), PYTHONFAULTHANDLER="1")
-    logs: dict[str, Path] = {}
-    procs: list[subprocess.Popen] = []
+    ``dask scheduler`` and a ``dask worker`` started here (it takes a few seconds)."""
+    from distributed import Client
 
-    def start(name: str, *args: str) -> subprocess.Popen:
-        logs[name] = tmp_path / f"{name}.stderr"
-        with open(logs[name], "wb") as err:
-            procs.append(subprocess.Popen([sys.executable, *args], env=env, cwd=tmp_path,
-                                          stdout=subprocess.DEVNULL, stderr=err))
-        return procs[-1]
-
-    sched_file = tmp_path / "scheduler.json"
-    start("scheduler", "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-          "--scheduler-file", str(sched_file))
-    try:
-        deadline = time.time() + 60
-        while not sched_file.exists() and time.time() < deadline:
-            time.sleep(0.1)
-        address = json.loads(sched_file.read_text())["address"]
-        start("worker", "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard")
-        from distributed import Client
-
+    with Processes(tmp_path) as run:
+        address = run.scheduler("-m", "dask", "scheduler")
+        run.start("worker", "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard")
         with Client(address, timeout="30s") as c:
             c.wait_for_workers(1, timeout=60)
         (tmp_path / "mc.toml").write_text(MC)
         out = tmp_path / "out"
-        sweep = start("sweep", "-m", "flexdeploy.cli", "sweep", str(tmp_path / "mc.toml"), "--out", str(out),
-                      "--scheduler", address, "--quiet")
-        try:
-            code = sweep.wait(timeout=300)
-        except subprocess.TimeoutExpired:
-            pytest.fail("the sweep did not end within 300 s\n" + _abort_with_stacks(procs, logs))
-        assert code == 0, logs["sweep"].read_text()
-        table = rows(out / "cases.csv")
-        assert len(table) == 8 and all(r["status"] == "ok" for r in table)
-        assert without_wall(table) == without_wall(rows(mc_tables[0] / "w2" / "cases.csv"))  # a LocalCluster's
-        assert json.loads((out / "summary.json").read_text())["workers"] == 1
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            p.wait(timeout=30)
+        assert run.sweep(str(tmp_path / "mc.toml"), "--out", str(out), "--scheduler", address, "--quiet") == 0, \
+            run.logs["sweep"].read_text()
+    table = rows(out / "cases.csv")
+    assert len(table) == 8 and all(r["status"] == "ok" for r in table)
+    assert without_wall(table) == without_wall(rows(mc_tables[0] / "w2" / "cases.csv"))  # a LocalCluster's
+    assert json.loads((out / "summary.json").read_text())["workers"] == 1
+
+
+def test_a_scheduler_that_cannot_import_flexdeploy_exits_2_before_any_case(tmp_path):
+    """The scheduler unpickles the cases: one without flexdeploy in its environment (here,
+    one whose imports of it fail) is refused before a case is submitted."""
+    without = "import sys; sys.modules['flexdeploy'] = None; from distributed.cli.dask_scheduler import main; main()"
+    with Processes(tmp_path) as run:
+        address = run.scheduler("-c", without)
+        (tmp_path / "mc.toml").write_text(MC)
+        code = run.sweep(str(tmp_path / "mc.toml"), "--out", str(tmp_path / "out"), "--scheduler", address,
+                         timeout_s=120)
+    err = run.logs["sweep"].read_text().strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert address in err[0] and "cannot import flexdeploy" in err[0] and "--scheduler" in err[0]
+    assert len(rows(tmp_path / "out" / "cases.csv")) == 0
 
 
 def test_plot_on_a_sweep_directory(grid_dir, mc_tables, tmp_path, capsys):

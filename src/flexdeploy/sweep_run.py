@@ -226,6 +226,26 @@ def cache_is_warm() -> bool:
     return package_cache_is_warm()
 
 
+def _check_scheduler(client, field_name: str) -> None:
+    """Raise :class:`ConfigError` unless the scheduler can import flexdeploy. The scheduler
+    unpickles the tasks, and so imports the module of their function; without flexdeploy
+    in its environment every case would fail there."""
+
+    def flexdeploy_importable() -> bool:  # a nested function: the scheduler gets its code, not a reference
+        import importlib
+
+        try:
+            importlib.import_module("flexdeploy")
+        except ImportError:
+            return False
+        return True
+
+    if not client.run_on_scheduler(flexdeploy_importable):
+        raise ConfigError(field_name, client.scheduler.address,
+                          "is a scheduler that cannot import flexdeploy: install flexdeploy in its "
+                          "environment too (the scheduler unpickles the cases, as the workers do)")
+
+
 def _start_workers(client, base_config: dict) -> float:
     """Warm every worker (:class:`WarmUp`, which also warms workers that join later).
     Unless the first worker finds the kernel cache warm, it goes first: with a cold cache
@@ -331,6 +351,7 @@ def sweep(path_or_dict, out: str | Path = "sweep", client=None, workers: int | N
             client = Client(own_cluster)
     counts = {"ok": 0, "failed": 0, "case_s": 0.0, "simulate_s": 0.0, "simulated": 0}
     try:
+        _check_scheduler(client, "--scheduler" if scheduler is not None else "client")
         n_workers = len(client.nthreads())
         warm_s = _start_workers(client, spec.base_config)
         keep = str((out / "cases").resolve()) if keep_series else None
