@@ -283,14 +283,18 @@ class Processes:
             time.sleep(0.1)
         return json.loads(path.read_text())["address"]
 
-    def sweep(self, *args: str, timeout_s: float = 300) -> int:
-        """``flexdeploy sweep ARGS`` in a process of its own; its exit code. One that has not
-        ended within ``timeout_s`` fails the test with the stacks of every process here."""
-        p = self.start("sweep", "-m", "flexdeploy.cli", "sweep", *args)
+    def run(self, name: str, *args: str, timeout_s: float = 300) -> int:
+        """``python ARGS`` to its end; its exit code. One that has not ended within
+        ``timeout_s`` fails the test with the stacks of every process here."""
+        p = self.start(name, *args)
         try:
             return p.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"the sweep did not end within {timeout_s} s\n" + self.abort_with_stacks())
+            pytest.fail(f"{name} did not end within {timeout_s} s\n" + self.abort_with_stacks())
+
+    def sweep(self, *args: str, timeout_s: float = 300) -> int:
+        """``flexdeploy sweep ARGS`` (:meth:`run`)."""
+        return self.run("sweep", "-m", "flexdeploy.cli", "sweep", *args, timeout_s=timeout_s)
 
     def abort_with_stacks(self) -> str:
         """SIGABRT every process of these trees, then the tails of their stderr files."""
@@ -323,14 +327,13 @@ class Processes:
 
 def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path, mc_tables):
     """``flexdeploy sweep --scheduler`` in a process of its own, as a user runs it, against a
-    ``dask scheduler`` and a ``dask worker`` started here (it takes a few seconds)."""
-    from distributed import Client
-
+    ``dask scheduler`` and a ``dask worker`` started here (it takes a few seconds). No Dask
+    client runs in the test's process (it holds the module's LocalCluster client)."""
     with Processes(tmp_path) as run:
         address = run.scheduler("-m", "dask", "scheduler")
         run.start("worker", "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard")
-        with Client(address, timeout="30s") as c:
-            c.wait_for_workers(1, timeout=60)
+        wait = f"from distributed import Client; Client({address!r}, timeout='30s').wait_for_workers(1, timeout=60)"
+        assert run.run("wait_for_worker", "-c", wait, timeout_s=120) == 0, run.logs["wait_for_worker"].read_text()
         (tmp_path / "mc.toml").write_text(MC)
         out = tmp_path / "out"
         assert run.sweep(str(tmp_path / "mc.toml"), "--out", str(out), "--scheduler", address, "--quiet") == 0, \
