@@ -1,7 +1,7 @@
 """Sweeps on Dask: a case equals the same ``flexdeploy run``, 2-worker LocalClusters, a
-scheduler and worker started here on localhost, failed cases among good ones, resume, a
-worker killed mid-sweep, the same seed on 1 and 2 workers, the outputs and the plots of a
-sweep directory.
+scheduler and worker started here on localhost (and a scheduler that cannot import
+flexdeploy), failed cases among good ones, resume, a worker killed mid-sweep, the same seed
+on 1 and 2 workers, the outputs and the plots of a sweep directory.
 
 The cases are the paper benchmark with rigid links and short runs (milliseconds each);
 the LocalClusters are few (their start and warm-up are most of the time)."""
