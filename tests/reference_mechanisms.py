@@ -83,6 +83,8 @@ __all__ = [
     "momenta",
     "single_link_drive_torque",
     "critical_latch_damping",
+    "ReferenceNumbers",
+    "reference_numbers",
 ]
 
 PAPER_TOML = Path(__file__).resolve().parents[1] / "src" / "flexdeploy" / "benchmarks" / "paper_natural.toml"
@@ -328,47 +330,51 @@ class ChainDynamics:
 
     def _trig(self, q):
         beta = self.Tb @ q + self.z0[2:]
-        return np.cos(beta), np.sin(beta)
+        return beta, np.cos(beta), np.sin(beta)
 
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """M(q) [kg, kg m, kg m^2 by block]: T = 1/2 q'^T M q'."""
-        c, s = self._trig(q)
-        C = self.G * (np.outer(c, c) + np.outer(s, s))
-        if not self.has_base:
-            return self.Tb.T @ C @ self.Tb
-        nb = self.n + 1
-        Mz = np.zeros((2 + nb, 2 + nb))
-        Mz[0, 0] = Mz[1, 1] = self.M_tot
-        Mz[0, 2:] = Mz[2:, 0] = -self.g * s
-        Mz[1, 2:] = Mz[2:, 1] = self.g * c
-        Mz[2:, 2:] = C
-        return self.T.T @ Mz @ self.T
-
-    def bias(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Velocity terms minus gravity forces, h(q, q') - Q_gravity(q)."""
-        c, s = self._trig(q)
+    def equations(self, q: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """M(q) and h(q, q') - Q_gravity(q): M q'' + h - Q_gravity = Q_hinges."""
+        beta, c, s = self._trig(q)
+        diff = beta[:, None] - beta[None, :]
+        C, S = self.G * np.cos(diff), self.G * np.sin(diff)
         bd2 = (self.Tb @ u) ** 2
         hz = np.empty(self.n + 3)
-        hz[2:] = (self.G * (np.outer(s, c) - np.outer(c, s))) @ bd2
-        hz[0], hz[1] = -np.sum(self.g * bd2 * c), -np.sum(self.g * bd2 * s)
+        hz[2:] = S @ bd2
+        gbd2 = self.g * bd2
+        hz[0], hz[1] = -gbd2 @ c, -gbd2 @ s
         gx, gy = self.gravity
         if gx or gy:
             hz[0] -= self.M_tot * gx
             hz[1] -= self.M_tot * gy
             hz[2:] -= self.g * (-s * gx + c * gy)
-        return self.T.T @ hz
+        if not self.has_base:
+            return self.Tb.T @ C @ self.Tb, self.Tb.T @ hz[2:]
+        Mz = np.empty((self.n + 3, self.n + 3))
+        Mz[:2, :2] = [[self.M_tot, 0.0], [0.0, self.M_tot]]
+        Mz[0, 2:] = Mz[2:, 0] = -self.g * s
+        Mz[1, 2:] = Mz[2:, 1] = self.g * c
+        Mz[2:, 2:] = C
+        return self.T.T @ Mz @ self.T, self.T.T @ hz
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [kg, kg m, kg m^2 by block]: T = 1/2 q'^T M q'."""
+        return self.equations(q, np.zeros(self.N))[0]
+
+    def bias(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Velocity terms minus gravity forces, h(q, q') - Q_gravity(q)."""
+        return self.equations(q, u)[1]
 
     def gravity_potential(self, q: np.ndarray) -> float:
         """-g . sum m r [J]."""
-        c, s = self._trig(q)
-        first = np.array([np.sum(self.g * c), np.sum(self.g * s)])
+        _, c, s = self._trig(q)
+        first = np.array([self.g @ c, self.g @ s])
         if self.has_base:
             first = first + self.M_tot * q[:2]
         return float(-self.gravity @ first)
 
     def momenta(self, q: np.ndarray, u: np.ndarray) -> Momenta:
         """Linear and angular momenta of the whole system (base included)."""
-        c, s = self._trig(q)
+        _, c, s = self._trig(q)
         bd = self.Tb @ u
         rb = q[:2] if self.has_base else np.zeros(2)
         vb = u[:2] if self.has_base else np.zeros(2)
@@ -495,3 +501,61 @@ def paper_mechanism(toml_path: Path = PAPER_TOML, coulomb_friction: bool = False
             )
         )
     return Mechanism(tuple(links), tuple(joints))
+
+
+# ---------------------------------------------------------------------------
+# The reference numbers (python tests/reference_mechanisms.py prints them)
+# ---------------------------------------------------------------------------
+
+
+class ReferenceNumbers(NamedTuple):
+    """Reference values on the paper's rigid benchmark (paper_natural.toml) and the spin-up.
+
+    lock times of joint 2 [s] with exact Coulomb friction and with constant opposing
+    torques; the plastic latch's loss [J]; compliant latches on joint 2 (k = 50 N m/rad,
+    10 % of critical damping, backlash 0 and 1 deg) to t = 5 s; a rigid 10 m spin-up link
+    (rhoA 1.2 kg/m, Omega 4 rad/s, T 15 s): peak drive torque [N m] and its time [s]; the
+    paper chain with joint 1 driven (spin-up 0.4 rad/s over 2 s, no spring) and joint 2
+    latching: peak drive torque before the latch, its time, the drive's angular impulse at
+    the latch [N m s] and the impact's loss [J]."""
+
+    lock_time_coulomb_s: float
+    lock_time_constant_opposing_s: float
+    plastic_latch_loss_j: float
+    compliant_latch: LatchLoad
+    compliant_latch_backlash: LatchLoad
+    spin_up_peak_drive_torque_nm: float
+    spin_up_peak_time_s: float
+    driven_deployment_peak_drive_torque_nm: float
+    driven_deployment_peak_time_s: float
+    driven_deployment_drive_impulse_nms: float
+    driven_deployment_latch_loss_j: float
+
+
+def reference_numbers() -> ReferenceNumbers:
+    paper = paper_mechanism()
+    coulomb = simulate(paper_mechanism(coulomb_friction=True), 4.0, stop_at_first_lock=True)
+    plastic = simulate(paper, 4.0)
+    c = 0.1 * critical_latch_damping(paper, 2, 50.0)
+    loads = [simulate(paper.with_joint(1, latch=CompliantLatch(50.0, c, b)), 5.0).latch_load(2)
+             for b in (0.0, np.radians(1.0))]
+    link = Link(10.0, 1.2)
+    spin = Joint(drive=SpinUpProfile(0.0, 4.0, 15.0))
+    ts = np.linspace(0.0, 15.0, 15001)
+    tau = single_link_drive_torque(link, spin, ts)
+    motor = paper.with_joint(0, drive=SpinUpProfile(0.0, 0.4, 2.0), spring_stiffness_nm_per_rad=0.0, torque_nm=0.0)
+    driven = simulate(motor, 4.0)
+    lock = driven.events[0]
+    t_before = np.linspace(0.0, lock.t_s, 20001)
+    tau_d = driven.sample(t_before).drive_torque_nm[0]
+    k = int(np.argmax(np.abs(tau_d)))
+    return ReferenceNumbers(
+        coulomb.lock_time(2), plastic.lock_time(2), plastic.events[0].energy_lost_j, loads[0], loads[1],
+        float(np.max(tau)), float(ts[np.argmax(tau)]), float(tau_d[k]), float(t_before[k]), float(lock.impulse[0]),
+        lock.energy_lost_j,
+    )
+
+
+if __name__ == "__main__":
+    for name, value in reference_numbers()._asdict().items():
+        print(f"{name:42s} {value}")

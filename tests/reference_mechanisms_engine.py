@@ -40,8 +40,11 @@ class Mode:
 @dataclass(frozen=True)
 class Event:
     """A transition: kind (lock, engage, stop, release, hook, stick, slip, reverse), joint
-    (1-based), time [s], q, the generalized velocities before / after, kinetic energy lost
-    [J] and the latch's angular impulse on theta_joint [N m s] (plastic lock)."""
+    (1-based), time [s], q, the generalized velocities before / after; for a plastic lock
+    the energy its impact dissipated, 1/2 du^T M du [J], the generalized impulse M du on
+    every coordinate (on a driven joint the drive's, on joints latched before their
+    reactions), the latch's angular impulse on theta_joint [N m s] and the work of the
+    drives' impulses [J] (the kinetic energy changes by drive_work_j - energy_lost_j)."""
 
     kind: str
     joint: int
@@ -50,7 +53,9 @@ class Event:
     u_before: np.ndarray
     u_after: np.ndarray
     energy_lost_j: float = 0.0
-    impulse_nms: float = 0.0
+    impulse: np.ndarray | None = None
+    latch_impulse_nms: float = 0.0
+    drive_work_j: float = 0.0
 
 
 class CoordinateMap:
@@ -181,9 +186,9 @@ class Segment:
     def point(self, t: float, y: np.ndarray) -> Point:
         dyn, P = self.dyn, self.map.P
         q, u, a0 = self.config(t, y)
-        M = dyn.mass_matrix(q)
+        M, h = dyn.equations(q, u)
         Q, power = self.hinges.forces(self.mode, q, u)
-        F = Q - dyn.bias(q, u)
+        F = Q - h
         ar = np.linalg.solve(P.T @ M @ P, P.T @ (F - M @ a0)) if self.nr else np.zeros(0)
         a = P @ ar + a0
         lam = M @ a - F
@@ -348,9 +353,12 @@ def _transition(dyn, hinges, seg: Segment, tag, t, q, u):
                 q[th[a]] = mode.frozen[a] = (q[th[b]] - off) / lp.ratio if j == b else q[th[a]]
                 q[th[b]] = mode.frozen[b] = lp.ratio * q[th[a]] + off
         u_new = project(dyn, hinges, mode, t, q, u)
-        M = dyn.mass_matrix(q)
-        lost = 0.5 * u @ M @ u - 0.5 * u_new @ M @ u_new
-        return mode, [Event("lock", j + 1, t, q, u, u_new, float(lost), float((M @ (u_new - u))[th[j]]))], t, q, u_new
+        du = u_new - u
+        impulse = dyn.mass_matrix(q) @ du
+        work = sum(impulse[th[k]] * u[th[k]] for k in mode.driving)
+        event = Event("lock", j + 1, t, q, u, u_new, float(0.5 * du @ impulse), impulse, float(impulse[th[j]]),
+                      float(work))
+        return mode, [event], t, q, u_new
     if kind == "lock":
         mode.contact[j] = "stop"
         return mode, [Event("engage", j + 1, t, q, u, u)], t, q, u
@@ -516,7 +524,7 @@ class MechanismSolution:
         dyn, hin, n = self.dynamics, self.hinges, self.dynamics.n
         th = dyn.theta_index
         cols: dict[str, list] = {k: [] for k in ("q", "u", "a", "drive", "latch", "fric", "loop", "T", "V", "acc",
-                                                  "lost", "p", "h_cm", "h_o")}
+                                                  "lost", "drive_impulse", "p", "h_cm", "h_o")}
         q_init, u_init = dyn.initial_state()
         e0 = 0.5 * u_init @ dyn.mass_matrix(q_init) @ u_init + hin.potential(self.segments[0].mode, q_init)
         for t in t_s:
@@ -549,18 +557,21 @@ class MechanismSolution:
             cols["T"].append(0.5 * p.u @ dyn.mass_matrix(p.q) @ p.u)
             cols["V"].append(hin.potential(seg.mode, p.q))
             cols["acc"].append(y[2 * seg.nr :])
-            cols["lost"].append(sum(e.energy_lost_j for e in self.events if e.t_s <= seg.t0))
+            past = [e for e in self.events if e.t_s <= seg.t0]
+            cols["lost"].append(sum(e.energy_lost_j for e in past))
+            cols["drive_impulse"].append(sum(e.drive_work_j for e in past))
             mom = dyn.momenta(p.q, p.u)
             cols["p"].append(mom.linear_ns)
             cols["h_cm"].append(mom.angular_about_cm_nms)
             cols["h_o"].append(mom.angular_about_origin_nms)
         c = {k: np.array(v, float).T for k, v in cols.items()}
         diss = c["acc"][ACC_DAMPER] + c["acc"][ACC_FRICTION] + c["acc"][ACC_LOOP] + np.sum(c["acc"][N_ACC:], 0)
-        residual = c["T"] + c["V"] + diss + c["lost"] - c["acc"][ACC_DRIVE] - e0
+        work_drive = c["acc"][ACC_DRIVE] + c["drive_impulse"]
+        residual = c["T"] + c["V"] + diss + c["lost"] - work_drive - e0
         base = dyn.has_base
         return Trajectory(
             t_s, c["q"], c["u"], c["q"][th], c["u"][th], c["a"][th], c["drive"], c["latch"], c["fric"],
-            c["loop"].reshape(len(dyn.mech.cable_loops), t_s.size), c["T"], c["V"], c["acc"][ACC_DRIVE], diss,
+            c["loop"].reshape(len(dyn.mech.cable_loops), t_s.size), c["T"], c["V"], work_drive, diss,
             c["acc"][N_ACC:], c["lost"], residual, c["p"], c["h_cm"], c["h_o"],
             c["q"][0] if base else None, c["q"][1] if base else None, c["q"][2] if base else None,
             c["u"][2] if base else None,
