@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from scipy import integrate
+from scipy.optimize import brentq
 
 import reference as ref
 import reference_mechanisms as rm
@@ -67,17 +68,11 @@ def _points(mech: rm.Mechanism, q):
 
 
 def _jacobians(mech, q):
-    """Complex-step Jacobians of every point position and rotor angle."""
-    N = q.size
-    cols = []
-    for k in range(N):
-        dq = q.astype(complex)
-        dq[k] += 1e-30j
-        pts, rot = _points(mech, dq)
-        cols.append(([p.imag / 1e-30 for _, p in pts], [a.imag / 1e-30 for _, a in rot]))
+    """Complex-step Jacobians of every point position (2, N) and rotor angle (N,)."""
     pts, rot = _points(mech, q.astype(float))
-    Jp = [np.array([cols[k][0][i] for k in range(N)]).T for i in range(len(pts))]
-    Jr = [np.array([cols[k][1][i] for k in range(N)]) for i in range(len(rot))]
+    steps = [_points(mech, q + 1e-30j * np.eye(q.size)[k]) for k in range(q.size)]
+    Jp = [np.array([s[0][i][1].imag for s in steps]).T / 1e-30 for i in range(len(pts))]
+    Jr = [np.array([s[1][i][1].imag for s in steps]) / 1e-30 for i in range(len(rot))]
     return pts, rot, Jp, Jr
 
 
@@ -285,7 +280,21 @@ def test_coulomb_joint_sticks_then_slips_exactly():
     stuck = ((ts > t_stick) & (ts < t_slip)) | (ts > t_stick2)
     assert np.all(np.abs(tr.omega_rad_s[1, stuck]) == 0.0)
     assert np.all(np.abs(tr.friction_torque_nm[1, stuck]) <= 1.2)
-    assert abs(sol.point(t_slip - 1e-9).lam[1]) == pytest.approx(1.2, abs=1e-6)  # the holding torque reaches F
+    # stuck, joint 2 rides on the driven link 1: its holding torque from reference.py's row 2,
+    # M_21 theta_1'' + a sin(theta_2) theta_1'^2, and the instant it reaches F by brentq
+    p = ref.paper_params(torque_model="constant", tau=(0.0, 0.0))
+    a = ref._link_props(p)[3]
+
+    def holding(t, theta2):
+        drive = mech.joints[0].drive(t)
+        m21 = ref.rigid_two_link_mass_matrix(p, [drive.angle_rad, theta2])[1, 0]
+        return m21 * drive.acceleration_rad_s2 + a * np.sin(theta2) * drive.rate_rad_s**2
+
+    for ev, held in ((sol.events[0], (ts > t_stick) & (ts < t_slip)), (sol.events[2], ts > t_stick2)):
+        expected = [holding(t, ev.q[1]) for t in ts[held]]
+        np.testing.assert_allclose(tr.friction_torque_nm[1, held], expected, atol=1e-12)
+    t_f = brentq(lambda t: abs(holding(t, sol.events[0].q[1])) - 1.2, t_stick, t_slip + 0.05, xtol=1e-14)
+    assert t_f == pytest.approx(t_slip, abs=1e-10)
     sliding = ts > t_slip + 1e-3
     sliding &= ts < t_stick2
     assert np.all(np.sign(tr.omega_rad_s[1, sliding]) == -np.sign(tr.friction_torque_nm[1, sliding]))
@@ -477,6 +486,25 @@ def test_driven_joint_latches_and_the_drive_ends():
     assert _residual(tr) < ENERGY_TOL
 
 
+def test_latch_impulse_reaches_the_drive():
+    """The paper chain, joint 1 spun up by its drive (no spring), joint 2 latching: the
+    drive supplies an angular impulse at the latch, and the energy balance holds across it
+    with the impact's loss 1/2 du^T M du and the impulse's work."""
+    mech = PAPER.with_joint(0, drive=rm.SpinUpProfile(0.0, 0.4, 2.0), spring_stiffness_nm_per_rad=0.0, torque_nm=0.0)
+    sol = rm.simulate(mech, 4.0)
+    (lock,) = sol.events
+    du = lock.u_after - lock.u_before
+    M = rm.mass_matrix(mech, lock.q)
+    assert lock.u_after[0] == lock.u_before[0] == 0.4 and lock.u_after[1] == 0.0
+    assert lock.energy_lost_j == pytest.approx(0.5 * du @ M @ du, rel=1e-14) and lock.energy_lost_j > 0.1
+    assert lock.impulse[0] > 0.1 and lock.drive_work_j == pytest.approx(lock.impulse[0] * 0.4, rel=1e-14)
+    ke = [rm.kinetic_energy(mech, lock.q, u) for u in (lock.u_before, lock.u_after)]
+    assert ke[1] - ke[0] == pytest.approx(lock.drive_work_j - lock.energy_lost_j, rel=1e-12)
+    tr = sol.sample(np.linspace(0.0, 4.0, 41))
+    assert _residual(tr) < ENERGY_TOL
+    assert np.all(tr.drive_torque_nm[0, tr.t_s > lock.t_s] == 0.0)  # rigid spin at constant rate, no spring
+
+
 # ---------------------------------------------------------------------------
 # 6. Free-floating base
 # ---------------------------------------------------------------------------
@@ -599,29 +627,11 @@ def test_bad_inputs_are_refused(mech, message):
         rm.simulate(mech, 1.0)
 
 
-def test_bad_profiles_are_refused():
-    with pytest.raises(ValueError, match="ramp_s"):
-        rm.SpinUpProfile(0.0, 1.0, 0.0)
-    with pytest.raises(ValueError, match="increase strictly"):
-        rm.TableProfile((0.0, 1.0, 1.0), (0.0, 1.0, 2.0))
-    with pytest.raises(ValueError, match="equal lengths"):
-        rm.TableProfile((0.0, 1.0), (0.0, 1.0, 2.0))
-
-
-def test_latch_impulse_reaches_the_drive():
-    """The paper chain, joint 1 spun up by its drive (no spring), joint 2 latching: the
-    drive supplies an angular impulse at the latch, and the energy balance holds across it
-    with the impact's loss 1/2 du^T M du and the impulse's work."""
-    mech = PAPER.with_joint(0, drive=rm.SpinUpProfile(0.0, 0.4, 2.0), spring_stiffness_nm_per_rad=0.0, torque_nm=0.0)
-    sol = rm.simulate(mech, 4.0)
-    (lock,) = sol.events
-    du = lock.u_after - lock.u_before
-    M = rm.mass_matrix(mech, lock.q)
-    assert lock.u_after[0] == lock.u_before[0] == 0.4 and lock.u_after[1] == 0.0
-    assert lock.energy_lost_j == pytest.approx(0.5 * du @ M @ du, rel=1e-14) and lock.energy_lost_j > 0.1
-    assert lock.impulse[0] > 0.1 and lock.drive_work_j == pytest.approx(lock.impulse[0] * 0.4, rel=1e-14)
-    ke = [rm.kinetic_energy(mech, lock.q, u) for u in (lock.u_before, lock.u_after)]
-    assert ke[1] - ke[0] == pytest.approx(lock.drive_work_j - lock.energy_lost_j, rel=1e-12)
-    tr = sol.sample(np.linspace(0.0, 4.0, 41))
-    assert _residual(tr) < ENERGY_TOL
-    assert np.all(tr.drive_torque_nm[0, tr.t_s > lock.t_s] == 0.0)  # rigid spin at constant rate, no spring
+@pytest.mark.parametrize("make, message", [
+    (lambda: rm.SpinUpProfile(0.0, 1.0, 0.0), "ramp_s"),
+    (lambda: rm.TableProfile((0.0, 1.0, 1.0), (0.0, 1.0, 2.0)), "increase strictly"),
+    (lambda: rm.TableProfile((0.0, 1.0), (0.0, 1.0, 2.0)), "equal lengths"),
+])
+def test_bad_profiles_are_refused(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
