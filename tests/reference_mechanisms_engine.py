@@ -25,16 +25,14 @@ ACC_DRIVE, ACC_DAMPER, ACC_FRICTION, ACC_LOOP = range(N_ACC)
 class Mode:
     """Which constraints and contact states hold (joints 0-based)."""
 
-    frozen: dict[int, float] = field(default_factory=dict)  # joint -> angle held [rad]
-    locked: set[int] = field(default_factory=set)  # plastically latched
+    frozen: dict[int, float] = field(default_factory=dict)  # joint -> angle held [rad] (latched or stuck)
     stuck: set[int] = field(default_factory=set)  # held by Coulomb friction
     slide_sign: dict[int, float] = field(default_factory=dict)  # sliding Coulomb joints
     contact: dict[int, str] = field(default_factory=dict)  # engaged latch: stop | play | hook
     driving: set[int] = field(default_factory=set)
 
     def copy(self) -> Mode:
-        return Mode(dict(self.frozen), set(self.locked), set(self.stuck), dict(self.slide_sign),
-                    dict(self.contact), set(self.driving))
+        return Mode(dict(self.frozen), set(self.stuck), dict(self.slide_sign), dict(self.contact), set(self.driving))
 
 
 @dataclass(frozen=True)
@@ -104,12 +102,16 @@ class Hinges:
         self.loops = [lp for lp in dyn.mech.cable_loops if lp.stiffness_nm_per_rad is not None]
         self.loop_offsets = [lp.offset(js) for lp in self.loops]
 
-    def latch_torque(self, j: int, state: str, theta: float, omega: float) -> float:
+    def latch_deflection(self, j: int, state: str, theta: float) -> float:
+        """theta - theta_L on the stop, theta - (theta_L - b) on the hook, 0 in the play."""
         latch, lock = self.dyn.mech.joints[j].latch, self.dyn.mech.joints[j].lock_angle_rad
+        return {"stop": theta - lock, "hook": theta - lock + latch.backlash_rad}.get(state, 0.0)
+
+    def latch_torque(self, j: int, state: str, theta: float, omega: float) -> float:
         if state == "play":
             return 0.0
-        ref = lock if state == "stop" else lock - latch.backlash_rad
-        return -latch.stiffness_nm_per_rad * (theta - ref) - latch.damping_nms_per_rad * omega
+        latch = self.dyn.mech.joints[j].latch
+        return -latch.stiffness_nm_per_rad * self.latch_deflection(j, state, theta) - latch.damping_nms_per_rad * omega
 
     def loop_stretch(self, loop_no: int, theta, omega):
         lp = self.loops[loop_no]
@@ -145,9 +147,8 @@ class Hinges:
         theta = q[self.th]
         V = 0.5 * np.sum(self.k * (self.th0 - theta) ** 2) - np.sum(self.tau * theta) + self.dyn.gravity_potential(q)
         for j, state in mode.contact.items():
-            if state != "play":
-                latch = self.dyn.mech.joints[j].latch
-                V += 0.5 * self.latch_torque(j, state, theta[j], 0.0) ** 2 / latch.stiffness_nm_per_rad
+            k = self.dyn.mech.joints[j].latch.stiffness_nm_per_rad
+            V += 0.5 * k * self.latch_deflection(j, state, theta[j]) ** 2
         for no, lp in enumerate(self.loops):
             V += 0.5 * lp.stiffness_nm_per_rad * self.loop_stretch(no, theta, theta)[0] ** 2
         return float(V)
@@ -210,40 +211,44 @@ def _event(fun, terminal: bool, direction: float):
 
 
 def _events(seg: Segment):
-    """Event functions of a segment and their tags (kind, joint, data)."""
+    """Event functions of a segment and their tags (kind, joint)."""
     dyn, mode, th = seg.dyn, seg.mode, seg.dyn.theta_index
+
+    def crossing(j, ref, direction):  # theta_j - ref through 0, terminal
+        return _event(lambda t, y: seg.config(t, y)[0][th[j]] - ref, True, direction)
+
     evs, tags = [], []
     for j, jt in enumerate(dyn.mech.joints):
         if jt.lock_angle_rad is not None and j not in mode.frozen and j not in mode.contact:
-            evs.append(_event(lambda t, y, j=j, L=jt.lock_angle_rad: seg.config(t, y)[0][th[j]] - L, True, 1.0))
-            tags.append(("lock", j, None))
+            evs.append(crossing(j, jt.lock_angle_rad, 1.0))
+            tags.append(("lock", j))
     for j, state in mode.contact.items():
         latch, lock = dyn.mech.joints[j].latch, dyn.mech.joints[j].lock_angle_rad
         hook = lock - latch.backlash_rad
-        angle = lambda t, y, j=j, ref=0.0: seg.config(t, y)[0][th[j]] - ref  # noqa: E731
         if state == "play":
-            evs += [_event(lambda t, y, a=angle: a(t, y, ref=lock), True, 1.0),
-                    _event(lambda t, y, a=angle: a(t, y, ref=hook), True, -1.0)]
-            tags += [("stop", j, None), ("hook", j, None)]
+            evs += [crossing(j, lock, 1.0), crossing(j, hook, -1.0)]
+            tags += [("stop", j), ("hook", j)]
+            continue
+        if latch.backlash_rad == 0.0:  # stop and hook meet at theta_L
+            new = "hook" if state == "stop" else "stop"
         else:
-            ref, direction = (lock, -1.0) if state == "stop" else (hook, 1.0)
-            new = ("hook" if state == "stop" else "stop") if latch.backlash_rad == 0.0 else "release"
-            evs.append(_event(lambda t, y, a=angle, ref=ref: a(t, y, ref=ref), True, direction))
-            tags.append((new, j, None))
+            new = "release"
+        evs.append(crossing(j, lock, -1.0) if state == "stop" else crossing(j, hook, 1.0))
+        tags.append((new, j))
 
-            def rate_of_torque(t, y, j=j, latch=latch):
-                p = seg.point(t, y)
-                return -latch.stiffness_nm_per_rad * p.u[th[j]] - latch.damping_nms_per_rad * p.a[th[j]]
+        def rate_of_torque(t, y, j=j, latch=latch):
+            p = seg.point(t, y)
+            return -latch.stiffness_nm_per_rad * p.u[th[j]] - latch.damping_nms_per_rad * p.a[th[j]]
 
-            evs.append(_event(rate_of_torque, False, 0.0))
-            tags.append(("extremum", j, None))
+        evs.append(_event(rate_of_torque, False, 0.0))
+        tags.append(("extremum", j))
     for j, sgn in mode.slide_sign.items():
         evs.append(_event(lambda t, y, j=j, s=sgn: s * seg.config(t, y)[1][th[j]], True, -1.0))
-        tags.append(("stick", j, None))
+        tags.append(("stick", j))
     for j in mode.stuck:
         F = dyn.mech.joints[j].coulomb_friction_nm
         evs.append(_event(lambda t, y, j=j, F=F: abs(seg.point(t, y).lam[th[j]]) - F, True, 1.0))
-        tags.append(("slip", j, None))
+        tags.append(("slip", j))
     return evs, tags
 
 
@@ -338,13 +343,12 @@ def _validate(dyn) -> None:
 
 def _transition(dyn, hinges, seg: Segment, tag, t, q, u):
     """Apply an event: the new mode, its events, and t, q, u after it."""
-    kind, j, _ = tag
+    kind, j = tag
     mode = seg.mode.copy()
     th, jt = dyn.theta_index, dyn.mech.joints[j]
     if kind == "lock" and jt.latch is None:
         q = q.copy()
         q[th[j]] = mode.frozen[j] = jt.lock_angle_rad
-        mode.locked.add(j)
         mode.driving.discard(j)
         for lp in dyn.mech.cable_loops:  # a kinematic loop latches with its joint
             a, b = lp.joints[0] - 1, lp.joints[1] - 1
@@ -403,7 +407,7 @@ def run(dyn, t_end: float, stop_at_first_lock: bool, rtol: float, atol: float, m
         if not sol.success:
             raise RuntimeError(f"solve_ivp failed at t = {sol.t[-1]} s: {sol.message}")
         seg.dense, seg.t1 = sol.sol, float(sol.t[-1])
-        for (kind, j, _), te in zip(tags, sol.t_events or []):
+        for (kind, j), te in zip(tags, sol.t_events or []):
             if kind == "extremum":
                 seg.extrema += [(j, float(x)) for x in te]
         segments.append(seg)
@@ -417,7 +421,7 @@ def run(dyn, t_end: float, stop_at_first_lock: bool, rtol: float, atol: float, m
         q, u, _ = seg.config(seg.t1, y_end)
         same_instant = same_instant + 1 if seg.t1 == seg.t0 else 0
         if same_instant > 10 * dyn.n:
-            kind, j, _ = tags[hit]
+            kind, j = tags[hit]
             raise RuntimeError(f"t = {seg.t1} s: endless events at one instant ({kind}, joint {j + 1})")
         mode, new_events, t, q, u = _transition(dyn, hinges, seg, tags[hit], seg.t1, q, u)
         seg.t1 = t
