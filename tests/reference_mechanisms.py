@@ -1,7 +1,9 @@
 """Independent reference solutions for the hinge mechanisms of rigid planar chains.
 
 Self-contained like ``tests/reference.py``: numpy / scipy only (sympy for the second
-derivation in ``tests/reference_mechanisms_sympy.py``), nothing from ``flexdeploy``.
+derivation in ``tests/reference_mechanisms_sympy.py``), nothing from ``flexdeploy``. The
+hybrid integrator (modes, events, the sampled solution) is ``reference_mechanisms_engine``;
+``python tests/reference_mechanisms.py`` prints the reference numbers (ReferenceNumbers).
 Units SI, angles in rad, 1-based joint numbers wherever a joint is *named* (events, cable
 loops), 0-based array rows.
 
@@ -428,6 +430,11 @@ def simulate(
     (theta - theta_L + b) - c theta' below theta_L - b, none in between. A driven joint
     follows its profile until it latches. Events are located by solve_ivp root finding, so
     every transition is at its exact instant (to rtol); segments are split there.
+
+    Returns a MechanismSolution: `events` (kind, joint, t_s, q, rates before / after, loss,
+    impulses), `sample(t_s)` -> Trajectory (angles, rates, drive / latch / friction / loop
+    torques, energies and residual, momenta, base motion), `lock_time(joint)`,
+    `latch_load(joint)`, `point(t)`.
     """
     return run(ChainDynamics(mech), float(t_end_s), stop_at_first_lock, rtol, atol, method)
 
