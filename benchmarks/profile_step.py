@@ -16,14 +16,15 @@ residual alone, residual and Newton matrix, gathering the free matrix into arrow
 order, the arrowhead factorization (with the copy of the matrix it needs, and the copy
 alone), and a solve with the stored factors. Not a test.
 
-``--predictor`` steps the paper case through its first 0.6 s with the Python stepper and
-compares predictors of ``q_(n+1)`` against the converged state (max over coordinates,
-median / max over the steps): keep the acceleration (``GeneralizedAlpha.step``), constant
-velocity, ``aux_(n-1)`` and ``2 aux_(n-1) - aux_(n-3)`` (the compiled loop's).
+``--predictor`` steps the paper case through its first 0.6 s one step per call of the
+stepper and compares predictors of ``q_(n+1)`` against the converged state (max over
+coordinates, median / max over the steps): keep the acceleration (the predictor of a step
+without history), constant velocity, ``aux_(n-1)`` and ``2 aux_(n-1) - aux_(n-3)`` (the
+predictor of ordinary steps).
 
 ``--split`` runs the case (default ``t_end_s``, every step recorded) five times after a
 warm-up and prints the wall time per step, the part spent inside ``loop.advance``
-and what is left (set-up, lock events on the Python loop, the output rows, the result).
+and what is left (set-up, lock events, the output rows, the result).
 """
 
 from __future__ import annotations
@@ -118,30 +119,46 @@ def components(model, calls: int) -> None:
 
 
 def predictor_errors() -> None:
-    from flexdeploy.simulate import _stepper
+    from flexdeploy.compiled.loop import Stepper, event_targets
+    from flexdeploy.integrate import StepState
+    from flexdeploy.simulate import step_params
 
     for dt in (2.5e-4, 1e-3):
         model, _ = load_model(overrides=[f"solver.dt_s={dt}"])
-        ch, st = Chain(model), _stepper(model)
+        ch, params = Chain(model), step_params(model)
+        stepper = Stepper(ch, params)
         free = np.arange(ch.n_q)
-        s = st.start(ch, 0.0, *ch.initial_state(), free)
-        b, h = st.beta, dt
+        q0, v0 = ch.initial_state()
+        s = StepState(0.0, q0, v0, np.zeros(ch.n_q), np.zeros(ch.n_q))
+        b, h = params.beta, dt
         hist: list[np.ndarray] = []
         errs: dict[str, list[float]] = {k: [] for k in ("keep", "constant velocity", "aux(n-1)", "2aux(n-1)-aux(n-3)",
                                                          "3aux(n-1)-3aux(n-3)+aux(n-5)")}
-        for _ in range(int(0.6 / dt)):
-            new, _status = st.step(ch, s, h, free)
+        no_locks = event_targets([], [], [])
+        for k in range(1, int(0.6 / dt) + 1):
+            run = stepper.run(s, k, k, free, no_locks, np.zeros(stepper.out_w.shape[1]), restart=k == 1)
+            if k == 1:  # the first call made the start's accelerations consistent
+                s = StepState(0.0, s.q, s.qd, *_start_accelerations(stepper, ch, s, free))
+            new = run.state
             base = s.q + h * s.qd + h * h * (0.5 - b) * s.aux
             if len(hist) >= 5:
                 guesses = {"keep": base + h * h * b * s.qdd, "constant velocity": s.q + h * s.qd,
                            "aux(n-1)": base + h * h * b * hist[-1],
                            "2aux(n-1)-aux(n-3)": base + h * h * b * (2 * hist[-1] - hist[-3]),
                            "3aux(n-1)-3aux(n-3)+aux(n-5)": base + h * h * b * (3 * hist[-1] - 3 * hist[-3] + hist[-5])}
-                for k, x in guesses.items():
-                    errs[k].append(float(np.max(np.abs(x - new.q))))
+                for key, x in guesses.items():
+                    errs[key].append(float(np.max(np.abs(x - new.q))))
             hist.append(s.aux.copy())
-            s = new
+            s = StepState(new.t, new.q.copy(), new.qd.copy(), new.qdd.copy(), new.aux.copy())
         print(f"dt {dt:g}: " + "; ".join(f"{k} {np.median(v):.1e} / {np.max(v):.1e}" for k, v in errs.items()))
+
+
+def _start_accelerations(stepper, ch, s, free):
+    """``(qdd, aux)`` of the start ``s`` made consistent (``M qdd = -R(q, qd, 0)``)."""
+    R, _, M = ch.residual_and_tangent(s.q, s.qd, np.zeros(ch.n_q), 0.0, 0.0, 1.0)
+    qdd = np.zeros(ch.n_q)
+    qdd[free] = np.linalg.solve(M[np.ix_(free, free)], -R[free])
+    return qdd, qdd.copy()
 
 
 def output_cost() -> None:

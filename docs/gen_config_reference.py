@@ -18,6 +18,8 @@ from pathlib import Path
 from flexdeploy.config import _MODEL_KEYS
 from flexdeploy.model import (
     BEAM_THEORIES,
+    FRICTION_PRESLIDING_DEG,
+    LATCHES,
     NEWTON_MATRIX,
     REDUCTIONS,
     SCHEMES,
@@ -43,8 +45,6 @@ MEANING = {
         "rayleigh_mass_1_s": "Rayleigh damping of the elastic coordinates, mass part `a` in "
                              "`C = a M + b K` [1/s], >= 0",
         "rayleigh_stiffness_s": "Rayleigh damping, stiffness part `b` [s], >= 0",
-        "friction_rate_deg_s": "joint rate below which the `friction` torque is smoothed, "
-                               "`-tau tanh(omega / omega_reg)` [deg/s], > 0",
         "reduction": f"{_one_of(REDUCTIONS)}: `\"modes\"` replaces each link's elastic DOFs by its "
                      "lowest clamped-free modes (component-mode reduction of the same FE model)",
         "modes_per_link": "number of clamped-free modes kept per link with `reduction = \"modes\"`, >= 1 "
@@ -73,13 +73,27 @@ MEANING = {
         "spring_stiffness_nm_per_rad": "torsion spring `k_s` [N m/rad], >= 0; potential "
                                        "`0.5 k_s (theta0 - theta)^2`",
         "pre_rotation_deg": "spring pre-rotation angle `theta0` [deg]",
-        "torque_nm": "joint torque `tau` [N m]: signed with `constant`; magnitude (>= 0) with `friction`",
-        "torque_model": f"{_one_of(TORQUE_MODELS)}: `+tau` (paper Eq. 10) or "
-                        "`-tau tanh(omega / omega_reg)` (opposes the rate)",
+        "torque_nm": "joint torque `tau` [N m]: signed with `constant`; with `friction` the Coulomb level "
+                     "`F_c` (>= 0)",
+        "torque_model": f"{_one_of(TORQUE_MODELS)}: `+tau` (paper Eq. 10) or Dahl's friction of level `F_c`, "
+                        "opposing the motion (theory.md, Friction)",
+        "friction_presliding_deg": f"Dahl friction's presliding angle `F_c / sigma` [deg], in (0, 10] "
+                                   f"(default {FRICTION_PRESLIDING_DEG:g}: near Coulomb friction); only with "
+                                   "`torque_model = \"friction\"`",
+        "damping_nms_per_rad": "hinge damper `c` [N m s/rad], a torque `-c theta'` at all times, >= 0",
         "initial_angle_deg": "`theta_i(0)` [deg]; below `lock_angle_deg` when that is given",
         "initial_rate_deg_s": "`theta_i'(0)` [deg/s]",
-        "lock_angle_deg": "latch angle [deg]: the joint locks when its angle rises to it; "
-                          "absent: it never locks",
+        "lock_angle_deg": "latch angle [deg]: the joint latches when its angle rises to it; "
+                          "absent: it never latches",
+        "latch": f"{_one_of(LATCHES)} (default `\"plastic\"`: a plastic impact, the joint then locked; "
+                 "`\"compliant\"`: a latch spring engaged for good; theory.md, Hinge laws); only with "
+                 "`lock_angle_deg`",
+        "latch_stiffness_nm_per_rad": "compliant latch spring `k` [N m/rad], > 0 (required with "
+                                      "`latch = \"compliant\"`)",
+        "latch_damping_nms_per_rad": "compliant latch damper `c_L` [N m s/rad], >= 0, default 0; acts while "
+                                     "the latch is in contact",
+        "latch_backlash_deg": "compliant latch play `b` [deg], in [0, 90), default 0: no torque between "
+                              "`lock_angle_deg - b` and `lock_angle_deg`",
     },
     "mesh": {
         "elements_per_link": "finite elements per link, 1 to 10000",

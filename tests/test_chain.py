@@ -13,12 +13,15 @@ def _model(theory, order=2, gravity=(0.0, 0.0), damping=(0.0, 0.0), torque_model
     links = (aluminium_link(length=1.0, tip_mass=1.2, tip_rotary_inertia_kg_m2=2e-3),
              aluminium_link(length=0.9, tip_mass=0.3),
              aluminium_link(length=0.7, thickness=8e-3, tip_mass=0.2))
+    latch = dict(lock_angle_deg=120.0, latch="compliant", latch_stiffness_nm_per_rad=40.0,
+                 latch_damping_nms_per_rad=0.3, latch_backlash_deg=1.0)
     joints = tuple(Joint(sense=s, rotary_inertia_kg_m2=1e-3, spring_stiffness_nm_per_rad=0.08,
-                         pre_rotation_deg=100.0, torque_nm=0.03, torque_model=torque_model)
-                   for s in (1, -1, 1))
+                         pre_rotation_deg=100.0, torque_nm=0.03, torque_model=torque_model,
+                         friction_presliding_deg=5.0 if torque_model == "friction" else None,
+                         damping_nms_per_rad=0.05, **(latch if i == 1 else {}))
+                   for i, s in enumerate((1, -1, 1)))
     return Model(links=links, joints=joints, beam_theory=theory, mesh=Mesh(2, order),
-                 gravity_m_s2=gravity, rayleigh_mass_1_s=damping[0], rayleigh_stiffness_s=damping[1],
-                 friction_rate_deg_s=20.0)
+                 gravity_m_s2=gravity, rayleigh_mass_1_s=damping[0], rayleigh_stiffness_s=damping[1])
 
 
 def _state(ch, seed):
@@ -83,9 +86,14 @@ def test_mass_matrix_and_inertia_force_follow_from_the_lagrangian(theory, order)
 
 @pytest.mark.parametrize("theory,order", THEORIES)
 def test_newton_matrix_of_the_full_residual(theory, order):
+    """Every term, the joints' laws included: Dahl friction from a loaded bristle, hinge
+    dampers, and joint 2's compliant latch engaged (at the stop, beyond its play)."""
     ch = Chain(_model(theory, order, gravity=(0.0, -3.0), damping=(0.3, 1e-3)))
     q, qd, qdd = _state(ch, 5)
     q[ch.n_links:] *= 1e-3  # realistic deflections keep the elastic force, and FD round-off, small
+    q[1] = np.radians(123.0)  # joint 2 at its stop (lock angle 120 deg)
+    ch.joint_state.engaged[1] = True
+    ch.joint_state.friction[:] = [0.01, -0.02, 0.0]
     R, A, M = ch.residual_and_tangent(q, qd, qdd, 1.0, 2.0e3, 4.0e6)  # Newmark's weights, h = 1e-3
     assert np.allclose(R, ch.residual(q, qd, qdd), rtol=0, atol=1e-12 * np.abs(R).max())
     parts = []

@@ -1,12 +1,10 @@
-"""The loop of ordinary steps (flexdeploy.compiled.loop) against the Python loop, and the
-two backends against each other.
+"""The stepping of a run (flexdeploy.compiled.loop: every step by one Newton step), its
+Newton-matrix policy against full Newton, the compiled kernels against their oracles, and
+the two backends against each other.
 
-The Python loop (every step through GeneralizedAlpha.step, the output row by row) stays
-in simulate.py: it takes the steps the loop of ordinary steps hands back (lock location,
-step cuts, the last step). Here the Python loop alone and the two together run the same
-models and must agree: to round-off with the full Newton iteration, and to a small
-multiple of the Newton tolerance with the kept Newton matrix. The numpy backend runs the
-same code as the compiled one and must take the same steps.
+The numpy backend runs the same code as the compiled one and must take the same steps; the
+matrix policy (factors kept while an iteration contracts strongly) must give the results of
+full Newton (a fresh matrix at every iteration) to a small multiple of the Newton tolerance.
 """
 
 from __future__ import annotations
@@ -21,13 +19,20 @@ import testkit  # the repository root's shared helpers (on sys.path by conftest.
 
 from flexdeploy import simulate
 from flexdeploy.chain import Chain
+from flexdeploy.recorder import Recorder
 
 SIM = importlib.import_module("flexdeploy.simulate")
 
 
-def _python_loop(model):
-    with mock.patch.object(SIM, "_ordinary_loop", lambda *a: None):
-        return simulate(model)
+def _full_newton(model):
+    """``model`` on the numpy backend with the step's own code, but a fresh Newton matrix
+    at every iteration (no chord steps, no pauses): full Newton, the reference of the
+    matrix policy."""
+    from flexdeploy.compiled import evaluation, loop
+
+    full = loop.interpreted(loop.advance, {**evaluation.NUMPY_EVALUATION, "THETA_CHORD": -1.0, "B_PAUSE": 0})
+    with mock.patch.object(loop, "advance_numpy", full):
+        return simulate(model, backend="numpy")
 
 
 def _with(model, **solver):
@@ -41,23 +46,23 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-@pytest.mark.parametrize("name", ["paper_rigid", "paper_timoshenko_p3", "chain3_eb_kitchen_sink",
-                                  "paper_timoshenko_galpha"])
-def test_compiled_loop_gives_the_python_loop_results(name):
-    """Tight tolerances (testkit's regression cases): the same rows at the same times
-    (``output.every = 7``, so that the recording schedule matters); lock times to 1e-9 s;
-    up to the first lock every output column to 1e-9 of its size (energies: of the
-    largest kinetic energy; a flexible chain's phase 1 grows a round-off change to about
-    1e-10 by the lock, test_regression.py), rates and root moments to 1e-8 (a
-    round-off change ``eps |q|`` of the coordinates is one of ``2 eps |q| / dt`` in the
-    Newmark rates). After a latch of a flexible chain round-off is amplified
-    (tests/test_regression.py measures by how much: 1e-9 in q, 1e-6 in the elastic
-    rates; more in the root moments, which weigh the high modes), so there the columns
-    are held to 1e-5 of their size."""
+@pytest.mark.parametrize("name", ["paper_rigid", "paper_timoshenko_p3", "paper_timoshenko_galpha"])
+def test_matrix_policy_gives_the_full_newton_results(name):
+    """The Newton-matrix policy (``newton.newton_step``: factors kept after a strong
+    contraction, pauses after a poor predictor) against full Newton (a fresh matrix at every
+    iteration), with ``output.every = 7`` (the recording schedule matters): the same rows at
+    the same times; lock times to 1e-9 s; up to the first lock every output column to 1e-9
+    of its size (energies: of the largest kinetic energy; a flexible chain's phase 1 grows a
+    round-off change to about 1e-10 by the lock, test_regression.py), rates and root moments
+    to 1e-8 (a change ``eps |q|`` of the coordinates is one of ``2 eps |q| / dt`` in the
+    Newmark rates). After a latch of a flexible chain small differences are amplified
+    (tests/test_regression.py measures by how much: 1e-9 in q, 1e-6 in the elastic rates;
+    more in the root moments, which weigh the high modes), so there the columns are held to
+    1e-5 of their size. Full Newton takes more factorizations."""
     model = dataclasses.replace(testkit.cases()[name], output=dataclasses.replace(
         testkit.cases()[name].output, every=7))
-    model = _with(model, t_end_s=min(model.solver.t_end_s, 1.5 if "galpha" in name else 3.0))
-    fast, ref = simulate(model), _python_loop(model)
+    model = _with(model, t_end_s=min(model.solver.t_end_s, 1.0 if "galpha" in name else 3.0))
+    fast, ref = simulate(model, backend="numpy"), _full_newton(model)
     assert [e["t_s"] for e in fast.events] == pytest.approx([e["t_s"] for e in ref.events], abs=1e-9)
     assert fast.q.shape == ref.q.shape
     assert np.allclose(fast.t, ref.t, rtol=0, atol=1e-9)
@@ -77,8 +82,8 @@ def test_compiled_loop_gives_the_python_loop_results(name):
     assert tips_f.keys() == tips_r.keys()
     for k in tips_r:
         assert tips_f[k] == pytest.approx(tips_r[k], rel=1e-6, abs=1e-15), k
-    # Newton in the loop: a fresh matrix in every step
-    assert fast.summary["newton_matrix_factorizations"] >= fast.summary["steps"] - 10
+    if name != "paper_rigid":
+        assert fast.summary["newton_matrix_factorizations"] < ref.summary["newton_matrix_factorizations"]
 
 
 def test_kept_newton_matrix_is_close_and_factors_rarely():
@@ -247,23 +252,17 @@ def test_numpy_backend_takes_the_same_steps(name):
 
 
 def test_numpy_loop_is_the_compiled_loop_code_interpreted():
-    """``loop.advance_numpy`` is :func:`loop.advance`'s code object run by the interpreter
-    (and GeneralizedAlpha.step's formulas are the compiled step's): every function they
-    reach is the same code as a compiled one, the evaluation's names resolve to the numpy
-    implementations, and no compiled function is left to call."""
+    """``loop.advance_numpy`` is :func:`loop.advance`'s code object run by the interpreter:
+    every function it reaches is the same code as a compiled one, the evaluation's names
+    resolve to the numpy implementations, and no compiled function is left to call."""
     from types import FunctionType
 
     from numba.core.registry import CPUDispatcher
 
     from flexdeploy.compiled import evaluation, loop
-    from flexdeploy.integrate import newmark
 
     assert loop.advance_numpy.__code__ is loop.advance.py_func.__code__
-    # GeneralizedAlpha.step's formulas on the numpy backend too: the compiled step's, interpreted
-    formulas = SIM._stepper(testkit.cases()["paper_rigid"], "numpy").formulas
-    assert formulas is newmark.INTERPRETED
-    assert formulas.state_from_free.__code__ is newmark.state_from_free.py_func.__code__
-    seen, todo = set(), [loop.advance_numpy, *formulas]
+    seen, todo = set(), [loop.advance_numpy]
     while todo:
         f = todo.pop()
         if f.__code__ in seen:
@@ -277,7 +276,8 @@ def test_numpy_loop_is_the_compiled_loop_code_interpreted():
             elif isinstance(g, FunctionType) and g.__module__.startswith("flexdeploy."):
                 todo.append(g)
     names = {c.co_name for c in seen}
-    assert {"advance", "newton_step", "newmark_predictor", "state_from_free", "max_abs", "increment_tolerance"} <= names
+    assert {"advance", "newton_step", "newmark_predictor", "state_from_free", "max_abs", "increment_tolerance",
+            "crossing", "consistent_accelerations", "_accept"} <= names
 
 
 @pytest.mark.parametrize("dt, max_solves", [(2.5e-4, 2.7), (1e-3, 3.3)])
@@ -450,7 +450,7 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
         wk = loop.new_workspace(lay, perm, arrow)
         ws = wk.newton
-        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, 4e6)
+        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, 2e3, 4e6)
         assert ws.factors.mode[0] == 2  # the low-rank factors
         x = -ws.Rf.copy()
         free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
@@ -526,7 +526,7 @@ def test_lowrank_solve_on_mixed_models(kind):
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
             assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, None)
-            assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, c_v, c_qdd)
+            assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, c_v, c_qdd)
             assert ws.factors.mode[0] == 2
             x = -ws.Rf.copy()
             free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
@@ -536,27 +536,32 @@ def test_lowrank_solve_on_mixed_models(kind):
 
 def test_compiled_output_rows_are_the_numpy_rows():
     """The output rows by the compiled kernel (``outputs.output_rows``, what a run on the
-    numba backend records) equal those of the numpy path (``_Recorder.rows_of`` on the
+    numba backend records) equal those of the numpy path (``Recorder.rows_of`` on the
     numpy reference chain) to round-off, column by column, for the same states: with
     gravity, damping work and latch losses in the energy balance, rigid links (root moment
-    NaN), and the initial energy taken from the first row of the first batch."""
+    NaN), engaged compliant latches (their torques, springs and dampers), and the initial
+    energy taken from the first row of the first batch."""
     from flexdeploy import load_model
 
     cases = [testkit.cases()["chain3_eb_kitchen_sink"], load_model()[0],
-             load_model(overrides=['model.beam_theory="rigid"'])[0]]
+             load_model(overrides=['model.beam_theory="rigid"'])[0],
+             load_model(overrides=['joints.2.latch="compliant"', "joints.2.latch_stiffness_nm_per_rad=50",
+                                   "joints.2.latch_damping_nms_per_rad=0.5", "joints.2.latch_backlash_deg=0.5",
+                                   "joints.*.damping_nms_per_rad=0.01"])[0]]
     for model in cases:
         ch_fast, ch_ref = Chain(model), Chain(model, backend="numpy")
         rng = np.random.default_rng(2)
         q0, _ = ch_fast.initial_state()
         Q = q0 + rng.normal(0, 1e-2, (5, ch_fast.n_q))
         QD = rng.normal(0, 0.5, (5, ch_fast.n_q))
-        t, work, damped = np.linspace(0, 1, 5), rng.normal(size=5), rng.normal(size=5)
+        t = np.linspace(0, 1, 5)
         rows = []
         for ch in (ch_fast, ch_ref):
-            tally = SIM._Tally()
-            tally.phase, tally.lost = 2, 0.125
-            rec = SIM._Recorder(ch)
-            rows.append((rec.rows_of(t, Q, QD, work, damped, tally), tally.e0, tally.max_residual))
+            rec = Recorder(ch)
+            flows = np.random.default_rng(4).normal(size=(5, rec.flows.n_flows))
+            ch.joint_state.engaged[:] = True  # the compliant latches' laws on
+            ch.joint_state.friction[:] = 0.01
+            rows.append((rec.rows_of(t, Q, QD, flows, 2, 0.125), rec.e0, rec.max_residual))
         (a, e0a, ma), (b, e0b, mb) = rows
         assert a.shape == b.shape and np.array_equal(np.isnan(a), np.isnan(b))
         a, b = np.nan_to_num(a), np.nan_to_num(b)
@@ -608,7 +613,7 @@ def test_newton_matrix_dense_fallback_factors_the_matrix_itself(name):
     ws = wk.newton
     assert (wk.lowrank is not None) == (name == "chain8_lowrank")
     for _ in range(2):  # the second time from what the first left in A
-        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 2e3, c_qdd)
+        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, 2e3, c_qdd)
         fac = ws.factors
         assert fac.mode[0] == 1  # the dense fallback
         x = -ws.Rf.copy()

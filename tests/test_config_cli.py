@@ -121,7 +121,7 @@ def test_run_writes_every_file_and_load_reads_them(tmp_path, capsys):
         assert (out / name).is_file()
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
-    assert header == column_names(2)
+    assert header == column_names(load(out).model)
     ev_header = (out / "events.csv").read_text().splitlines()[0].split(",")
     for col in ("t_s", "joint", "kind", "theta_deg", "omega_before_1_deg_s", "omega_after_2_deg_s",
                 "kinetic_before_j", "kinetic_after_j", "energy_lost_j", "latch_angular_impulse_nms",

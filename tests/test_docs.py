@@ -38,8 +38,11 @@ def test_config_reference_covers_every_key():
 
 def test_outputs_reference_names_every_column():
     text = (DOCS / "outputs.md").read_text()
-    for name in column_names(1):
-        pattern = re.sub(r"_1(?=_|$)", "_{i}", name)
+    from flexdeploy import load_model
+
+    model = load_model(overrides=["joints.1.lock_angle_deg=10"])[0]  # every group of columns present
+    for name in column_names(model):
+        pattern = re.sub(r"_[12](?=_|$)", "_{i}", name)
         assert f"`{pattern}`" in text, pattern
 
 

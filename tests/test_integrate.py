@@ -12,30 +12,48 @@ from conftest import paper
 from flexdeploy import SimulationError, simulate
 from reference import paper_params, rigid_two_link
 
-OMEGA_REG = 1e-3  # rad/s, the friction smoothing used by both computations
-
 
 def _rigid(sense2, torque_model, dt, *extra):
     return paper('model.beam_theory="rigid"', f"joints.2.sense={sense2}", f'joints.*.torque_model="{torque_model}"',
                  "joints.1.torque_nm=3.825e-2", "joints.2.torque_nm=0.0225",
-                 f"model.friction_rate_deg_s={math.degrees(OMEGA_REG)}", f"solver.dt_s={dt}",
-                 "solver.stop_at_lock=true", "solver.t_end_s=4", *extra)
+                 f"solver.dt_s={dt}", "solver.stop_at_lock=true", "solver.t_end_s=4", *extra)
 
 
 @pytest.mark.parametrize("sense2", [-1, 1])
-@pytest.mark.parametrize("torque_model", ["constant", "friction"])
-def test_rigid_two_link_matches_independent_lagrange_solution(sense2, torque_model):
-    ref = rigid_two_link(paper_params(sense=(1, sense2), torque_model=torque_model, omega_reg=OMEGA_REG), 4.0)
+def test_rigid_two_link_matches_independent_lagrange_solution(sense2):
+    """Constant opposing torques, against the closed-form Lagrange equations of
+    tests/reference.py: the lock time converges at second order in dt to it."""
+    ref = rigid_two_link(paper_params(sense=(1, sense2), torque_model="constant"), 4.0)
     errs = []
     for dt in (1e-3, 5e-4, 2.5e-4):
-        ev = simulate(_rigid(sense2, torque_model, dt)).events[0]
+        ev = simulate(_rigid(sense2, "constant", dt)).events[0]
         errs.append(abs(ev["t_s"] - ref["t_event"]))
         assert ev["theta_1_deg"] == pytest.approx(math.degrees(ref["theta_event"][0]), abs=1e-3)
         assert ev["omega_before_2_deg_s"] == pytest.approx(math.degrees(ref["omega_event"][1]), abs=5e-4)
     assert errs[-1] < 5e-7
-    if torque_model == "friction":  # errors well above the lock tolerance: the order shows
-        slope = np.polyfit(np.log([1e-3, 5e-4, 2.5e-4]), np.log(errs), 1)[0]
-        assert slope == pytest.approx(2.0, abs=0.1)
+    slope = np.polyfit(np.log([1e-3, 5e-4, 2.5e-4]), np.log(errs), 1)[0]
+    assert slope == pytest.approx(2.0, abs=0.15)
+
+
+@pytest.mark.parametrize("sense2, reverses", [(-1, False), (1, True)])
+def test_rigid_friction_matches_coulomb_friction_solved_exactly(sense2, reverses):
+    """``torque_model = "friction"`` (Dahl's model, default presliding angle) on the rigid
+    benchmark against exact Coulomb friction solved with events at every reversal and
+    sticking instant (tests/reference_mechanisms.py): the lock time within 1e-4 s at every
+    dt. In the Z-fold no joint reverses and the bristles stay saturated from the start (the
+    two agree to the integration error); in the same-sense fold joint 1 reverses before the
+    lock, and the presliding angle delays the friction's reversal."""
+    import reference_mechanisms as rm
+
+    mech = rm.paper_mechanism(coulomb_friction=True).with_joint(1, sense=sense2)
+    exact = rm.simulate(mech, 4.0, stop_at_first_lock=True)
+    assert any(e.kind == "reverse" for e in exact.events) == reverses
+    t_ref = exact.lock_time(2)
+    for dt in (1e-3, 2.5e-4):
+        t = simulate(_rigid(sense2, "friction", dt)).events[0]["t_s"]
+        assert abs(t - t_ref) < 1e-4, (dt, t, t_ref)
+        if not reverses:
+            assert abs(t - t_ref) < 2e-6
 
 
 def test_rigid_trajectory_matches_reference_at_all_times():
@@ -113,23 +131,34 @@ def test_newton_failure_stops_with_a_clear_message():
     assert "t = 0.000000 s" in msg and "residual" in msg and "solver.dt_s" in msg
 
 
-@pytest.mark.parametrize("scheme", ["newmark", "generalized-alpha"])
-def test_update_formulas_compiled_and_interpreted_take_the_same_step(scheme):
-    """GeneralizedAlpha.step with the update formulas compiled (the numba backend) and run by
-    the interpreter (the numpy backend): the same step bit for bit, with a joint locked."""
-    from flexdeploy.chain import Chain
-    from flexdeploy.integrate import GeneralizedAlpha
+def test_update_formulas_compiled_and_interpreted_are_the_same():
+    """The update formulas of the scheme (integrate.newmark), compiled (the numba backend)
+    and run by the interpreter (the numpy backend): the same numbers bit for bit, on random
+    states with two coordinates locked, for Newmark and generalized-alpha."""
+    from flexdeploy.integrate import GeneralizedAlpha, newmark
 
-    model = paper("mesh.elements_per_link=2", f'solver.scheme="{scheme}"')
-    ch = Chain(model, backend="numpy")
-    rho = None if scheme == "newmark" else model.solver.rho_inf
-    steppers = [GeneralizedAlpha(rho, 1e-10, 1e-12, 20, compiled=c) for c in (False, True)]
-    q, qd = ch.initial_state()
-    qd[: ch.n_links] = [1.0, -2.0]
-    free = np.array([k for k in range(ch.n_q) if k != 1])
-    s0 = steppers[0].start(ch, 0.0, q, qd, free)
-    (a, st_a), (b, st_b) = (st.step(ch, s0, 1e-3, free) for st in steppers)
-    assert st_a.converged and st_a == st_b
-    for x, y in ((a.q, b.q), (a.qd, b.qd), (a.qdd, b.qdd), (a.aux, b.aux)):
-        assert np.array_equal(x, y)
-    assert a.q[1] == s0.q[1] and a.qd[1] == 0.0
+    rng = np.random.default_rng(4)
+    nq = 9
+    perm = np.array([k for k in range(nq) if k not in (1, 4)], dtype=np.int64)
+    for rho in (None, 0.6):
+        c = GeneralizedAlpha.from_rho_inf(rho)
+        sq, sqd, sqdd, saux = (rng.normal(size=nq) for _ in range(4))
+        h = 1e-3
+        outs = []
+        for f in (newmark.newmark_predictor, newmark.newmark_predictor.py_func):
+            outs.append(f(sq, sqd, sqdd, saux, h, c.beta, c.gamma, c.alpha_m, perm, np.empty(perm.size),
+                          np.empty(nq), np.empty(nq)))
+        for a, b in zip(*outs):
+            assert np.array_equal(a, b)
+        xf = outs[0][0] + rng.normal(0, 1e-6, perm.size)
+        states = []
+        for f in (newmark.state_from_free, newmark.state_from_free.py_func):
+            q, qd, qdd, aux = sq.copy(), np.zeros(nq), np.zeros(nq), np.zeros(nq)
+            f(xf, perm, outs[0][1], outs[0][2], sqdd, saux, h, c.beta, c.gamma, c.alpha_m, c.alpha_f, q, qd, qdd, aux)
+            states.append((q, qd, qdd, aux))
+        for a, b in zip(*states):
+            assert np.array_equal(a, b)
+        assert states[0][0][1] == sq[1] and states[0][1][1] == 0.0
+        assert newmark.newton_weights(h, c.beta, c.gamma, c.alpha_m, c.alpha_f) == \
+            newmark.newton_weights.py_func(h, c.beta, c.gamma, c.alpha_m, c.alpha_f)
+

@@ -89,7 +89,10 @@ def test_lock_time_converges_at_second_order_with_dt():
 @pytest.mark.parametrize("n_links", [3, 4])
 @pytest.mark.parametrize("theory", ["rigid", "timoshenko"])
 def test_chains_lock_in_sequence_from_the_tip(n_links, theory):
-    r = simulate(chain_model(n_links, theory=theory, t_end=2.5))
+    # (flexible: a step that resolves the motion after the latches; at dt 2e-3 the undamped
+    # Newmark rule goes energy-unstable on this chain's stiff modes there)
+    r = simulate(chain_model(n_links, theory=theory, t_end=2.5, dt=2e-3 if theory == "rigid" else 5e-4))
+    assert r.summary["status"] == "ok", r.summary["status_reasons"]
     assert [e["joint"] for e in r.events] == list(range(n_links, 1, -1))
     _check_lock_physics(r, rel_h=1e-9)
     assert r["phase"][-1] == n_links
@@ -97,7 +100,9 @@ def test_chains_lock_in_sequence_from_the_tip(n_links, theory):
 
 @pytest.mark.parametrize("theory", ["rigid", "timoshenko"])
 def test_locks_out_of_order(theory):
-    m = chain_model(3, theory=theory, t_end=4.0)
+    # (flexible: a step that resolves the motion after the first latch)
+    m = chain_model(3, theory=theory, t_end=4.0) if theory == "rigid" else \
+        chain_model(3, theory=theory, t_end=5.0, dt=5e-4)
     js = list(m.joints)
     js[1] = replace(js[1], spring_stiffness_nm_per_rad=0.3)  # the middle hinge is much stronger
     js[2] = replace(js[2], spring_stiffness_nm_per_rad=0.02)
@@ -161,17 +166,12 @@ def test_two_stops_within_one_step_are_taken_in_time_order():
 def test_steps_return_to_the_grid_after_a_lock(theory):
     """A lock splits the step it falls in, and the run goes back onto the grid t_k = k dt:
     without step cuts it takes exactly the grid's steps plus one per lock."""
-    import importlib
-    from unittest import mock
-
-    sim = importlib.import_module("flexdeploy.simulate")
     model = paper(f'model.beam_theory="{theory}"', "mesh.elements_per_link=2", "solver.t_end_s=3.2")
-    for compiled in (True, False):
-        with mock.patch.object(sim, "_ordinary_loop", sim._ordinary_loop if compiled else (lambda *a: None)):
-            r = simulate(model)
+    for backend in ("numba", "numpy"):
+        r = simulate(model, backend=backend)
         s = r.summary
         assert s["step_cuts"] == 0 and len(r.events) == 1
-        assert s["steps"] == model.solver.n_steps_nominal + 1, (compiled, s["steps"])
+        assert s["steps"] == model.solver.n_steps_nominal + 1, (backend, s["steps"])
         on_grid = r.t[np.isclose(r.t % model.solver.dt_s, 0.0, atol=1e-9) |
                       np.isclose(r.t % model.solver.dt_s, model.solver.dt_s, atol=1e-9)]
         assert len(on_grid) == len(r.t) - 2  # every row but the two at the lock instant

@@ -79,27 +79,34 @@ def test_backends_agree_on_residual_and_newton_matrix(name):
 
 
 @pytest.mark.parametrize("name", ["paper_timoshenko_p3", "chain3_eb_kitchen_sink"])
-def test_compiled_newton_step_is_the_python_one(name):
-    """One step from a perturbed state, half the joints locked: the compiled Newton step
-    and GeneralizedAlpha.step on the numpy path agree to the Newton tolerance."""
-    from flexdeploy.simulate import _stepper
+def test_one_step_of_both_backends_is_the_same(name):
+    """One grid step from a perturbed state, a joint locked, by the stepper of each backend
+    (the same Newton step, compiled and interpreted with the numpy evaluation): the same
+    state to the Newton tolerance's round-off; the locked joint keeps its angle at rest."""
+    from flexdeploy.compiled.loop import Stepper, event_targets
+    from flexdeploy.integrate import StepState
+    from flexdeploy.simulate import step_params
 
     model = CASES[name]
-    fast, ref = Chain(model), Chain(model, backend="numpy")
-    stepper = _stepper(model)
-    q, qd = fast.initial_state()
-    n = fast.n_links
+    q, qd = Chain(model).initial_state()
+    n = len(model.links)
     rng = np.random.default_rng(5)
-    q[n:] = rng.normal(0, 1e-6, fast.n_q - n)
+    q[n:] = rng.normal(0, 1e-6, q.size - n)
     qd[:n] = rng.normal(0, 1.0, n)
-    free = np.array([k for k in range(fast.n_q) if k != 1])
-    s0 = stepper.start(ref, 0.0, q, qd, free)
-    s_f, st_f = stepper.step(fast, s0, 1e-3, free)
-    s_r, st_r = stepper.step(ref, s0, 1e-3, free)
-    assert st_f.converged and st_r.converged and abs(st_f.iterations - st_r.iterations) <= 1
-    assert np.max(np.abs(s_f.q - s_r.q)) <= 1e-12 * np.max(np.abs(s_r.q))
-    assert s_f.q[1] == s0.q[1] and s_f.qd[1] == 0.0
-    for a, b in ((s_f.qd, s_r.qd), (s_f.qdd, s_r.qdd), (s_f.aux, s_r.aux)):
+    qd[1] = 0.0
+    free = np.array([k for k in range(q.size) if k != 1])
+    s0 = StepState(0.0, q, qd, np.zeros_like(q), np.zeros_like(q))
+    runs = []
+    for backend in ("numba", "numpy"):
+        ch = Chain(model, backend=backend)
+        st = Stepper(ch, step_params(model))
+        runs.append(st.run(s0, 1, 1, free, event_targets([], [], []), np.zeros(st.out_w.shape[1]), restart=True))
+    f, r = runs
+    assert f.code == r.code == Stepper.OK and f.tally.steps[0] == r.tally.steps[0] == 1
+    assert abs(int(f.tally.iterations[0]) - int(r.tally.iterations[0])) <= 1
+    assert np.max(np.abs(f.state.q - r.state.q)) <= 1e-12 * np.max(np.abs(r.state.q))
+    assert f.state.q[1] == q[1] and f.state.qd[1] == 0.0
+    for a, b in ((f.state.qd, r.state.qd), (f.state.qdd, r.state.qdd), (f.state.aux, r.state.aux)):
         assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(b))
 
 

@@ -30,14 +30,14 @@ def test_load_gives_the_model_events_and_series(saved):
     assert again.model == r.model and again.title == r.title
     assert [e["joint"] for e in again.events] == [e["joint"] for e in r.events]
     assert again.events[0]["t_s"] == pytest.approx(r.events[0]["t_s"], rel=1e-14)
-    assert list(again.columns) == fd.column_names(2)
+    assert list(again.columns) == fd.column_names(r.model)
     assert np.allclose(again.q, r.q, rtol=1e-12, atol=1e-15) and np.allclose(again.qd, r.qd, rtol=1e-12, atol=1e-15)
     assert again.q.dtype == np.float64 and again.qd.dtype == np.float64  # native order, not netCDF's big-endian
 
 
 def test_to_dataframe(saved):
     df = fd.load(saved[1]).to_dataframe()
-    assert list(df.columns) == fd.column_names(2)
+    assert list(df.columns) == fd.column_names(saved[0].model)
     assert len(df) == saved[0].t.size
     assert df["phase"].iloc[0] == 1 and df["phase"].iloc[-1] == 2
     assert (df["t_s"].diff().dropna() >= 0).all()  # two rows at the lock instant, never backwards
@@ -46,7 +46,7 @@ def test_to_dataframe(saved):
 def test_to_dataset(saved):
     ds = fd.load(saved[1]).to_dataset()
     assert ds["t_s"].attrs["units"] == "s"
-    for name in fd.column_names(2)[1:]:
+    for name in fd.column_names(saved[0].model)[1:]:
         assert ds[name].attrs["units"] == unit_of(name)
     assert ds["omega_1_deg_s"].attrs["units"] == "deg/s" and ds["root_moment_2_nm"].attrs["units"] == "N m"
     assert ds["angular_momentum_nms"].attrs["units"] == "N m s" and ds["energy_lost_j"].attrs["units"] == "J"

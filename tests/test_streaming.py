@@ -73,7 +73,7 @@ def test_in_memory_series_grows_from_a_small_reservation(monkeypatch):
     no more than twice its series."""
     model = paper("mesh.elements_per_link=2", "mesh.element_order=2", "solver.t_end_s=3.2")
     full = simulate(model)
-    monkeypatch.setattr(importlib.import_module("flexdeploy.simulate")._Recorder, "INITIAL_BYTES", 1)
+    monkeypatch.setattr(importlib.import_module("flexdeploy.recorder").Recorder, "INITIAL_BYTES", 1)
     small = simulate(model)
     assert full.q.shape[0] > 3 * 1024
     for k in full.columns:

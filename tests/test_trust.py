@@ -38,7 +38,7 @@ def test_a_run_that_blows_up_fails_with_exit_1_and_keeps_its_files(tmp_path, cap
 
 def test_gravity_beyond_the_small_deflection_bound_fails(tmp_path, capsys):
     out = tmp_path / "g"
-    assert main(["run", "--quiet", "--set", "model.gravity_m_s2=[0,-9.81]", "--set", "solver.t_end_s=3.2",
+    assert main(["run", "--quiet", "--set", "model.gravity_m_s2=[0,-9.81]", "--set", "solver.t_end_s=0.85",
                  "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "tip deflection of link" in err and "solver.max_tip_deflection_ratio = 0.25" in err
@@ -145,7 +145,7 @@ def test_progress_bar_and_chunks_change_no_number(tmp_path, monkeypatch):
     model = fd.load_model(overrides=["solver.t_end_s=3.2"])[0]
     runs = {"quiet": fd.simulate(model), "bar": fd.simulate(model, progress=True)}
     monkeypatch.setattr(loop, "ROWS_PER_CALL", 37)
-    monkeypatch.setattr(loop.OrdinaryLoop.__init__, "__defaults__", (37,))
+    monkeypatch.setattr(loop.Stepper.__init__, "__defaults__", (37,))
     runs["small buffers"] = fd.simulate(model)
     files = {}
     for name, r in runs.items():

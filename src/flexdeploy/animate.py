@@ -268,6 +268,7 @@ def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: fl
     rows = frame_rows(t, times)
     shapes = drawn_shapes(chain, np.asarray(result.q)[rows], float(exaggerate))  # per link (F, P, 2)
     locks = [(float(e["t_s"]), int(e["joint"])) for e in result.lock_events]
+    engaged_joints = {int(e["joint"]) for e in result.lock_events if e["kind"] == "engage"}  # compliant latches
     phase = np.asarray(result["phase"], float).astype(int)
     # path of the last tip, true scale, from every output row (smooth whatever the fps)
     tx, ty = np.asarray(result[f"tip_x_{n}_m"], float), np.asarray(result[f"tip_y_{n}_m"], float)
@@ -310,15 +311,19 @@ def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: fl
     tip_marks = moving(ax.plot([], [], "s", ms=7, mfc="0.35", mec="k")[0])
     free_marks = moving(ax.plot([], [], "o", ms=6, mfc="white", mec="k")[0])
     locked_marks = moving(ax.plot([], [], "s", ms=6, mfc="k", mec="k")[0])
+    engaged_marks = moving(ax.plot([], [], "D", ms=6, mfc="#ff7f0e", mec="k")[0])
     ring = moving(ax.plot([], [], "o", ms=10, mfc="none", mec="#d62728", mew=2.5)[0])
 
     def state_text(k: int) -> str:
-        locked = [j for (te, j) in locks if te <= times[k]]
-        state = ", ".join(f"J{j}" for j in locked) + " locked" if locked else "all joints free"
+        latched = [j for (te, j) in locks if te <= times[k]]
+        parts = [", ".join(f"J{j}" for j in latched if j not in engaged_joints) + " locked",
+                 ", ".join(f"J{j}" for j in latched if j in engaged_joints) + " engaged"]
+        state = "; ".join(p for p in parts if not p.startswith(" ")) or "all joints free"
         return f"phase {int(phase[rows[k]])}: {state}"
 
     def flash_text(te: float, j: int) -> str:
-        return f"joint {j} locks (t = {te:.4f} s)"
+        what = "latch engages" if j in engaged_joints else "locks"
+        return f"joint {j} {what} (t = {te:.4f} s)"
 
     # two rows above the plot: clock | exaggeration, then phase | lock flash (one line each)
     row1 = {"xycoords": ax.transAxes, "textcoords": "offset points", "va": "bottom", "xytext": (0, 15)}
@@ -343,12 +348,14 @@ def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: fl
         tf = times[k]
         for line, s in zip(link_lines, shapes):
             line.set_data(s[k, :, 0], s[k, :, 1])
-        locked = {j for (te, j) in locks if te <= tf}
+        latched = {j for (te, j) in locks if te <= tf}
         roots = np.array([s[k, 0] for s in shapes])
-        free = [i for i in range(n) if i + 1 not in locked]
-        lk = [i for i in range(n) if i + 1 in locked]
+        free = [i for i in range(n) if i + 1 not in latched]
+        lk = [i for i in range(n) if i + 1 in latched and i + 1 not in engaged_joints]
+        eng = [i for i in range(n) if i + 1 in latched and i + 1 in engaged_joints]
         free_marks.set_data(roots[free, 0], roots[free, 1])
         locked_marks.set_data(roots[lk, 0], roots[lk, 1])
+        engaged_marks.set_data(roots[eng, 0], roots[eng, 1])
         tips = np.array([s[k, -1] for s, h in zip(shapes, has_tip) if h]).reshape(-1, 2)
         tip_marks.set_data(tips[:, 0], tips[:, 1])
         trail.set_data(tx[: rows[k] + 1], ty[: rows[k] + 1])
@@ -368,7 +375,7 @@ def scene(result, exaggerate: float | str = "auto", fps: float = 25.0, speed: fl
             flash.set_text("")
             tint.set_alpha(0.0)
 
-    order = [tint, trail, *link_lines, tip_marks, free_marks, locked_marks, ring, clock]
+    order = [tint, trail, *link_lines, tip_marks, free_marks, locked_marks, engaged_marks, ring, clock]
     return Scene(fig=fig, ax=ax, link_lines=link_lines, times=times, rows=rows, exaggeration=float(exaggerate),
                  _moving=order, _held=[phase_line, flash], _update=update)
 

@@ -21,8 +21,9 @@ from the kinetic energy of docs/theory.md §Energies without further approximati
 against finite differences of the Lagrangian.
 
 The residual of the equations of motion is ``R(q, qd, qdd) = Q + f_int - f_ext`` with
-``f_int = K e + C_d e_dot`` and ``f_ext`` the springs ``k_s (theta0 - theta)`` and the
-joint torques (``constant``: ``+tau``; ``friction``: ``-tau tanh(theta_dot / omega_reg)``).
+``f_int = K e + C_d e_dot`` and ``f_ext`` the generalized torques of the joints' laws
+(spring, torque, friction, damper, latch: :mod:`flexdeploy.hinges`, whose memory during a
+run, the friction state and the engaged latches, is the chain's ``joint_state``).
 """
 
 from __future__ import annotations
@@ -35,6 +36,18 @@ from .elements import LinkFE, discretize, modal_reduction
 from .model import ConfigError, Model
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d T(beta)/d beta = T S
+_HINGES: dict = {}  # the laws of flexdeploy.hinges as plain Python, made at their first use
+
+
+def _hinge(name: str):
+    """The joint law ``flexdeploy.hinges.<name>`` run by the interpreter (the numpy
+    backend's evaluation of the laws; the compiled kernels inline the same code)."""
+    if name not in _HINGES:
+        from . import hinges
+        from .interpreted import interpreted
+
+        _HINGES[name] = interpreted(getattr(hinges, name))
+    return _HINGES[name]
 
 
 def _rot(beta: float) -> np.ndarray:
@@ -62,8 +75,8 @@ class Chain:
 
     ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and the output
     quantities with the compiled, sparsity-exploiting kernels of :mod:`flexdeploy.compiled`
-    (and :func:`flexdeploy.simulate.simulate` runs the ordinary steps compiled, with the
-    numpy backend the same steps interpreted);
+    (and :func:`flexdeploy.simulate.simulate` runs the steps compiled, with the numpy
+    backend the same steps interpreted);
     ``"numpy"`` is the reference path written in this module, which the kernels reproduce
     to round-off (``tests/test_regression.py``). The stepper is the same for both: only
     the evaluation differs. The mass matrix at locks is the numpy code for both."""
@@ -148,12 +161,11 @@ class Chain:
                 if a_m or b_k:
                     self.C_damp[sl, sl] = a_m * fe.mass_matrix() + b_k * fe.K
         self.has_damping = bool(np.any(self.C_damp))
-        self.k_s = np.array([j.spring_stiffness_nm_per_rad for j in model.joints])
-        self.theta0 = np.array([j.theta0 for j in model.joints])
-        self.tau = np.array([j.torque_nm for j in model.joints])
-        self.is_friction = np.array([j.torque_model == "friction" for j in model.joints])
-        self._any_friction = bool(np.any(self.is_friction))
-        self.omega_reg = np.radians(model.friction_rate_deg_s)
+        from .hinges import joint_laws, new_joint_state
+
+        self.laws = joint_laws(model)
+        #: the joints' memory during a run (mutable; shared with the compiled layout)
+        self.joint_state = new_joint_state(np.array([j.theta_init for j in model.joints]), n)
         self.gravity = np.array(model.gravity_m_s2, dtype=float)
         self.has_gravity = bool(np.any(self.gravity))
         # output rows: w_i(l_i) = W_tip q, root curvature = kappa q (rigid links: 0, NaN)
@@ -306,48 +318,76 @@ class Chain:
         return Q, M, Ct, Kt
 
     # ------------------------------------------------------- internal/external
-    def joint_torque(self, qd: np.ndarray) -> np.ndarray:
-        """Torque of each joint's ``torque`` model [N m], positive in the joint's sense."""
-        if not self._any_friction:
-            return self.tau.copy()
-        w = qd[: self.n_links]
-        return np.where(self.is_friction, -self.tau * np.tanh(w / self.omega_reg), self.tau)
+    def reset_joint_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """The joints' memory at the start of a run from ``(q, qd)`` (in place: the compiled
+        layout holds the same arrays): no latch engaged, ``q``'s angles as the first step's
+        start, and each friction joint's bristle loaded as the stowed hinge leaves it
+        (:func:`flexdeploy.hinges.initial_friction`)."""
+        from .hinges import initial_friction
 
-    def joint_torque_rate_derivative(self, qd: np.ndarray) -> np.ndarray:
-        w = qd[: self.n_links]
-        th = np.tanh(w / self.omega_reg)
-        return np.where(self.is_friction, -self.tau / self.omega_reg * (1.0 - th * th), 0.0)
-
-    def energy_flows(self, q0, qd0, q1, qd1) -> tuple[float, float]:
-        """``(work, dissipation)`` over a step from ``(q0, qd0)`` to ``(q1, qd1)`` [J]: the
-        work of the joint torques and the energy dissipated by damping, by the trapezoidal
-        rule on the coordinate increments (exact for the average-acceleration scheme on
-        linear forces)."""
         n = self.n_links
-        dq = q1 - q0
-        tau = 0.5 * (self.joint_torque(qd0) + self.joint_torque(qd1))
-        work = float(tau @ dq[:n])
-        if not self.has_damping:
-            return work, 0.0
-        fd = 0.5 * (self.C_damp @ qd0 + self.C_damp @ qd1)
-        return work, float(fd @ dq)
+        js = self.joint_state
+        js.theta_start[:] = q[:n]
+        js.friction[:] = initial_friction(self.laws, q[:n], qd[:n])
+        js.engaged[:] = False
+        js.contact[:] = 0
 
-    def spring_torque(self, q: np.ndarray) -> np.ndarray:
-        return self.k_s * (self.theta0 - q[: self.n_links])
+    def joint_torques(self, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Q, dQ/dtheta, dQ/domega)`` of every joint's laws at ``(q, qd)``
+        (:func:`flexdeploy.hinges.joint_torque`, run by the interpreter) [N m]."""
+        f = _hinge("joint_torque")
+        out = np.array([f(self.laws, self.joint_state, j, q[j], qd[j]) for j in range(self.n_links)])
+        return out[:, 0], out[:, 1], out[:, 2]
+
+    def joint_potentials(self, q) -> tuple[float, float]:
+        """``(spring energy, latch energy)`` of all joints at ``q`` [J]."""
+        f = _hinge("joint_potential")
+        e = np.array([f(self.laws, self.joint_state, j, q[j]) for j in range(self.n_links)]).reshape(-1, 2)
+        return float(np.sum(e[:, 0])), float(np.sum(e[:, 1]))
+
+    def latch_torques(self, q, qd, joints) -> np.ndarray:
+        """The latch torque of each joint in ``joints`` (0-based) at ``(q, qd)`` [N m]."""
+        f = _hinge("latch_torque")
+        return np.array([f(self.laws, self.joint_state, j, q[j], qd[j])[0] for j in joints])
+
+    def energy_flows(self, q0, qd0, q1, qd1, flows: np.ndarray) -> None:
+        """Add to ``flows`` (:func:`flexdeploy.columns.flows`) the work of the joint torques
+        and the energy dissipated by damping over a step from ``(q0, qd0)`` to ``(q1, qd1)``
+        [J], by the trapezoidal rule on the coordinate increments (exact for the
+        average-acceleration scheme on linear forces): the same sums as the compiled
+        :func:`flexdeploy.compiled.evaluation.energy_flows`."""
+        from .columns import flows as flow_layout
+
+        fl = flow_layout(self.n_links)
+        f = _hinge("joint_flows")
+        for j in range(self.n_links):
+            work, hinge, latch = f(self.laws, self.joint_state, j, q0[j], qd0[j], q1[j], qd1[j])
+            flows[fl.work_torque] += work
+            flows[fl.hinge_damped] += hinge
+            flows[fl.latch + j] += latch
+        if self.has_damping:
+            fd = 0.5 * (self.C_damp @ qd0 + self.C_damp @ qd1)
+            flows[fl.damped] += float(fd @ (q1 - q0))
+
+    def step_accepted(self, q: np.ndarray) -> None:
+        """After an accepted step ending at ``q``: the joints' memory advanced
+        (:func:`flexdeploy.hinges.advance_joint_state`)."""
+        _hinge("advance_joint_state")(self.laws, self.joint_state, q)
 
     def internal_force(self, q, qd) -> np.ndarray:
         """``f_int - f_ext`` (everything but inertia and gravity) [N, N m]."""
         f = self.K @ q + self.C_damp @ qd
-        f[: self.n_links] -= self.spring_torque(q) + self.joint_torque(qd)
+        f[: self.n_links] -= self.joint_torques(q, qd)[0]
         return f
 
     def internal_tangents(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
         """``(d f/dq, d f/dqd)`` of :meth:`internal_force`."""
-        Kq = self.K.copy()
         n = self.n_links
-        Kq[np.arange(n), np.arange(n)] += self.k_s
+        _, dq, dw = self.joint_torques(q, qd)
+        Kq = self.K.copy()
+        Kq[np.arange(n), np.arange(n)] -= dq
         Cq = self.C_damp.copy()
-        Cq[np.arange(n), np.arange(n)] -= self.joint_torque_rate_derivative(qd)
+        Cq[np.arange(n), np.arange(n)] -= dw
         return Kq, Cq
 
     def residual(self, q, qd, qdd) -> np.ndarray:
@@ -415,10 +455,6 @@ class Chain:
     def strain_energy(self, q) -> float:
         return 0.5 * float(q @ self.K @ q)
 
-    def spring_energy(self, q) -> float:
-        d = self.theta0 - q[: self.n_links]
-        return 0.5 * float(self.k_s @ d**2)
-
     def gravity_energy(self, q) -> float:
         if not self.has_gravity:
             return 0.0
@@ -436,6 +472,27 @@ class Chain:
         """``w_i(l_i)`` of each link in its own frame [m] (0 for rigid links); with ``qd``
         in place of ``q``, its rate."""
         return self._W_tip @ q
+
+    def bending_moments(self, Q: np.ndarray) -> list[np.ndarray | None]:
+        """The bending moment of each link at its stations (``LinkFE.moment_x``) for each row
+        of ``Q`` (m, n_q): per link an (m, stations) array [N m], None for a rigid link."""
+        Q = np.atleast_2d(np.asarray(Q))
+        return [None if not fe.n_dof else Q[:, sl] @ fe.moment_rows.T for fe, sl in zip(self.fe, self.slices)]
+
+    def moment_columns(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(tip moment, largest |moment| along the link)`` of each link for each row of
+        ``Q``: two (m, n) arrays [N m], NaN for rigid links; row by row (a row's numbers do
+        not depend on which rows are taken with it)."""
+        Q = np.atleast_2d(np.asarray(Q))
+        tip = np.full((Q.shape[0], self.n_links), np.nan)
+        peak = np.full((Q.shape[0], self.n_links), np.nan)
+        for i, (fe, sl) in enumerate(zip(self.fe, self.slices)):
+            if fe.n_dof:
+                for r, q in enumerate(Q):
+                    M = fe.moment_rows @ q[sl]
+                    tip[r, i] = M[-1]
+                    peak[r, i] = np.max(np.abs(M))
+        return tip, peak
 
     def root_moment(self, q) -> np.ndarray:
         """Bending moment at each link's root, ``EI psi'(0)`` (EB: ``EI w''(0)``) [N m];

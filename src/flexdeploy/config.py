@@ -4,12 +4,14 @@ Layout (key names are the public contract)::
 
     title = "..."                      # optional
     [model]   beam_theory, gravity_m_s2, rayleigh_mass_1_s, rayleigh_stiffness_s,
-              friction_rate_deg_s, reduction, modes_per_link
+              reduction, modes_per_link
     [[links]] length_m, width_m + thickness_m | area_m2 + inertia_m4, density_kg_m3,
               youngs_modulus_pa, poisson_ratio | shear_modulus_pa, shear_coefficient,
               tip_mass_kg, tip_rotary_inertia_kg_m2
     [[joints]] sense, rotary_inertia_kg_m2, spring_stiffness_nm_per_rad, pre_rotation_deg,
-              torque_nm, torque_model, initial_angle_deg, initial_rate_deg_s, lock_angle_deg
+              torque_nm, torque_model, friction_presliding_deg, damping_nms_per_rad,
+              initial_angle_deg, initial_rate_deg_s, lock_angle_deg, latch,
+              latch_stiffness_nm_per_rad, latch_damping_nms_per_rad, latch_backlash_deg
     [mesh]    elements_per_link, element_order, shear_integration
     [solver]  dt_s, t_end_s, scheme, rho_inf, newton_rtol, newton_atol, newton_max_iter,
               max_step_cuts, lock_tol_rad, stop_at_lock
@@ -34,7 +36,11 @@ from .model import MISSING, ConfigError, Joint, Link, Mesh, Model, Output, Solve
 
 _SECTIONS = {"model": None, "mesh": Mesh, "solver": Solver, "output": Output}
 _MODEL_KEYS = ("beam_theory", "gravity_m_s2", "rayleigh_mass_1_s", "rayleigh_stiffness_s",
-               "friction_rate_deg_s", "reduction", "modes_per_link")
+               "reduction", "modes_per_link")
+#: keys that no longer exist, with what replaced them
+_REMOVED = {"model.friction_rate_deg_s": 'no longer used: torque_model = "friction" is Dahl\'s rate-independent '
+                                         "model, whose presliding angle is joints.N.friction_presliding_deg "
+                                         "(docs/theory.md §Friction)"}
 _TOP = ("title", "model", "links", "joints", "mesh", "solver", "output")
 
 # Python reads integers of at most this many digits (sys.get_int_max_str_digits)
@@ -84,7 +90,12 @@ def model_from_dict(data: dict) -> Model:
             raise _unknown(k, k, v, _TOP)
     if "title" in data and not isinstance(data["title"], str):
         raise ConfigError("title", data["title"], "must be a string")
-    model_tab = _check_table("model", data.get("model", {}), _MODEL_KEYS)
+    model_tab = data.get("model", {})
+    for key, why in _REMOVED.items():
+        sec, name = key.split(".")
+        if isinstance(data.get(sec), dict) and name in data[sec]:
+            raise ConfigError(key, data[sec][name], why)
+    model_tab = _check_table("model", model_tab, _MODEL_KEYS)
     for sec, cls in _SECTIONS.items():  # a section's type before the link and joint tables
         if cls is not None:
             _check_table(sec, data.get(sec, {}), _keys(cls))

@@ -26,6 +26,9 @@ from typing import Any
 
 BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
 TORQUE_MODELS = ("constant", "friction")
+LATCHES = ("plastic", "compliant")
+#: Dahl friction's presliding angle F_c / sigma when none is given [deg] (docs/theory.md §Friction)
+FRICTION_PRESLIDING_DEG = 0.0005
 NEWTON_MATRIX = ("fresh", "reuse")
 SCHEMES = ("newmark", "generalized-alpha")
 SHEAR_INTEGRATIONS = ("reduced", "full")
@@ -282,7 +285,17 @@ class Link:
 
 @dataclass(frozen=True)
 class Joint:
-    """One revolute joint; every angle, rate, torque and lock angle is positive in ``sense``."""
+    """One revolute joint and its hinge hardware; every angle, rate, torque and lock angle
+    is positive in ``sense``.
+
+    ``torque_model = "friction"``: ``torque_nm`` is the Coulomb level of Dahl's friction,
+    whose presliding angle is ``friction_presliding_deg`` (default
+    :data:`FRICTION_PRESLIDING_DEG`). ``damping_nms_per_rad``: a hinge damper ``-c
+    theta'`` at all times. ``lock_angle_deg``: the joint latches there, ``latch =
+    "plastic"`` (default: a plastic impact, the joint then locked) or ``"compliant"`` (a
+    latch spring ``latch_stiffness_nm_per_rad`` with damper ``latch_damping_nms_per_rad``
+    and play ``latch_backlash_deg``, engaged for good from the instant the angle first
+    reaches the lock angle; docs/theory.md §Hinge laws)."""
 
     sense: int = 1
     rotary_inertia_kg_m2: float = 0.0
@@ -290,9 +303,15 @@ class Joint:
     pre_rotation_deg: float = 0.0
     torque_nm: float = 0.0
     torque_model: str = "constant"
+    friction_presliding_deg: float | None = None
+    damping_nms_per_rad: float = 0.0
     initial_angle_deg: float = 0.0
     initial_rate_deg_s: float = 0.0
     lock_angle_deg: float | None = None
+    latch: str | None = None
+    latch_stiffness_nm_per_rad: float | None = None
+    latch_damping_nms_per_rad: float | None = None
+    latch_backlash_deg: float | None = None
     name: str = "joints[?]"
 
     def __post_init__(self) -> None:
@@ -306,7 +325,16 @@ class Joint:
         _choice(f"{n}.torque_model", self.torque_model, TORQUE_MODELS)
         if self.torque_model == "friction" and self.torque_nm < 0:
             raise ConfigError(f"{n}.torque_nm", self.torque_nm,
-                              "must be >= 0 with torque_model = \"friction\" (it always opposes the rate)")
+                              "must be >= 0 with torque_model = \"friction\" (it always opposes the motion)")
+        if self.friction_presliding_deg is not None:
+            if self.torque_model != "friction":
+                raise ConfigError(f"{n}.friction_presliding_deg", self.friction_presliding_deg,
+                                  'applies to torque_model = "friction" only')
+            p = _positive(f"{n}.friction_presliding_deg", self.friction_presliding_deg)
+            if p > 10.0:
+                raise ConfigError(f"{n}.friction_presliding_deg", self.friction_presliding_deg,
+                                  "must be at most 10 deg (the angle over which the friction builds up)")
+        _nonneg(f"{n}.damping_nms_per_rad", self.damping_nms_per_rad)
         _finite(f"{n}.initial_angle_deg", self.initial_angle_deg)
         _finite(f"{n}.initial_rate_deg_s", self.initial_rate_deg_s)
         if self.lock_angle_deg is not None:
@@ -315,8 +343,39 @@ class Joint:
                 raise ConfigError(f"{n}.initial_angle_deg", self.initial_angle_deg,
                                   f"must be below lock_angle_deg = {self.lock_angle_deg} (a joint unfolds "
                                   "towards larger angles in its sense; flip sense to approach from the other side)")
+        self._check_latch()
         _as_floats(self, "rotary_inertia_kg_m2", "spring_stiffness_nm_per_rad", "pre_rotation_deg", "torque_nm",
-                   "initial_angle_deg", "initial_rate_deg_s", "lock_angle_deg")
+                   "friction_presliding_deg", "damping_nms_per_rad", "initial_angle_deg", "initial_rate_deg_s",
+                   "lock_angle_deg", "latch_stiffness_nm_per_rad", "latch_damping_nms_per_rad",
+                   "latch_backlash_deg")
+
+    def _check_latch(self) -> None:
+        n = self.name
+        keys = ("latch", "latch_stiffness_nm_per_rad", "latch_damping_nms_per_rad", "latch_backlash_deg")
+        if self.lock_angle_deg is None:
+            for key in keys:
+                if getattr(self, key) is not None:
+                    raise ConfigError(f"{n}.{key}", getattr(self, key),
+                                      "applies to a joint with a lock_angle_deg (this one never latches)")
+            return
+        if self.latch is not None:
+            _choice(f"{n}.latch", self.latch, LATCHES)
+        if self.latch != "compliant":
+            for key in keys[1:]:
+                if getattr(self, key) is not None:
+                    raise ConfigError(f"{n}.{key}", getattr(self, key),
+                                      'applies to latch = "compliant" (a plastic latch locks the joint)')
+            return
+        if self.latch_stiffness_nm_per_rad is None:
+            raise ConfigError(f"{n}.latch_stiffness_nm_per_rad", MISSING,
+                              'latch = "compliant" needs it (a finite number > 0)')
+        _positive(f"{n}.latch_stiffness_nm_per_rad", self.latch_stiffness_nm_per_rad)
+        if self.latch_damping_nms_per_rad is not None:
+            _nonneg(f"{n}.latch_damping_nms_per_rad", self.latch_damping_nms_per_rad)
+        if self.latch_backlash_deg is not None:
+            b = _nonneg(f"{n}.latch_backlash_deg", self.latch_backlash_deg)
+            if b >= 90.0:
+                raise ConfigError(f"{n}.latch_backlash_deg", self.latch_backlash_deg, "must be below 90 deg")
 
     @property
     def theta_init(self) -> float:
@@ -338,6 +397,19 @@ class Joint:
     def lock_direction(self) -> int:
         """+1: the joint locks when theta rises to its lock angle; 0: it never locks."""
         return 0 if self.lock_angle_deg is None else 1
+
+    @property
+    def latch_kind(self) -> str | None:
+        """``"plastic"`` or ``"compliant"`` for a joint with a lock angle, else None."""
+        if self.lock_angle_deg is None:
+            return None
+        return self.latch or "plastic"
+
+    @property
+    def friction_presliding(self) -> float:
+        """Dahl friction's presliding angle [rad]."""
+        p = FRICTION_PRESLIDING_DEG if self.friction_presliding_deg is None else self.friction_presliding_deg
+        return math.radians(p)
 
 
 @dataclass(frozen=True)
@@ -461,8 +533,6 @@ class Model:
     ``gravity_m_s2``: in-plane gravity (the paper's chain lies in the horizontal plane: 0).
     ``rayleigh_mass_1_s`` / ``rayleigh_stiffness_s``: structural damping of the elastic
     coordinates, ``C = a M_ee + b K_ee`` per link (0 = the paper's undamped links).
-    ``friction_rate_deg_s``: joint rate below which the ``friction`` torque is smoothed
-    (``-tau tanh(omega / omega_reg)``).
     ``reduction = "modes"``: each flexible link's elastic DOFs are replaced by its lowest
     ``modes_per_link`` clamped-free modes (with its tip mass and tip rotary inertia), a
     component-mode reduction of the same finite-element model; ``"none"``: the full model.
@@ -477,7 +547,6 @@ class Model:
     gravity_m_s2: tuple[float, float] = (0.0, 0.0)
     rayleigh_mass_1_s: float = 0.0
     rayleigh_stiffness_s: float = 0.0
-    friction_rate_deg_s: float = 0.05
     reduction: str = "none"
     modes_per_link: int = 4
 
@@ -501,8 +570,7 @@ class Model:
             raise ConfigError("model.gravity_m_s2", g, "must be a list of two finite numbers [gx, gy]") from None
         _nonneg("model.rayleigh_mass_1_s", self.rayleigh_mass_1_s)
         _nonneg("model.rayleigh_stiffness_s", self.rayleigh_stiffness_s)
-        _positive("model.friction_rate_deg_s", self.friction_rate_deg_s)
-        _as_floats(self, "rayleigh_mass_1_s", "rayleigh_stiffness_s", "friction_rate_deg_s")
+        _as_floats(self, "rayleigh_mass_1_s", "rayleigh_stiffness_s")
         _choice("model.reduction", self.reduction, REDUCTIONS)
         _int_range("model.modes_per_link", self.modes_per_link, 1, 10000)
         if self.reduction == "modes" and self.beam_theory != "rigid":
@@ -546,10 +614,6 @@ class Model:
         if self.solver.scheme == "newmark" and self.solver.rho_inf != Solver().rho_inf:
             notes.append(f'solver.rho_inf = {self.solver.rho_inf} has no effect with solver.scheme = "newmark" '
                          '(it sets the damping of "generalized-alpha")')
-        if (self.friction_rate_deg_s != defaults["friction_rate_deg_s"]
-                and all(j.torque_model != "friction" for j in self.joints)):
-            notes.append(f"model.friction_rate_deg_s = {self.friction_rate_deg_s} has no effect: no joint has "
-                         'torque_model = "friction"')
         if all(j.lock_angle_deg is None for j in self.joints):
             if self.solver.stop_at_lock:
                 notes.append("solver.stop_at_lock = true has no effect: no joint has a lock_angle_deg")

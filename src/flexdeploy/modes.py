@@ -6,15 +6,19 @@ The linearization is about a configuration ``q`` **at rest**: the equations of m
 * ``M(q)`` the exact mass matrix at ``q`` (:meth:`flexdeploy.chain.Chain.mass_matrix`),
   restricted to the active coordinates;
 * ``K_lin`` the beams' elastic stiffness ``K`` (:attr:`flexdeploy.chain.Chain.K`) plus, on
-  the row and column of each **free** joint, its torsion-spring stiffness ``k_s``.
+  the row and column of each **free** joint, its torsion-spring stiffness ``k_s``, and of a
+  joint whose **compliant** latch holds (a latched joint with ``latch = "compliant"``), the
+  latch spring's ``k`` too.
 
 Ignored, and so absent from the frequencies: every velocity term (centrifugal, Coriolis,
 gyroscopic; the structure is taken at rest, so a deploying chain's instantaneous rates do
 not enter), the geometric stiffness of the current loads (spring preload, joint torques,
 gravity, and the centrifugal stiffening of a spinning chain), damping, and the friction
-torques. A **locked** joint (a latched hinge, or every hinge with ``locked="all"``, which
-also clamps joint 1 to the ground) loses its coordinate: its angle is frozen at its value
-in ``q``. A free joint without a spring gives a zero-frequency rigid-body mode.
+torques. A **locked** joint (a latched hinge with a plastic latch, or every hinge with
+``locked="all"``, which also clamps joint 1 to the ground) loses its coordinate: its angle
+is frozen at its value in ``q``; a latched joint with a compliant latch keeps its
+coordinate, held by the latch spring. A free joint without a spring gives a
+zero-frequency rigid-body mode.
 
 Active coordinates: the free joint angles, then every elastic coordinate (none for rigid
 links). Mode shapes are mass-normalized (``phi^T M phi = 1``) and returned in the full
@@ -48,7 +52,9 @@ class Modes:
 
 def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = ()):
     """``(chain, M, K_lin, active, locked)``: the reduced matrices about ``q`` (default: the
-    model's initial configuration), with the joints in ``locked`` (1-based, or ``"all"``) locked."""
+    model's initial configuration), with the joints in ``locked`` (1-based, or ``"all"``)
+    latched: locked, or held by their latch spring where the latch is compliant (not with
+    ``"all"``, which locks every joint); ``locked`` in the result: the joints locked."""
     from .chain import Chain
 
     chain = Chain(model)
@@ -68,6 +74,10 @@ def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] 
             if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= int(j) <= n:
                 raise ConfigError("locked", j, f"joint numbers run from 1 to {n}")
             locked_set.add(int(j))
+    held = set()  # latched joints with a compliant latch: free, on the latch spring
+    if not isinstance(locked, str):
+        held = {j for j in locked_set if model.joints[j - 1].latch_kind == "compliant"}
+        locked_set -= held
     free = [i for i in range(n) if i + 1 not in locked_set]
     active = np.array(free + list(range(n, chain.n_q)), dtype=int)
     if active.size == 0:
@@ -75,10 +85,20 @@ def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] 
                           "nothing can vibrate")
     K = chain.K.copy()
     for i in free:
-        K[i, i] += chain.k_s[i]
+        K[i, i] += joint_stiffness(model, i, i + 1 in held)
     M = chain.mass_matrix(q)
     ix = np.ix_(active, active)
     return chain, M[ix], K[ix], active, tuple(sorted(locked_set))
+
+
+def joint_stiffness(model: Model, i: int, latch_holds: bool) -> float:
+    """The stiffness of joint ``i``'s (0-based) springs about a configuration at rest: its
+    torsion spring's, and its latch spring's where that holds [N m/rad]."""
+    j = model.joints[i]
+    k = j.spring_stiffness_nm_per_rad
+    if latch_holds and j.latch_kind == "compliant":
+        k += j.latch_stiffness_nm_per_rad
+    return k
 
 
 def deployed(model: Model) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -113,11 +133,48 @@ def modes(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str
     shapes[active] = phi
     n_free = int(np.sum(active < chain.n_links))
     ks = np.zeros(active.size)
-    ks[:n_free] = chain.k_s[active[:n_free]]
+    ks[:n_free] = np.diag(K)[:n_free]  # (the joint rows of K_lin hold the joints' springs only)
     spring = np.einsum("ik,i,ik->k", phi, ks, phi)
     total = np.einsum("ik,ij,jk->k", phi, K, phi)
     share = np.divide(spring, total, out=np.zeros_like(spring), where=total > 0)
     return Modes(np.sqrt(w2) / (2.0 * np.pi), shapes, np.asarray(q, float).copy(), locked_t, active, share)
+
+
+def _latch_mode(model: Model, q: np.ndarray, latched: Iterable[int], joint: int) -> tuple[float, float, float]:
+    """``(omega [rad/s], phi_j, share)`` of the mode in which ``joint``'s compliant latch
+    holds the largest share of the stiffness energy (:func:`latched_mode`): its angular
+    frequency, the latch angle's entry of the mass-normalized shape, and that share."""
+    from scipy.linalg import eigh
+
+    latched = set(latched) | {joint}
+    chain, M, K, active, _ = linearized(model, q, sorted(latched))
+    w2, phi = eigh(K, M)
+    a = int(np.flatnonzero(active == joint - 1)[0])
+    latch = model.joints[joint - 1].latch_stiffness_nm_per_rad * phi[a] ** 2
+    total = np.einsum("ik,ij,jk->k", phi, K, phi)
+    share = np.divide(latch, total, out=np.zeros_like(latch), where=total > 0)
+    m = int(np.argmax(share))
+    return float(np.sqrt(max(w2[m], 0.0))), float(phi[a, m]), float(share[m])
+
+
+def latched_mode(model: Model, q: np.ndarray, latched: Iterable[int], joint: int) -> tuple[float, float]:
+    """``(frequency [Hz], share)``: the mode about ``q`` (the joints ``latched`` latched, as
+    in :func:`modes`) in which the compliant latch of ``joint`` (1-based) holds the largest
+    share of the stiffness energy, and that share (0 and 0 if it has no compliant latch).
+    Its period sets the step a run needs once the latch has engaged."""
+    if model.joints[joint - 1].latch_kind != "compliant":
+        return 0.0, 0.0
+    omega, _, share = _latch_mode(model, q, latched, joint)
+    return omega / (2.0 * np.pi), share
+
+
+def latch_damping_for(model: Model, q: np.ndarray, latched: Iterable[int], joint: int, zeta: float) -> float:
+    """The latch damping ``c_L`` [N m s/rad] that gives the latched mode of ``joint``
+    (:func:`latched_mode`, found with the latch undamped) the damping ratio ``zeta``: with
+    the mass-normalized mode ``phi``, the damper's modal damping is ``c_L phi_j^2 = 2 zeta
+    omega``."""
+    omega, phi_j, _ = _latch_mode(model, q, latched, joint)
+    return 2.0 * zeta * omega / phi_j ** 2
 
 
 def table(m: Modes) -> str:

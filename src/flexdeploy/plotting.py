@@ -8,8 +8,9 @@ Kinds (:data:`KINDS`):
   panel per link;
 * ``energy`` - kinetic, strain, spring (and gravity, damped, when present) energy, the work
   of the joint torques and the energy lost at locks [J]; below it the energy-balance residual;
-* ``events`` - per lock event: its time [s], the kinetic energy it dissipates [J] and the
-  angular impulse carried by the latch [N m s].
+* ``events`` - per latch event (a plastic lock or a compliant latch's engagement): its time
+  [s], the kinetic energy the impact dissipates [J], the angular impulse carried by a plastic
+  latch [N m s] and the peak torque of a compliant one [N m].
 
 Every time plot shades the phases (phase ``k`` lies between lock ``k - 1`` and lock ``k``)
 of the first result and marks each result's lock instants with a dashed line in that
@@ -213,10 +214,13 @@ _ENERGY = (
     ("energy_kinetic_j", "kinetic $T$"),
     ("energy_strain_j", "strain $U$"),
     ("energy_spring_j", "springs $V_s$"),
+    ("energy_latch_j", "latch springs $V_L$"),
     ("energy_gravity_j", "gravity $V_g$"),
     ("work_torque_j", "work of joint torques $W$"),
     ("energy_lost_j", "lost at locks"),
     ("energy_damped_j", "damped"),
+    ("energy_hinge_damped_j", "hinge dampers"),
+    ("energy_latch_dissipated_j", "latch dampers"),
 )
 
 
@@ -255,7 +259,8 @@ def _energy_figure(results, labels):
 
 
 _EVENT_QUANTITIES = (("t_s", "lock time", "s"), ("energy_lost_j", "energy lost", "J"),
-                     ("latch_angular_impulse_nms", "latch impulse", "N m s"))
+                     ("latch_angular_impulse_nms", "latch impulse", "N m s"),
+                     ("peak_latch_torque_nm", "peak latch torque", "N m"))
 
 
 def _events_figure(results, labels):
@@ -265,7 +270,7 @@ def _events_figure(results, labels):
         ax.text(0.5, 0.5, "no lock events", ha="center", va="center", transform=ax.transAxes)
         ax.set_axis_off()
         return fig
-    fig, axes = _new_figure(3, 1.6)
+    fig, axes = _new_figure(len(_EVENT_QUANTITIES), 1.6)
     width = 0.8 / len(results)
     from matplotlib.patches import Patch
 
@@ -291,8 +296,8 @@ def _events_figure(results, labels):
                     text = f"{v:.4f} s" if same_joints else f"J{int(e['joint'])}: {v:.4f} s"
                     ax.annotate(text, (xi, v), xytext=(0, 5), textcoords="offset points", ha="center", fontsize=7)
             else:
-                bars = ax.bar(x, vals, width=0.92 * width, color=color)
-                ax.bar_label(bars, labels=[f"{v:.3g}" for v in vals], fontsize=7, padding=1)
+                bars = ax.bar(x, np.nan_to_num(vals), width=0.92 * width, color=color)
+                ax.bar_label(bars, labels=["-" if np.isnan(v) else f"{v:.3g}" for v in vals], fontsize=7, padding=1)
     ticks = [f"lock {m + 1}: joint {min(js)}" if same_joints else f"lock {m + 1}" for m, js in enumerate(joints_at)]
     for ax, (key, _name, _unit) in zip(axes, _EVENT_QUANTITIES):
         ax.set_ylabel(scales[key][1])

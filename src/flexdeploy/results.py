@@ -5,7 +5,7 @@ then replaces it whole (a directory holds one run, never a half-written set or f
 an earlier run; a directory that is not a flexdeploy result is never touched):
 
 * ``timeseries.csv`` - one row per output time (two rows at a lock instant: just before
-  and just after); columns from :func:`column_names`, every number in the shortest form
+  and just after); columns from :func:`flexdeploy.columns.column_names`, every number in the shortest form
   that reads back to the same float64 (``phase`` an integer);
 * ``events.csv`` - one row per event (``t_s, joint, kind, ...``);
 * ``summary.json`` - the verdict (``status``), events, max |tip w| per link and phase,
@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from .columns import column_names  # noqa: F401  (the public interface: flexdeploy.column_names)
 from .model import Model
 
 INTEGER_COLUMNS = ("phase",)
@@ -46,18 +47,6 @@ UNITS = {
     "t_s": "s", "phase": "1", "_deg_s": "deg/s", "_deg": "deg", "_m_s": "m/s", "_m": "m",
     "_nms": "N m s", "_nm": "N m", "_j": "J",
 }
-
-
-def column_names(n: int) -> list[str]:
-    """Time-series columns for ``n`` links (the public interface; docs/theory.md §Outputs)."""
-    names = ["t_s", "phase"]
-    for pat in ("theta_{i}_deg", "omega_{i}_deg_s", "tip_w_{i}_m", "tip_wdot_{i}_m_s",
-                "tip_x_{i}_m", "tip_y_{i}_m", "root_moment_{i}_nm"):
-        names += [pat.format(i=i) for i in range(1, n + 1)]
-    names += ["energy_kinetic_j", "energy_strain_j", "energy_spring_j", "work_torque_j",
-              "energy_lost_j", "energy_gravity_j", "energy_damped_j", "energy_residual_j",
-              "angular_momentum_nms"]
-    return names
 
 
 def unit_of(name: str) -> str:
@@ -92,7 +81,8 @@ class Result:
 
     @property
     def lock_events(self) -> list[dict[str, Any]]:
-        return [e for e in self.events if e["kind"] in ("lock", "stop")]
+        """The latch events: plastic locks, compliant latches' engagements, and a stop at the first."""
+        return [e for e in self.events if e["kind"] in ("lock", "engage", "stop")]
 
     def to_dataframe(self):
         """The time series as a pandas DataFrame."""

@@ -1,15 +1,18 @@
-"""The solver loop: it composes a stepper, the lock events and the output recorder.
+"""A run: the composition of the stepper, the lock events and the output recorder.
 
-``simulate(model) -> Result``. Steps lie on the grid ``t_k = k dt`` (the last one is
-shortened to end at ``t_end_s``); a lock splits the step it falls in. A step whose Newton
-iteration fails is halved and retried, up to ``solver.max_step_cuts`` times; then the run
-stops with a :class:`SimulationError` that says where and why.
+``simulate(model) -> Result``. The steps lie on the grid ``t_k = k dt`` (the last one is
+shortened to end at ``t_end_s``); a lock splits the step it falls in. The stepper
+(:class:`flexdeploy.compiled.loop.Stepper`) takes every step, halving one whose Newton
+iteration fails up to ``solver.max_step_cuts`` times, and returns here only at an event (a
+lock located in time), a failure (a :class:`SimulationError` that says where and why), a full
+output buffer or the end of a block of steps. Here the event is applied
+(:func:`flexdeploy.locking.lock_event`), the rows are recorded
+(:class:`flexdeploy.recorder.Recorder`), and the run ends with its verdict
+(:func:`flexdeploy.verdict.verdict`) and summary.
 """
 
 from __future__ import annotations
 
-import math
-import os
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -18,10 +21,16 @@ import numpy as np
 
 from . import __version__
 from .chain import BACKENDS, Chain
-from .integrate import GeneralizedAlpha, NewtonStatus, StepState
-from .locking import HERMITE_SLOPE_BOUND, find_crossing, locate, momentum_balance
+from .columns import flows
+from .compiled.loop import EventTargets, Stepper, event_targets
+from .hinges import STOP, contact_targets
+from .integrate import GeneralizedAlpha, StepState
+from .loads import latch_summary, moment_summary
+from .locking import lock_event
 from .model import Model
-from .results import Result, column_names, run_id
+from .recorder import Recorder
+from .results import Result, run_id
+from .verdict import verdict
 
 
 class SimulationError(RuntimeError):
@@ -30,188 +39,53 @@ class SimulationError(RuntimeError):
 
 @dataclass
 class _Tally:
+    """What a run counts and accumulates between the stepper's calls."""
+
+    flows: np.ndarray  # the energy flows from the run's start [J] (flexdeploy.columns.flows)
     steps: int = 0
     newton_iterations: int = 0  # linear solves
-    factorizations: int = 0  # of the Newton matrix, in the loop of ordinary steps
+    factorizations: int = 0  # of the Newton matrix
     step_cuts: int = 0
     location_trials: int = 0
-    work_torque: float = 0.0
-    damped: float = 0.0
     lost: float = 0.0
     phase: int = 1
-    e0: float = math.nan
     max_tip: dict = field(default_factory=dict)  # (phase, link) -> max |w_tip|
-    max_residual: float = 0.0
+
+    def add(self, run_tally, n_links: int) -> None:
+        """Add a call's :class:`flexdeploy.compiled.loop.LoopTally` (its flows are totals
+        from the run's start)."""
+        self.flows = run_tally.flows.copy()
+        self.newton_iterations += int(run_tally.iterations[0])
+        self.factorizations += int(run_tally.factorizations[0])
+        self.steps += int(run_tally.steps[0])
+        self.step_cuts += int(run_tally.step_cuts[0])
+        self.location_trials += int(run_tally.location_trials[0])
+        for i in range(n_links):
+            self.track_tip(i, float(run_tally.max_tip[i]))
+
+    def track_tip(self, link: int, w: float) -> None:
+        key = (self.phase, link)
+        self.max_tip[key] = max(self.max_tip.get(key, 0.0), abs(w))
 
 
-class _Recorder:
-    """Builds the output rows (docs/theory.md §Outputs) from states, a batch at a time, and keeps them in
-    memory or (``stream``) appends them to raw float64 files in a temporary directory,
-    memory-mapped at the end.
+def step_params(model: Model):
+    """The :class:`flexdeploy.compiled.loop.StepParams` of ``model``."""
+    from .compiled.loop import StepParams
 
-    In memory, rows and states go into arrays of ``capacity`` rows (at most
-    ``INITIAL_BYTES`` of them at first, grown by half when a batch does not fit), and the
-    compiled loop writes its states straight into them
-    (:meth:`reserve`, :meth:`commit`): no copy per batch and no concatenation at the end
-    (the copies 0.65 and the concatenation 0.5 us per row of the paper case, by cProfile)."""
-
-    INITIAL_BYTES = 64 << 20
-
-    def __init__(self, chain: Chain, stream: bool = False, capacity: int = 1024):
-        self.chain = chain
-        self.names = column_names(chain.n_links)
-        self._resid_col = self.names.index("energy_residual_j")
-        self.storage = None
-        self._files = None
-        self._n = 0
-        if stream:
-            import tempfile
-
-            self.storage = tempfile.TemporaryDirectory(prefix="flexdeploy-stream-")
-            self._files = [open(os.path.join(self.storage.name, f), "wb") for f in ("rows.f64", "q.f64", "qd.f64")]
-            return
-        # at most INITIAL_BYTES reserved up front (a run that stops at a lock may have a
-        # nominal end far beyond it); the arrays grow by half when a batch does not fit
-        row_bytes = 8 * (len(self.names) + 2 * chain.n_q)
-        cap = max(1, min(int(capacity), max(1024, self.INITIAL_BYTES // row_bytes)))
-        self._rows = np.empty((cap, len(self.names)))
-        self._q = np.empty((cap, chain.n_q))
-        self._qd = np.empty((cap, chain.n_q))
-
-    def rows_of(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray | None = None) -> np.ndarray:
-        """Output rows (m, columns) of the states ``(t[k], Q[k], QD[k])`` with the joint-torque
-        work and damping dissipation ``work[k]``, ``damped[k]``; the phase and the latch
-        losses are the tally's (constant within a batch). Written into ``out`` if given."""
-        ch = self.chain
-        if out is None:
-            out = np.empty((len(t), len(self.names)))
-        if ch.backend == "numba":
-            self._rows_compiled(t, Q, QD, work, damped, tally, out)
-        else:
-            self._rows_numpy(t, Q, QD, work, damped, tally, out)
-        # the energy balance column holds the total energy: its residual against the first
-        resid = out[:, self._resid_col]
-        if math.isnan(tally.e0):
-            tally.e0 = float(resid[0])
-        resid -= tally.e0
-        tally.max_residual = max(tally.max_residual, float(np.max(np.abs(resid))))
-        return out
-
-    def _rows_numpy(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> None:
-        """:meth:`rows_of` by array operations (the reference of the compiled kernel), the
-        energy balance column holding the total energy."""
-        ch = self.chain
-        n = ch.n_links
-        ke, grav, hmom, tips, strain = ch.point_outputs_many(Q, QD)
-        spring = ((ch.theta0 - Q[:, :n]) ** 2) @ (0.5 * ch.k_s)
-        total = ke + strain + spring + grav - work + damped + tally.lost
-        W = ch._W_tip
-        root = np.where(ch._rigid, np.nan, Q @ ch._kappa_EI.T)
-        cols = [t, float(tally.phase), np.degrees(Q[:, :n]), np.degrees(QD[:, :n]), Q @ W.T, QD @ W.T,
-                tips[:, :, 0], tips[:, :, 1], root,
-                ke, strain, spring, work, tally.lost, grav, damped, total, hmom]
-        c = 0
-        for v in cols:
-            if np.ndim(v) == 2:
-                out[:, c:c + v.shape[1]] = v
-                c += v.shape[1]
-            else:
-                out[:, c] = v
-                c += 1
-
-    def _rows_compiled(self, t, Q, QD, work, damped, tally: _Tally, out: np.ndarray) -> None:
-        """:meth:`rows_of` by the compiled kernel :func:`flexdeploy.compiled.outputs.output_rows` (one pass per row)."""
-        from .compiled.outputs import output_rows
-
-        ch = self.chain
-        f64 = np.float64
-        output_rows(ch._layout, np.ascontiguousarray(Q, dtype=f64), np.ascontiguousarray(QD, dtype=f64),
-                    np.ascontiguousarray(t, dtype=f64), np.ascontiguousarray(work, dtype=f64),
-                    np.ascontiguousarray(damped, dtype=f64), float(tally.phase), float(tally.lost),
-                    ch.has_gravity, ch._kappa_EI, ch._rigid, out)
-
-    def _grow(self, m: int) -> None:
-        need = self._n + m
-        if need <= self._q.shape[0]:
-            return
-        cap = max(need, self._q.shape[0] + self._q.shape[0] // 2)
-        for name in ("_rows", "_q", "_qd"):
-            old = getattr(self, name)
-            new = np.empty((cap, old.shape[1]))
-            new[:self._n] = old[:self._n]
-            setattr(self, name, new)
-
-    def reserve(self, m: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Room for ``m`` more states: views ``(q, qd)`` of the next ``m`` rows, which the
-        compiled loop fills and :meth:`commit` then records (None when streaming)."""
-        if self._files is not None:
-            return None
-        self._grow(m)
-        return self._q[self._n:self._n + m], self._qd[self._n:self._n + m]
-
-    def commit(self, t, work, damped, tally: _Tally) -> None:
-        """Record the ``len(t)`` states written into the rows :meth:`reserve` gave."""
-        m = len(t)
-        if not m:
-            return
-        a, b = self._n, self._n + m
-        self.rows_of(t, self._q[a:b], self._qd[a:b], work, damped, tally, out=self._rows[a:b])
-        self._n = b
-
-    def record_batch(self, t, Q, QD, work, damped, tally: _Tally) -> None:
-        m = len(t)
-        if not m:
-            return
-        if self._files is not None:
-            rows = self.rows_of(t, Q, QD, work, damped, tally)
-            for f, a in zip(self._files, (rows, Q, QD)):
-                np.ascontiguousarray(a, dtype=np.float64).tofile(f)
-            self._n += m
-            return
-        self._grow(m)
-        a, b = self._n, self._n + m
-        self._q[a:b] = Q
-        self._qd[a:b] = QD
-        self.commit(t, work, damped, tally)
-
-    def record(self, s: StepState, tally: _Tally) -> None:
-        self.record_batch(np.array([s.t]), s.q[None, :], s.qd[None, :], np.array([tally.work_torque]),
-                          np.array([tally.damped]), tally)
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(rows, q, qd)`` of everything recorded (memory-mapped, read-only, if streamed)."""
-        if self._files is None:
-            n = self._n
-            if 2 * n < self._q.shape[0]:  # do not keep a reservation twice the series alive
-                return self._rows[:n].copy(), self._q[:n].copy(), self._qd[:n].copy()
-            return self._rows[:n], self._q[:n], self._qd[:n]
-        for f in self._files:
-            f.close()
-        widths = (len(self.names), self.chain.n_q, self.chain.n_q)
-        return tuple(np.memmap(f.name, dtype=np.float64, mode="r", shape=(self._n, w))
-                     for f, w in zip(self._files, widths))
-
-
-def _ordinary_loop(chain: Chain, stepper: GeneralizedAlpha, sv, theta_lock, direction):
-    """The runner of ordinary steps (compiled on the numba backend, interpreted on the
-    numpy one: the same code). The tests replace it by None to take every step with
-    :meth:`GeneralizedAlpha.step` instead, the full Newton iteration it is checked against."""
-    from .compiled.loop import OrdinaryLoop
-
-    return OrdinaryLoop(chain, stepper, sv, theta_lock, direction)
-
-
-def _stepper(model: Model, backend: str = "numba") -> GeneralizedAlpha:
     sv = model.solver
-    rho = None if sv.scheme == "newmark" else sv.rho_inf
-    return GeneralizedAlpha(rho, sv.newton_rtol, sv.newton_atol, sv.newton_max_iter, compiled=backend == "numba")
+    scheme = GeneralizedAlpha.from_rho_inf(None if sv.scheme == "newmark" else sv.rho_inf)
+    return StepParams(dt=float(sv.dt_s), t_end=float(sv.t_end_s), n_steps=int(sv.n_steps_nominal),
+                      beta=scheme.beta, gamma=scheme.gamma, alpha_m=scheme.alpha_m, alpha_f=scheme.alpha_f,
+                      x_rtol=float(sv.newton_rtol), x_atol=float(sv.newton_atol), max_iter=int(sv.newton_max_iter),
+                      reuse=sv.newton_matrix == "reuse", max_cuts=int(sv.max_step_cuts),
+                      lock_tol=float(sv.lock_tol_rad), every=int(model.output.every))
 
 
-def _failure_message(s: StepState, h: float, status: NewtonStatus, cuts: int, model: Model) -> str:
+def _failure_message(t: float, failure, model: Model) -> str:
     sv = model.solver
-    if status.reason == "max_iter":
+    if failure.reason == "max_iter":
         cause = (f"Newton's method used all solver.newton_max_iter = {sv.newton_max_iter} iterations without "
-                 f"meeting its tolerance (last increment {status.increment_norm:.3e}); raise "
+                 f"meeting its tolerance (last increment {failure.increment_norm:.3e}); raise "
                  "solver.newton_max_iter (10-20 is usual)")
         if sv.newton_max_iter >= 10:
             cause += " or reduce solver.dt_s"
@@ -222,10 +96,15 @@ def _failure_message(s: StepState, h: float, status: NewtonStatus, cuts: int, mo
             "nonfinite": "the state became non-finite (inf/NaN): check the inputs for extreme values, or reduce "
                          "solver.dt_s",
             "singular": "the Newton matrix is singular: a link or joint without mass or stiffness?",
-        }.get(status.reason, status.reason)
-    return (f"time integration failed at t = {s.t:.6f} s after {cuts} step cuts "
-            f"(last step {h:.3e} s, solver.dt_s = {sv.dt_s:g}): {cause}; "
-            f"residual {status.residual_norm:.3e} after {status.iterations} iterations.")
+        }.get(failure.reason, failure.reason)
+    return (f"time integration failed at t = {t:.6f} s after {failure.cuts} step cuts "
+            f"(last step {failure.h:.3e} s, solver.dt_s = {sv.dt_s:g}): {cause}; "
+            f"residual {failure.residual_norm:.3e} after {failure.iterations} iterations.")
+
+
+def _singular_mass_message(t: float) -> str:
+    return (f"the mass matrix is singular at t = {t:.6f} s: the inputs are valid one by one but numerically "
+            "extreme together (masses or stiffnesses many orders of magnitude apart?)")
 
 
 _THREADPOOLS = []  # one threadpoolctl controller, made at the first run
@@ -233,7 +112,7 @@ _THREADPOOLS = []  # one threadpoolctl controller, made at the first run
 
 def _blas_controller():
     """The BLAS thread pools of the process, found once: ``threadpool_limits`` scans the
-    loaded libraries on every call (0.4 ms, 4 % of a 5 s rigid run)."""
+    loaded libraries on every call (docs/performance.md)."""
     if not _THREADPOOLS:
         from threadpoolctl import ThreadpoolController
 
@@ -246,7 +125,7 @@ def simulate(model: Model, progress: bool = False, backend: str = "numba") -> Re
 
     ``progress``: show a progress bar (tqdm); it never changes a number. ``backend``:
     ``"numba"`` (default) evaluates the chain with the compiled kernels and runs the
-    ordinary steps compiled; ``"numpy"`` takes the same steps by the same code, evaluated
+    steps compiled; ``"numpy"`` takes the same steps by the same code, evaluated
     by the numpy equations of :mod:`flexdeploy.chain` and run by the interpreter (slow,
     nothing compiled; the tests compare the two, docs/theory.md).
     ``result.summary["backend"]`` says which ran, ``summary["compile_s"]`` the time spent
@@ -273,7 +152,7 @@ def _compile_timer(backend: str):
     t0 = time.perf_counter()
     from numba.core import event
 
-    from .compiled import assembly, loop, outputs  # noqa: F401  (the modules of the compiled kernels)
+    from .compiled import loop, outputs  # noqa: F401  (the modules of the compiled kernels)
 
     imported = time.perf_counter() - t0
     with event.install_listener("numba:compiler_lock", event.TimingListener()) as timer:
@@ -285,139 +164,99 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
     chain = Chain(model, backend=backend)
     sv = model.solver
     n = chain.n_links
-    stepper = _stepper(model, backend)
     theta_lock = np.array([j.theta_lock if j.theta_lock is not None else np.nan for j in model.joints])
     direction = np.array([j.lock_direction for j in model.joints])
+    stepper = Stepper(chain, step_params(model))
     q0, v0 = chain.initial_state()
     free = np.arange(chain.n_q)
-    state = _singular_is_failure(stepper.start, 0.0, chain, 0.0, q0, v0, free)
-    tally = _Tally()
+    state = StepState(0.0, q0, v0, np.zeros(chain.n_q), np.zeros(chain.n_q))
+    tally = _Tally(flows=np.zeros(flows(n).n_flows))
     every = model.output.every
+    n_steps = sv.n_steps_nominal
     # the rows of a run on the grid, and a few for the lock instants (np.empty: the pages
     # of rows never written, as when a run stops at a lock, are never touched)
-    rec = _Recorder(chain, stream=model.output.stream, capacity=sv.n_steps_nominal // every + 8 + 4 * n)
+    rec = Recorder(chain, stream=model.output.stream, capacity=n_steps // every + 8 + 4 * n)
     events: list[dict] = []
-    rec.record(state, tally)
-    _track_tips(chain, state, tally)
-    stop = False
 
-    lockable_cache: dict[int, np.ndarray] = {}
+    def record(s: StepState) -> None:
+        rec.record(s, tally.flows, tally.phase, tally.lost)
 
-    def lockable() -> np.ndarray:
-        key = free.size  # free only ever loses joints, one per lock
-        if key not in lockable_cache:
-            lockable_cache[key] = np.array([j for j in range(n) if direction[j] != 0 and j in free], dtype=int)
-        return lockable_cache[key]
+    chain.reset_joint_state(q0, v0)
+    engaged = chain.joint_state.engaged
+    compliant = chain.laws.latch_compliant
+    record(state)
+    for i, w in enumerate(chain.tip_deflection(state.q)):
+        tally.track_tip(i, float(w))
+    contacts: dict[int, int] = {}  # per compliant latch: its contact changes
 
-    def attempt(s: StepState, h: float) -> tuple[StepState, float]:
-        """One accepted step of length <= h (halving on failure)."""
-        hh = h
-        for cut in range(sv.max_step_cuts + 1):
-            new, st = stepper.step(chain, s, hh, free)
-            tally.newton_iterations += st.iterations
-            if st.converged:
-                return new, hh
-            tally.step_cuts += 1
-            if cut == sv.max_step_cuts:
-                raise SimulationError(_failure_message(s, hh, st, cut, model))
-            hh *= 0.5
-        raise AssertionError("unreachable")
+    def targets() -> tuple[EventTargets, list]:
+        """The events the run can meet now, and what each is: the joints that can still
+        latch (a lock angle, free, not engaged) reaching it, then the contact changes of
+        the engaged compliant latches with play (:func:`flexdeploy.hinges.contact_targets`)."""
+        latch = [j for j in range(n) if direction[j] != 0 and j in free and not engaged[j]]
+        contact = contact_targets(chain.laws, chain.joint_state)
+        what = [("latch", j) for j in latch] + [("contact", c) for c in contact]
+        return (event_targets(latch + [c.joint for c in contact], [theta_lock[j] for j in latch] +
+                              [c.angle for c in contact], [1] * len(latch) + [c.direction for c in contact]), what)
 
-    n_steps = sv.n_steps_nominal
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
-    h_ok = sv.dt_s
-    fast = _ordinary_loop(chain, stepper, sv, theta_lock, direction)
-    # the last step is an ordinary one when it ends on the grid exactly (else it is shortened
-    # to end at t_end_s, and the Python loop takes it)
-    k_last = n_steps if n_steps * sv.dt_s == sv.t_end_s else n_steps - 1
-    k = 1
+    block = n_steps // 50 + 1 if bar is not None else n_steps
+    k, restart = 1, True
+    warnings_at_events: list[str] = []
     try:
         while k <= n_steps:
-            if fast is not None and k <= k_last and free.size and 2.0 * h_ok >= k * sv.dt_s - state.t \
-                    and abs(state.t - (k - 1) * sv.dt_s) <= 1e-12 * max(1.0, state.t):
-                # a run of ordinary steps; it stops before any step that needs more
-                k1 = min(k_last, k + (n_steps // 50 + 1 if bar is not None else n_steps))
-                dest = rec.reserve(min(fast.rows_per_call, (k1 - k) // every + 1))
-                state, k_next, code, rows, acc = fast.run(state, k, k1, free, lockable(), tally.work_torque,
-                                                          tally.damped, every, out=dest)
-                if dest is None:
-                    rec.record_batch(rows.t, rows.q, rows.qd, rows.work, rows.dissipation, tally)
-                else:
-                    rec.commit(rows.t, rows.work, rows.dissipation, tally)
-                tally.work_torque, tally.damped = float(acc.work[0]), float(acc.dissipation[0])
-                tally.newton_iterations += int(acc.iterations[0])
-                tally.factorizations += int(acc.factorizations[0])
-                tally.steps += int(acc.steps[0])
-                for i in range(n):
-                    key = (tally.phase, i)
-                    tally.max_tip[key] = max(tally.max_tip.get(key, 0.0), float(acc.max_tip[i]))
-                if bar is not None:
-                    bar.update(k_next - k)
-                k = k_next
-                h_ok = sv.dt_s
-                if k > n_steps and n_steps % every:
-                    rec.record(state, tally)  # the last state, off the recording schedule
-                if code in (fast.OK, fast.BUFFER_FULL):
-                    continue
-            t_target = min(k * sv.dt_s, sv.t_end_s)
-            while state.t < t_target - 1e-12 * max(1.0, t_target) and not stop:
-                h = min(t_target - state.t, 2.0 * h_ok)
-                if t_target - state.t - h < 1e-12 * max(1.0, t_target):
-                    h = t_target - state.t
-                new, h_used = attempt(state, h)
-                # only a cut lowers the step the next one starts from: a step shortened to
-                # land on the grid (after a lock split one) is no sign of trouble
-                h_ok = h_used if h_used < h else max(h_ok, h_used)
-                cand = _crossing(state, new, lockable(), theta_lock, direction)
-                latch_j = None
-                if cand is not None:
-                    def trial(hh: float, s0: StepState = state):
-                        st_new, status = stepper.step(chain, s0, hh, free)
-                        tally.newton_iterations += status.iterations
-                        return st_new, status
-
-                    try:
-                        located, trials = locate(trial, state, h_used, cand, theta_lock[cand.joint],
-                                                 int(direction[cand.joint]), sv.lock_tol_rad)
-                    except RuntimeError as exc:
-                        raise SimulationError(str(exc)) from None
-                    tally.location_trials += trials
-                    if located is not None:
-                        new = located
-                        latch_j = cand.joint
-                _account(chain, state, new, tally)
-                tally.steps += 1
-                state = new
-                _track_tips(chain, state, tally)
-                if latch_j is not None:
-                    state, ev = _singular_is_failure(_lock, state.t, chain, stepper, state, latch_j, free, theta_lock,
-                                                     tally, rec, stop_only=sv.stop_at_lock)
-                    events.append(ev)
-                    if sv.stop_at_lock:
-                        stop = True
-                    else:
-                        free = free[free != latch_j]
-                        state = _singular_is_failure(stepper.restart, state.t, chain, state, free)
-                        tally.phase += 1
-                        rec.record(state, tally)
+            k1 = min(n_steps, k + block)
+            dest = rec.reserve(min(stepper.rows_per_call, (k1 - k) // every + 2))
+            now, what = targets()
+            run = stepper.run(state, k, k1, free, now, tally.flows, restart, out=dest)
+            restart = False
+            if dest is None:
+                rec.record_batch(run.rows.t, run.rows.q, run.rows.qd, run.rows.flows, tally.phase, tally.lost)
+            else:
+                rec.commit(run.rows.t, run.rows.flows, tally.phase, tally.lost)
+            tally.add(run.tally, n)
             if bar is not None:
-                bar.update(1)
-            if stop:
-                break
-            if k % every == 0 or k == n_steps:
-                rec.record(state, tally)
-            k += 1
+                bar.update(run.k_next - k)
+            state, k = run.state, run.k_next
+            if run.code in (stepper.STEP_FAILED, stepper.LOCATE_FAILED):
+                raise SimulationError(_stepping_failure(run, model, what))
+            if run.code == stepper.SINGULAR_MASS:
+                raise SimulationError(_singular_mass_message(state.t))
+            if run.code == stepper.EVENT and what[run.target][0] == "contact":
+                change = what[run.target][1]
+                chain.joint_state.contact[change.joint] = change.to
+                contacts[change.joint] = contacts.get(change.joint, 0) + 1
+                restart = True  # (the latch damper's torque jumps)
+            elif run.code == stepper.EVENT:
+                j = what[run.target][1]
+                record(state)  # the instant before the event
+                kind = "stop" if sv.stop_at_lock else "engage" if compliant[j] else "lock"
+                state, ev, lost = lock_event(chain, state, j, free, theta_lock, kind)
+                events.append(ev)
+                if kind == "stop":
+                    break
+                if kind == "engage":
+                    engaged[j] = True
+                    chain.joint_state.contact[j] = STOP
+                    warnings_at_events += _latch_resolution(model, chain, state.q, free, j)
+                else:
+                    tally.lost += lost
+                    free = free[free != j]
+                tally.phase += 1
+                record(state)
+                restart = True
     finally:
         if bar is not None:
             bar.close()
     compiled = compile_s()
     wall = time.perf_counter() - wall0 - compiled
     rows, q_rows, qd_rows = rec.arrays()
-    status, reasons, warnings = _verdict(model, tally, rows, rec.names)
+    status, reasons, warnings = verdict(model, rec.max_residual, tally.max_tip, tally.step_cuts, rows, rec.names,
+                                        warnings_at_events)
     summary = {
         "version": __version__,
         "status": status,
@@ -437,144 +276,59 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
         "t_end_s": float(state.t),
         "phases": tally.phase,
         "events": events,
-        "max_abs_tip_deflection_m": _max_tip_table(tally, n),
-        "energy_residual_max_j": tally.max_residual,
+        "max_abs_tip_deflection_m": _max_tip_table(tally),
+        "latches": latch_summary(model, events, rows, rec.peaks, tally.flows, contacts),
+        "max_moment": moment_summary(chain, q_rows, rows[:, rec.columns.t], rec.peaks),
+        "energy_residual_max_j": rec.max_residual,
         "warnings": warnings,
         "notes": model.unused_options(),
         "energy_residual_final_j": float(rows[-1, rec.names.index("energy_residual_j")]),
         "run_id": run_id(rows),
     }
+    for latch in summary["latches"]:  # a compliant latch's load on its engagement's record too
+        for ev in events:
+            if ev["kind"] == "engage" and ev["joint"] == latch["joint"]:
+                ev.update(peak_latch_torque_nm=latch["peak_torque_nm"], t_peak_latch_torque_s=latch["t_peak_s"])
     result = Result(model=model, columns=dict(zip(rec.names, rows.T)), events=events, summary=summary,
                     q=q_rows, qd=qd_rows)
     result.storage = rec.storage  # the streamed files live as long as the result
     return result
 
 
-WARN_ENERGY_RESIDUAL_RATIO = 0.01  # a residual above 1 % of the largest energy: a warning
+def _stepping_failure(run, model: Model, what: list) -> str:
+    """The message of a run that could not go on (:class:`flexdeploy.compiled.loop.LoopRun`;
+    ``what``: what its event targets are)."""
+    from .compiled.loop import LOCATE_FAILED
+
+    f = run.failure
+    if run.code == LOCATE_FAILED:
+        kind, x = what[run.target]
+        j = (x if kind == "latch" else x.joint) + 1
+        if f.reason == "converged":
+            return (f"lock of joint {j} near t = {run.state.t:.6f} s not located to solver.lock_tol_rad = "
+                    f"{model.solver.lock_tol_rad:g} rad")
+        return (f"Newton failed while locating the lock of joint {j} (trial step {f.h:.3e} s from t = "
+                f"{run.state.t:.6f} s): {f.reason}")
+    return _failure_message(run.state.t, f, model)
 
 
-def _verdict(model: Model, tally: _Tally, rows: np.ndarray, names: list[str]) -> tuple[str, list[str], list[str]]:
-    """``(status, reasons, warnings)`` of a finished run: ``failed`` when the energy balance
-    residual or a tip deflection exceeds its limit in ``model.solver`` (the reasons say
-    which, with the value and the limit), else ``warning`` when there are warnings, else
-    ``ok``. An energy balance that drifts means an unresolved or unstable integration (the
-    undamped Newmark rule can go energy-unstable on the stiff modes of a flexible chain
-    when the step is too large); a tip deflection of a sizeable fraction of the link
-    leaves the small-deflection model (docs/theory.md)."""
-    sv = model.solver
-    scale = max(float(np.max(np.abs(rows[:, names.index(k)]), initial=0.0)) for k in
-                ("energy_kinetic_j", "energy_strain_j", "energy_spring_j"))
-    if sv.scheme == "newmark":
-        advice = "reduce solver.dt_s"
-    else:
-        advice = ("reduce solver.dt_s (the numerical dissipation of generalized-alpha counts in this "
-                  "residual too: solver.rho_inf closer to 1 dissipates less)")
-    failed, warnings = [], []
-    ratio = tally.max_residual / scale if scale > 0 else 0.0
-    if not math.isfinite(tally.max_residual) or ratio > sv.max_energy_residual_ratio:
-        failed.append(f"energy balance residual {tally.max_residual:.3e} J is {100 * ratio:.3g} % of the largest "
-                      f"energy ({scale:.3e} J), beyond solver.max_energy_residual_ratio = "
-                      f"{sv.max_energy_residual_ratio:g}: the integration is unstable or unresolved; {advice}")
-    elif ratio > WARN_ENERGY_RESIDUAL_RATIO:
-        warnings.append(f"energy balance residual {tally.max_residual:.3e} J exceeds "
-                        f"{100 * WARN_ENERGY_RESIDUAL_RATIO:g} % of the largest energy ({scale:.3e} J): the step "
-                        f"is too large for this motion; {advice}")
-    worst = None
-    for (phase, i), w in tally.max_tip.items():
-        r = w / model.links[i].length_m
-        if not math.isfinite(r) or r > sv.max_tip_deflection_ratio:
-            if worst is None or not r <= worst[0]:
-                worst = (r, w, phase, i)
-    if worst is not None:
-        r, w, phase, i = worst
-        failed.append(f"tip deflection of link {i + 1} reached {w * 1e3:.4g} mm = {100 * r:.3g} % of its length "
-                      f"in phase {phase}, beyond solver.max_tip_deflection_ratio = {sv.max_tip_deflection_ratio:g} "
-                      "(the small-deflection model's validity)")
-    if tally.step_cuts:
-        warnings.append(f"{tally.step_cuts} step(s) were cut to converge Newton's method")
-    if failed:
-        return "failed", failed, warnings
-    return ("warning" if warnings else "ok"), warnings, warnings
+def _latch_resolution(model: Model, chain: Chain, q: np.ndarray, free: np.ndarray, j: int) -> list[str]:
+    """A warning when ``solver.dt_s`` does not resolve the mode that joint ``j``'s latch,
+    engaged at ``q``, holds (more than a tenth of its period), naming the step that would."""
+    from .modes import latched_mode
+
+    f_hz, share = latched_mode(model, q, [i + 1 for i in range(chain.n_links) if i not in free], j + 1)
+    dt = model.solver.dt_s
+    if f_hz <= 0 or dt <= 0.1 / f_hz:
+        return []
+    return [f"the latch of joint {j + 1} holds a mode of {f_hz:.4g} Hz (its spring {100 * share:.3g} % of the "
+            f"mode's stiffness energy), period {1 / f_hz:.3g} s: solver.dt_s = {dt:g} does not resolve it; "
+            f"solver.dt_s = {0.1 / f_hz:.2g} (a tenth of the period) would"]
 
 
-def _singular_is_failure(fn, t: float, *args, **kwargs):
-    """``fn(*args, **kwargs)``, a singular mass matrix (valid inputs that are numerically
-    extreme together) raised as the :class:`SimulationError` it is."""
-    try:
-        return fn(*args, **kwargs)
-    except np.linalg.LinAlgError as exc:
-        raise SimulationError(f"the mass matrix is singular at t = {t:.6f} s ({exc}): the inputs are valid one "
-                              "by one but numerically extreme together (masses or stiffnesses many orders of "
-                              "magnitude apart?)") from None
-
-
-def _crossing(s0: StepState, s1: StepState, joints: np.ndarray, theta_lock, direction):
-    """:func:`find_crossing`, skipped when no joint can cross: on ``[0, 1]`` the cubic
-    Hermite interpolant it examines is at most ``max(g0, g1) + 4/27 (|d0| + |d1|)`` (the
-    end-value weights are in [0, 1] and sum to 1, the slope weights are at most 4/27 in
-    magnitude), so if that bound is negative for every joint it returns None anyway."""
-    h = s1.t - s0.t
-    for j in joints.tolist():  # a few joints: plain floats are faster than numpy here
-        d = float(direction[j])
-        g0 = d * (float(s0.q[j]) - float(theta_lock[j]))
-        g1 = d * (float(s1.q[j]) - float(theta_lock[j]))
-        if not max(g0, g1) + HERMITE_SLOPE_BOUND * h * (abs(float(s0.qd[j])) + abs(float(s1.qd[j]))) < 0.0:
-            return find_crossing(s0, s1, joints, theta_lock, direction)
-    return None
-
-
-def _account(chain: Chain, s0: StepState, s1: StepState, tally: _Tally) -> None:
-    """Work of joint torques and damping over a step (:meth:`Chain.energy_flows`)."""
-    work, dissipation = chain.energy_flows(s0.q, s0.qd, s1.q, s1.qd)
-    tally.work_torque += work
-    tally.damped += dissipation
-
-
-def _track_tips(chain: Chain, s: StepState, tally: _Tally) -> None:
-    w = chain.tip_deflection(s.q)
-    for i in range(chain.n_links):
-        key = (tally.phase, i)
-        tally.max_tip[key] = max(tally.max_tip.get(key, 0.0), abs(float(w[i])))
-
-
-def _max_tip_table(tally: _Tally, n: int) -> dict:
+def _max_tip_table(tally: _Tally) -> dict:
     out: dict = {}
     for (phase, i), v in sorted(tally.max_tip.items()):
         out.setdefault(f"phase_{phase}", {})[f"link_{i + 1}"] = v
     return out
 
-
-def _lock(chain: Chain, stepper, state: StepState, j: int, free: np.ndarray, theta_lock, tally: _Tally,
-          rec: _Recorder, stop_only: bool) -> tuple[StepState, dict]:
-    """Apply the latch of joint ``j`` at ``state`` and return the post-lock state and event."""
-    n = chain.n_links
-    q = state.q.copy()
-    lock_err = float(q[j] - theta_lock[j])
-    rec.record(state, tally)  # the pre-lock instant
-    M = chain.mass_matrix(q)
-    ke_before = 0.5 * float(state.qd @ M @ state.qd)
-    h_before = chain.angular_momentum(q, state.qd)
-    ev = {"t_s": state.t, "joint": j + 1, "kind": "stop" if stop_only else "lock",
-          "theta_deg": math.degrees(q[j]), "lock_error_rad": lock_err}
-    for i in range(n):
-        ev[f"theta_{i + 1}_deg"] = math.degrees(q[i])
-    for i in range(n):
-        ev[f"omega_before_{i + 1}_deg_s"] = math.degrees(state.qd[i])
-    if stop_only:
-        for i in range(n):
-            ev[f"omega_after_{i + 1}_deg_s"] = math.degrees(state.qd[i])
-        ev.update(kinetic_before_j=ke_before, kinetic_after_j=ke_before, energy_lost_j=0.0,
-                  latch_angular_impulse_nms=0.0, angular_momentum_before_nms=h_before,
-                  angular_momentum_after_nms=h_before)
-        return state, ev
-    q[j] = theta_lock[j]  # within lock_tol_rad already; makes the locked angle exact
-    latch = momentum_balance(M, state.qd, free, j)
-    ke_after = 0.5 * float(latch.qd_after @ M @ latch.qd_after)
-    tally.lost += latch.energy_lost
-    for i in range(n):
-        ev[f"omega_after_{i + 1}_deg_s"] = math.degrees(latch.qd_after[i])
-    ev.update(kinetic_before_j=ke_before, kinetic_after_j=ke_after, energy_lost_j=latch.energy_lost,
-              latch_angular_impulse_nms=latch.impulse, angular_momentum_before_nms=h_before,
-              angular_momentum_after_nms=chain.angular_momentum(q, latch.qd_after))
-    new = StepState(state.t, q, latch.qd_after, state.qdd, state.aux)
-    return new, ev

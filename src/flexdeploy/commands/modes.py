@@ -39,7 +39,8 @@ def _at_time(args):
     if T < t[0] - tol or T > t[-1] + tol:
         raise ConfigError("--at-time", t_text, f"T must lie within the run, from {t[0]:g} to {t[-1]:g} s")
     row = int(np.clip(np.searchsorted(t, T + tol, side="right") - 1, 0, t.size - 1))
-    locked = sorted({int(e["joint"]) for e in result.events if e["kind"] == "lock" and float(e["t_s"]) <= T + tol})
+    locked = sorted({int(e["joint"]) for e in result.events if e["kind"] in ("lock", "engage")
+                     and float(e["t_s"]) <= T + tol})
     return result.model, result.title, result.q[row], locked, float(t[row])
 
 

@@ -1,5 +1,5 @@
 """The compiled (numba) step: the residual, the Newton matrix, its solve, a whole Newton step
-and runs of ordinary steps in one call.
+and the steps of a run between events in one call.
 
 The same equations as the numpy path of :class:`flexdeploy.chain.Chain` (``backend="numpy"``),
 written point by point so that the sparsity of the kinematics is used instead of dense
@@ -23,7 +23,9 @@ callees before callers::
     evaluation        what the step asks of the model, compiled and in numpy
     newton            one Newton step (predictor, matrix policy; the update formulas of
                       flexdeploy.integrate.newmark)
-    loop              runs of ordinary steps (advance) and their Python driver (OrdinaryLoop)
+    events            a lock crossing within a step, and the location's next trial
+    loop              the steps of a run between events (advance) and its Python driver
+                      (Stepper)
     outputs           energies, tip positions and deflections, strain of output rows
 
 Contract of every compiled function: arrays are C-contiguous float64 (int64 for indices),

@@ -65,7 +65,7 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     The same numbers as the point-by-point sums to round-off, at a cost independent of
     the number of mass points."""
     B, L, tc, tcy, fc, sl_lo, sl_hi = lay.B, lay.L, lay.tc, lay.tcy, lay.fc, lay.sl_lo, lay.sl_hi
-    K_val, C_val, joint, grav, mtot, MCx = lay.K_val, lay.C_val, lay.joint, lay.grav, lay.mtot, lay.MCx
+    K_val, C_val, grav, mtot, MCx = lay.K_val, lay.C_val, lay.grav, lay.mtot, lay.MCx
     MCy, E_ptr, E_idx, E_M, E_G, E_link = lay.MCy, lay.E_ptr, lay.E_idx, lay.E_M, lay.E_G, lay.E_link
     Z_ptr, Z_idx, D_off, D_val = lay.Z_ptr, lay.Z_idx, lay.D_off, lay.D_val
     n, nq = B.shape
@@ -100,7 +100,7 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     # (the residual alone needs four of the six: M_E e' and G_E e'' enter only the matrix);
     # in the same pass over the diagonals, the elastic and damping forces f_int = K q + C q'
     # (added to R by _joints_and_internal, in its place)
-    damped = joint[5, 0] != 0.0
+    damped = lay.rayleigh
     _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, f_int, fC, tangent, damped)
     if damped:
         for r in range(nq):

@@ -1,26 +1,31 @@
 """What the step algorithm asks of the model, behind one interface with two implementations.
 
-The Newton step (:mod:`.newton`) and the loop of ordinary steps (:mod:`.loop`) are written
+The Newton step (:mod:`.newton`) and the stepping of a run (:mod:`.loop`) are written
 once, in the subset of Python that numba compiles. Everything they need from the model goes
-through the five functions of this module, whose first argument is the *system*::
+through the six functions of this module, whose first argument is the *system*::
 
-    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd) -> bool
+    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd) -> bool
         residual and Newton matrix at the iterate (the residual of the free coordinates
         into ws.Rf), the matrix of the free coordinates factored; False if singular
+        (c_q = c_v = 0, c_qdd = 1: the mass matrix, for consistent accelerations)
     newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
         the residual only, into ws.Rf (the factors are kept)
     newton_solve(system, arrow, ws, lr, dx)
         dx <- (the factored matrix)^-1 dx
-    energy_flows(system, q, qd, qn, qdn) -> (work, dissipation)
-        work of the joint torques and energy dissipated by damping over a step from
-        (q, qd) to (qn, qdn), trapezoidal on the coordinate increments [J]
+    energy_flows(system, q, qd, qn, qdn, flows)
+        flows += the work of the joint torques and the energy dissipated by damping over a
+        step from (q, qd) to (qn, qdn), trapezoidal on the coordinate increments [J]
+        (the order of flexdeploy.columns.flows)
+    step_accepted(system, q)
+        after an accepted step ending at q: the joints' memory advanced (friction state)
     track_tips(system, q, max_tip)
         max_tip <- max(max_tip, |tip deflection of each link|) [m]
 
 ``perm``: the free coordinates (in arrowhead order on the compiled backend), ``arrow``, ``lr``:
 their block structure and low-rank arrays (None on the numpy backend), ``ws``: the
-:class:`.newton.NewtonWorkspace`, ``c_v``, ``c_qdd``: the Newton matrix's weights of
-``dR/dqd`` and ``dR/dqdd`` (that of ``dR/dq`` is 1).
+:class:`.newton.NewtonWorkspace`, ``c_q``, ``c_v``, ``c_qdd``: the Newton matrix's weights of
+``dR/dq``, ``dR/dqd`` and ``dR/dqdd`` (``newton_residual`` needs only the last two: the
+residual does not depend on them, but the assembly takes them).
 
 Two implementations:
 
@@ -44,6 +49,8 @@ import scipy.linalg
 from numba import njit
 
 from ..chain import Chain
+from ..columns import flows as _flow_layout
+from ..hinges import advance_joint_state, joint_flows
 from .arrowhead import gather_arrow
 from .assembly import assemble, runtime
 from .free_system import apply_free_inplace, factor_arrow, factor_dense
@@ -52,6 +59,10 @@ from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
 
 # -- compiled (the system: a Layout) --------------------------------------------------------
+
+# the entries of the flow vector (flexdeploy.columns.Flows; the latch's, one per joint, from FLOW_LATCH)
+_FLOWS = _flow_layout(0)
+FLOW_WORK, FLOW_DAMPED, FLOW_HINGE, FLOW_LATCH = _FLOWS.work_torque, _FLOWS.damped, _FLOWS.hinge_damped, _FLOWS.latch
 
 
 @njit(cache=True, inline="always")
@@ -66,7 +77,7 @@ def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
 # inlined at its one call site (in newton.newton_step, and so into loop.advance): no library
 # of its own for advance to link and optimize again (first compilation 31 s against 34-36 s)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
+def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix factored into
     ``ws.factors``; False if it is singular (``lr``: the low-rank arrays or None, see
     :func:`.free_system.factor_free`).
@@ -83,7 +94,7 @@ def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
     R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
     left = ws.leftover
     a_zero = sc.a_zero
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
+    assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     if lr is not None:
@@ -99,18 +110,10 @@ def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
         lr_on = sc.lr_on
         on = lr_on[0]
         lr_on[0] = False
-        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
+        assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
         lr_on[0] = on
         return factor_dense(A, perm, fac)
     return st == 0
-
-
-@njit(cache=True, inline="always")
-def _joint_torque(joint, j, w):
-    """Joint ``j``'s torque at rate ``w`` (``Chain.joint_torque``)."""
-    if joint[3, j] != 0.0:
-        return -joint[2, j] * np.tanh(w / joint[4, j])
-    return joint[2, j]
 
 
 @njit(cache=True, inline="always")
@@ -126,21 +129,30 @@ def newton_solve(lay, arrow, ws, lr, dx):
 
 
 @njit(cache=True, inline="always")
-def energy_flows(lay, q, qd, qn, qdn):
-    """``(work, dissipation)`` of the step from ``(q, qd)`` to ``(qn, qdn)`` [J]
-    (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
-    joint, K_ptr, K_idx, C_val = lay.joint, lay.K_ptr, lay.K_idx, lay.C_val
-    work = 0.0
-    for j in range(joint.shape[1]):
-        work += 0.5 * (_joint_torque(joint, j, qd[j]) + _joint_torque(joint, j, qdn[j])) * (qn[j] - q[j])
-    dis = 0.0
-    if joint[5, 0] != 0.0:  # damping
+def energy_flows(lay, q, qd, qn, qdn, flows):
+    """Add the work of the joint torques and the energy dissipated by damping over the step
+    from ``(q, qd)`` to ``(qn, qdn)`` to ``flows`` [J] (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
+    laws, js, K_ptr, K_idx, C_val = lay.joints, lay.joint_state, lay.K_ptr, lay.K_idx, lay.C_val
+    n = js.theta_start.size
+    for j in range(n):
+        work, hinge, latch = joint_flows(laws, js, j, q[j], qd[j], qn[j], qdn[j])
+        flows[FLOW_WORK] += work
+        flows[FLOW_HINGE] += hinge
+        flows[FLOW_LATCH + j] += latch
+    if lay.rayleigh:
+        dis = 0.0
         for r in range(q.size):
             f = 0.0
             for m in range(K_ptr[r], K_ptr[r + 1]):
                 f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
             dis += 0.5 * f * (qn[r] - q[r])
-    return work, dis
+        flows[FLOW_DAMPED] += dis
+
+
+@njit(cache=True, inline="always")
+def step_accepted(lay, q):
+    """After an accepted step ending at ``q``: the joints' memory advanced."""
+    advance_joint_state(lay.joints, lay.joint_state, q)
 
 
 @njit(cache=True, inline="always")
@@ -153,10 +165,10 @@ def track_tips(lay, q, max_tip):
 # -- numpy (the system: a Chain) -------------------------------------------------------------
 
 
-def _numpy_newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
+def _numpy_newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix LU-factored into
     ``ws.factors`` (:class:`DenseFactors`); False if it is singular."""
-    R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd, want_mass=False)
+    R, A, _ = system.residual_and_tangent(q, qd, qdd, c_q, c_v, c_qdd, want_mass=False)
     ws.Rf[:] = R[perm]
     lu, piv = scipy.linalg.lu_factor(A[np.ix_(perm, perm)], check_finite=False)
     ws.factors.lu, ws.factors.piv = lu, piv
@@ -190,4 +202,4 @@ class DenseFactors:
 #: module's functions for the numpy backend.
 NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
                     "newton_solve": _numpy_newton_solve, "energy_flows": Chain.energy_flows,
-                    "track_tips": _numpy_track_tips}
+                    "step_accepted": Chain.step_accepted, "track_tips": _numpy_track_tips}

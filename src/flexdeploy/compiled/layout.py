@@ -1,4 +1,4 @@
-"""The constant data of a chain for the compiled kernels, built once per chain in Python:
+"""The data of a chain for the compiled kernels, built once per chain in Python:
 
 * :class:`Layout` (:func:`build_layout`): the kinematics and mass points, the stiffness and
   damping (CSR and by diagonals), the per-link inertia invariants and the Newton matrix's
@@ -9,6 +9,8 @@
   low-rank form (:func:`lowrank_structure`) and the gathers (:func:`arrow_leftover`) need of it.
 
 Nothing here is compiled; the records are typed NamedTuples that the kernels read by field.
+Everything in a :class:`Layout` is constant but the joints' memory during a run
+(``joint_state``: the friction state and the engaged latches, the chain's own arrays).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..hinges import JointLaws, JointState
 from .lowrank import LowRank
 
 
@@ -31,6 +34,31 @@ class Arrow(NamedTuple):
     blk_hb: np.ndarray
     blk_nb: np.ndarray
     n_int: int
+
+
+class MomentStations(NamedTuple):
+    """The bending-moment stations of every link (``LinkFE.moment_x``): link ``i``'s are
+    ``lo[i] .. hi[i] - 1``, each ``M = vals[s] . q[cols[s]]`` (cols -1 padded); a rigid link
+    has none (``lo == hi``)."""
+
+    cols: np.ndarray  # (S, w) int
+    vals: np.ndarray  # (S, w)
+    lo: np.ndarray  # (n,) int
+    hi: np.ndarray  # (n,) int
+
+
+def moment_stations(chain) -> MomentStations:
+    """The :class:`MomentStations` of ``chain``'s links."""
+    cols, vals, lo, hi = [], [], [], []
+    for fe, sl in zip(chain.fe, chain.slices):
+        lo.append(len(cols))
+        for row in (fe.moment_rows if fe.n_dof else np.zeros((0, 0))):
+            nz = np.flatnonzero(row)
+            cols.append(list(nz + sl.start))
+            vals.append(list(row[nz]))
+        hi.append(len(cols))
+    return MomentStations(cols=_pad(cols, -1, np.int64), vals=_pad(vals, 0.0, float),
+                          lo=np.array(lo, dtype=np.int64), hi=np.array(hi, dtype=np.int64))
 
 
 class Layout(NamedTuple):
@@ -53,7 +81,9 @@ class Layout(NamedTuple):
     K_idx: np.ndarray  # shared with E_ptr, E_idx: the union of the four matrices)
     K_val: np.ndarray
     C_val: np.ndarray
-    joint: np.ndarray  # (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
+    joints: JointLaws  # the joints' laws (flexdeploy.hinges)
+    joint_state: JointState  # their memory during a run: the chain's joint_state (the one mutable field)
+    rayleigh: bool  # the links have Rayleigh damping (C != 0)
     grav: np.ndarray  # (2,) gravity
     mtot: np.ndarray  # (n,) sum m of each link
     MCx: np.ndarray  # (n, nq) sum m C of each link, x
@@ -71,6 +101,7 @@ class Layout(NamedTuple):
     Z_idx: np.ndarray  # (the rest of A stays zero; A must start zeroed, see assemble)
     D_off: np.ndarray  # (nd,) int: M_E, G_E, K, C by diagonals (DIA):
     D_val: np.ndarray  # (4, nd, nq): D_val[s, d, r] = X_s[r, r + D_off[d]]; empty where it does not pay
+    moments: MomentStations  # the links' bending-moment stations (outputs)
 
 
 class Scratch(NamedTuple):
@@ -213,13 +244,6 @@ def build_layout(chain) -> Layout:
     def values(X):
         return np.ascontiguousarray(X[rows, idx], dtype=float)
 
-    joint = np.zeros((6, n))
-    joint[0] = chain.k_s
-    joint[1] = chain.theta0
-    joint[2] = chain.tau
-    joint[3] = chain.is_friction
-    joint[4] = chain.omega_reg
-    joint[5, 0] = 1.0 if chain.has_damping else 0.0
     Z_ptr, Z_idx = _matrix_pattern(chain, fcols, rc, pat)
     D_off, D_val = _diagonals(pat, (EM, EG, chain.K, chain.C_damp))
     return Layout(
@@ -228,10 +252,11 @@ def build_layout(chain) -> Layout:
         sl_lo=np.array([sl.start for sl in chain.slices], dtype=np.int64),
         sl_hi=np.array([sl.stop for sl in chain.slices], dtype=np.int64),
         rc=_pad(rc, -1, np.int64), rv=_pad(rv, 0.0, float), rJ=np.ascontiguousarray(chain.rot_J, dtype=float),
-        K_ptr=ptr, K_idx=idx, K_val=values(chain.K), C_val=values(chain.C_damp), joint=joint,
+        K_ptr=ptr, K_idx=idx, K_val=values(chain.K), C_val=values(chain.C_damp), joints=chain.laws,
+        joint_state=chain.joint_state, rayleigh=bool(chain.has_damping),
         grav=np.ascontiguousarray(chain.gravity, dtype=float), mtot=mtot, MCx=MCx, MCy=MCy,
         E_ptr=ptr, E_idx=idx, E_M=values(EM), E_G=values(EG), E_link=E_link, Cd=Cd, CSd=CSd, md=md, Id=Id,
-        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val)
+        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val, moments=moment_stations(chain))
 
 
 class Points(NamedTuple):

@@ -5,7 +5,7 @@ assembly:
   d``, ``M_E``, ``G_E``, ...), with no pass over its mass points;
 * :func:`_link_sums_points`: the terms that need the points themselves (rotary inertias);
 * :func:`_geometric`: the geometric (frame-motion) terms of the Newton matrix;
-* :func:`_joints_and_internal`: joint torques (springs, friction, locks) and elastic forces;
+* :func:`_joints_and_internal`: the joints' laws (:mod:`flexdeploy.hinges`) and elastic forces;
 * :func:`_to_next_root`: the frame recursion from link ``i``'s tip to link ``i + 1``'s root;
 * :func:`tip_w`: the tip deflection ``w_i(l_i)``.
 """
@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..hinges import joint_torque
 from .numba_internals import NO_REFCOUNT
 
 
@@ -218,13 +219,15 @@ def _geometric(B, L, tc, tcy, fc, sl_lo, sl_hi, q, c_q, betas, g_own, F_own, s2_
 @njit(cache=True, inline="always")
 def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent, lowrank, has_int, Uc, rc_link):
     """Add the joint and tip rotary inertias, the elastic and damping forces ``f_int = K q
-    + C q'`` (their derivatives are in the own-own blocks of :func:`assemble`), the
-    springs and the joint torques to ``R`` (and with ``tangent`` their derivatives to ``A``).
+    + C q'`` (their derivatives are in the own-own blocks of :func:`assemble`) and the
+    generalized torques of the joints' laws to ``R`` (and with ``tangent`` their
+    derivatives to ``A``).
     ``lowrank``: a rotary inertia that turns with link ``i = rc_link[r]`` (its angle is
     ``B_i q`` on link ``i``'s frame columns) adds ``c_qdd J B_f B_g`` to their block, which
     for a link with an interior block (``has_int``) goes into the third factor ``Uc`` of
     its frame-frame block; only its entries with the link's own DOFs go into ``A``."""
-    B, rc, rv, rJ, joint, fc, sl_lo, sl_hi = lay.B, lay.rc, lay.rv, lay.rJ, lay.joint, lay.fc, lay.sl_lo, lay.sl_hi
+    B, rc, rv, rJ, fc, sl_lo, sl_hi = lay.B, lay.rc, lay.rv, lay.rJ, lay.fc, lay.sl_lo, lay.sl_hi
+    laws, js = lay.joints, lay.joint_state
     n, nq = B.shape
     # rotary inertias of joints and tips (angles linear in q)
     for r in range(rJ.size):
@@ -278,19 +281,10 @@ def _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent
     for r in range(nq):
         R[r] += f_int[r]
     for j in range(n):
-        k_s = joint[0, j]
-        tau = joint[2, j]
-        if joint[3, j] != 0.0:
-            om = joint[4, j]
-            th = np.tanh(qd[j] / om)
-            tq = -tau * th
-            dtq = -tau / om * (1.0 - th * th)
-        else:
-            tq = tau
-            dtq = 0.0
-        R[j] -= k_s * (joint[1, j] - q[j]) + tq
+        tq, dq, dw = joint_torque(laws, js, j, q[j], qd[j])
+        R[j] -= tq
         if tangent:
-            A[j, j] += c_q * k_s - c_qd * dtq
+            A[j, j] -= c_q * dq + c_qd * dw
 
 
 @njit(cache=True, inline="always")

@@ -1,6 +1,5 @@
-"""One Newton step of the loop of ordinary steps (:func:`newton_step`), on the update
-formulas and the increment tolerance of :mod:`flexdeploy.integrate.newmark` (those of
-:class:`~flexdeploy.integrate.GeneralizedAlpha` too).
+"""One Newton step (:func:`newton_step`), every step of a run, on the update formulas and
+the increment tolerance of :mod:`flexdeploy.integrate.newmark`.
 
 Written once for both backends: the model is reached only through :mod:`.evaluation`. On
 the numba backend it runs compiled inside :func:`.loop.advance`, on the numpy backend
@@ -52,11 +51,31 @@ KAPPA = 1e-3  # an increment from an older matrix: the error left must be below 
 B_PAUSE = 32  # fresh: steps to start from the previous factors after one the predictor served badly
 
 
+MAX_BACKTRACKS = 8  # halvings of a damped Newton increment (where a fresh matrix did not contract)
+
+#: why :func:`newton_step` stopped (``NewtonOutcome.status``)
+CONVERGED, MAX_ITER, DIVERGED, NONFINITE, SINGULAR = 0, 1, 2, 3, 4
+#: the names of the statuses, for messages
+STATUS_NAMES = ("converged", "max_iter", "diverged", "nonfinite", "singular")
+
+
+class NewtonOutcome(NamedTuple):
+    """What :func:`newton_step` returns: ``status`` (``CONVERGED`` or why it gave up), the
+    linear solves and factorizations it took, and the max-norms of the last residual and
+    increment (of the free coordinates)."""
+
+    status: int
+    iterations: int
+    factorizations: int
+    residual_norm: float
+    increment_norm: float
+
+
 # inlined into its one caller, loop.advance: compiled once there instead of as a library of
 # its own that advance links and optimizes again (first compilation 30-34 s against 34-37 s)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
-                x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, q, qd, qdd, aux):
+                x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, careful, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
     method, the model evaluated by ``system`` (:mod:`.evaluation`), the work arrays in the
     :class:`NewtonWorkspace` ``ws`` (``lr``: the low-rank arrays or None, see
@@ -85,8 +104,15 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
     (a first increment from a kept matrix has no observed contraction: taken as 1, it is
     never accepted).
 
-    Returns ``(status, iterations, factorizations)``: status 0 converged, 1 gave up (not
-    contracting with a fresh matrix, non-finite, singular, or ``max_iter``)."""
+    Where an increment from a fresh matrix does not contract (a hard step: a large step on a
+    stiff nonlinearity), and from the start with ``careful`` (a step taken again after a
+    failure, or without a history: see :func:`.loop.advance`), the iteration is Newton's
+    with a fresh matrix at every iterate, each increment halved up to ``MAX_BACKTRACKS``
+    times until the residual's 2-norm decreases; it has diverged when an increment grows
+    beyond 1e3 times the first one after four iterations.
+
+    Returns a :class:`NewtonOutcome`: converged, or why it gave up (``DIVERGED``,
+    ``NONFINITE``, ``SINGULAR``, ``MAX_ITER``)."""
     Rf = ws.Rf
     x, q_base, v_base, dx = ws.x, ws.q_base, ws.v_base, ws.dx
     x_tol = increment_tolerance(sq, sqd, h, x_rtol, x_atol)
@@ -114,25 +140,28 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
         newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
     prev = np.inf
     its = 0
+    dxn = np.inf
+    dx_first = np.inf
+    damped = careful  # Newton with a fresh matrix at every iterate and damped increments
     while True:
         if refactor:
             n_fact += 1
-            ok = newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd)
+            ok = newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, 1.0, c_v, c_qdd)
             ws.factors_valid[0] = ok
             ws.factors_h[0] = h
             if not ok:
-                return 1, its, n_fact
+                return NewtonOutcome(SINGULAR, its, n_fact, _norm(Rf), np.inf)
             fresh = True
             refactor = False
         if its >= max_iter:
-            return 1, its, n_fact
+            return NewtonOutcome(MAX_ITER, its, n_fact, _norm(Rf), dxn)
         for a in range(nf):
             dx[a] = -Rf[a]
         newton_solve(system, arrow, ws, lr, dx)
         its += 1
         dxn = max_abs(dx) if nf else 0.0
         if not np.isfinite(dxn):
-            return 1, its, n_fact
+            return NewtonOutcome(NONFINITE, its, n_fact, _norm(Rf), dxn)
         # contraction of this iteration; unknown (taken as 1: never accepted) for a first
         # increment from a kept matrix
         theta = dxn / prev if prev < np.inf else (0.0 if fresh else 1.0)
@@ -142,13 +171,38 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
             state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             if at_predictor and (its > 3 or n_fact > 1):
                 pause[0] = B_PAUSE
-            return 0, its, n_fact
-        if dxn >= prev:
-            if fresh:
-                return 1, its, n_fact
-            # an old matrix that no longer contracts: evaluate it here and redo the iteration
+            return NewtonOutcome(CONVERGED, its, n_fact, _norm(Rf), dxn)
+        if its == 1:
+            dx_first = dxn
+        if dxn >= prev and not damped:
+            if not fresh:
+                # an old matrix that no longer contracts: evaluate it here and redo the iteration
+                refactor = True
+                prev = np.inf
+                continue
+            # a fresh matrix whose increment did not contract: from here on Newton's
+            # iteration with a fresh matrix at every iterate, each increment damped by
+            # halving until the residual decreases
+            damped = True
+        if damped:
+            if its >= 4 and dxn > 1e3 * dx_first:
+                return NewtonOutcome(DIVERGED, its, n_fact, _norm(Rf), dxn)
+            r2 = _norm2(Rf)
+            s = 1.0
+            for bt in range(MAX_BACKTRACKS + 1):
+                for a in range(nf):
+                    x[a] += s * dx[a]
+                state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd,
+                                aux)
+                newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
+                r2_new = _norm2(Rf)
+                if r2_new <= r2 or bt == MAX_BACKTRACKS:  # (False for a NaN: halved)
+                    break
+                for a in range(nf):
+                    x[a] -= 0.5 * s * dx[a]
+                s *= 0.5
             refactor = True
-            prev = np.inf
+            prev = dxn
             continue
         for a in range(nf):
             x[a] += dx[a]
@@ -165,6 +219,21 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
         else:
             refactor = True
         prev = dxn
+
+
+@njit(cache=True, inline="always")
+def _norm2(x):
+    """``|x|_2``."""
+    s = 0.0
+    for a in range(x.size):
+        s += x[a] * x[a]
+    return np.sqrt(s)
+
+
+@njit(cache=True, inline="always")
+def _norm(x):
+    """``max |x|`` (0 for an empty vector)."""
+    return max_abs(x) if x.size else 0.0
 
 
 class NewtonWorkspace(NamedTuple):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..hinges import joint_potential, latch_torque
 from .elastic_products import _diag_axpy
 from .link_terms import tip_w
 
@@ -143,18 +144,42 @@ def point_outputs_many(lay, Q, QD):
     return ke, pot, hm, tips, strain
 
 
+@njit(cache=True, inline="always")
+def _link_moments(ms, i, q):
+    """``(tip moment, largest |moment|)`` of link ``i`` at ``q`` from its stations; NaN, NaN
+    for a rigid link."""
+    if ms.hi[i] == ms.lo[i]:
+        return np.nan, np.nan
+    peak = 0.0
+    m = 0.0
+    for s in range(ms.lo[i], ms.hi[i]):
+        m = 0.0
+        for k in range(ms.cols.shape[1]):
+            c = ms.cols[s, k]
+            if c < 0:
+                continue
+            m += ms.vals[s, k] * q[c]
+        if abs(m) > peak:
+            peak = abs(m)
+    return m, peak
+
+
 @njit(cache=True)
-def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, kappa_EI, rigid, out):
-    """The output rows (``results.column_names``) of the states ``Q[k], QD[k]`` at ``t[k]``
-    with the joint-torque work and damping dissipation ``work[k]``, ``damped[k]``, written
-    into ``out`` (m, columns), with the energy balance column holding the *total* energy
-    (the caller subtracts its initial value): the numbers of ``simulate._Recorder.rows_of``
-    on the numpy path (``kappa_EI``: the root-moment rows of the chain, ``rigid``: links
-    without elastic DOFs; the tip deflections from the layout's tip columns, as
-    :func:`tip_w`), in one pass instead of some twenty array operations per batch."""
+def output_rows(lay, cols, fl, latch_joints, Q, QD, t, flows, phase, lost, has_gravity, kappa_EI, rigid, out):
+    """The output rows of the states ``Q[k], QD[k]`` at ``t[k]`` with the energy flows
+    ``flows[k]`` so far (:class:`flexdeploy.columns.Flows` ``fl``), written into ``out`` (m,
+    columns) at the offsets ``cols`` (:class:`flexdeploy.columns.Columns`), with the
+    energy balance column holding the *total* energy (the caller subtracts its initial value),
+    and the moments at the links' tips and the largest along them from the layout's moment
+    stations (:class:`.layout.MomentStations`; NaN for rigid links): the numbers of
+    ``flexdeploy.recorder.Recorder.rows_of`` on the numpy path (``kappa_EI``: the
+    root-moment rows of the chain, ``rigid``: links without elastic DOFs, ``latch_joints``:
+    the joints with a lock angle, in the order of their columns; the tip deflections from
+    the layout's tip columns, as :func:`tip_w`), in one pass instead of some twenty array
+    operations per batch."""
     m, nq = Q.shape
     n = lay.B.shape[0]
-    tc, tcy, joint = lay.tc, lay.tcy, lay.joint
+    tc, tcy, laws, js = lay.tc, lay.tcy, lay.joints, lay.joint_state
     tips = np.empty((n, 2))
     y = np.empty((4, nq))
     to_deg = 180.0 / np.pi
@@ -165,29 +190,44 @@ def output_rows(lay, Q, QD, t, work, damped, phase, lost, has_gravity, kappa_EI,
         if not has_gravity:
             pot = 0.0
         row = out[r]
-        row[0] = t[r]
-        row[1] = phase
+        row[cols.t] = t[r]
+        row[cols.phase] = phase
         spring = 0.0
+        latch = 0.0
         for i in range(n):
-            d = joint[1, i] - q[i]
-            spring += d * d * (0.5 * joint[0, i])
+            e_s, e_l = joint_potential(laws, js, i, q[i])
+            spring += e_s
+            latch += e_l
             mom = 0.0
             for c in range(nq):
                 mom += kappa_EI[i, c] * q[c]
-            row[2 + i] = q[i] * to_deg
-            row[2 + n + i] = qd[i] * to_deg
-            row[2 + 2 * n + i] = tip_w(tc, tcy, i, q)
-            row[2 + 3 * n + i] = tip_w(tc, tcy, i, qd)
-            row[2 + 4 * n + i] = tips[i, 0]
-            row[2 + 5 * n + i] = tips[i, 1]
-            row[2 + 6 * n + i] = np.nan if rigid[i] else mom
-        c0 = 2 + 7 * n
-        row[c0] = ke
-        row[c0 + 1] = strain
-        row[c0 + 2] = spring
-        row[c0 + 3] = work[r]
-        row[c0 + 4] = lost
-        row[c0 + 5] = pot
-        row[c0 + 6] = damped[r]
-        row[c0 + 7] = ke + strain + spring + pot - work[r] + damped[r] + lost
-        row[c0 + 8] = hm
+            row[cols.theta + i] = q[i] * to_deg
+            row[cols.omega + i] = qd[i] * to_deg
+            row[cols.tip_w + i] = tip_w(tc, tcy, i, q)
+            row[cols.tip_wdot + i] = tip_w(tc, tcy, i, qd)
+            row[cols.tip_x + i] = tips[i, 0]
+            row[cols.tip_y + i] = tips[i, 1]
+            row[cols.root_moment + i] = np.nan if rigid[i] else mom
+            tip, peak = _link_moments(lay.moments, i, q)
+            row[cols.tip_moment + i] = tip
+            row[cols.max_moment + i] = peak
+        for a in range(latch_joints.size):
+            j = latch_joints[a]
+            row[cols.latch_torque + a] = latch_torque(laws, js, j, q[j], qd[j])[0]
+        fr = flows[r]
+        dissipated = 0.0
+        for j in range(n):
+            dissipated += fr[fl.latch + j]
+        row[cols.energy_kinetic] = ke
+        row[cols.energy_strain] = strain
+        row[cols.energy_spring] = spring
+        row[cols.energy_latch] = latch
+        row[cols.work_torque] = fr[fl.work_torque]
+        row[cols.energy_lost] = lost
+        row[cols.energy_gravity] = pot
+        row[cols.energy_damped] = fr[fl.damped]
+        row[cols.energy_hinge_damped] = fr[fl.hinge_damped]
+        row[cols.energy_latch_dissipated] = dissipated
+        row[cols.energy_residual] = (ke + strain + spring + latch + pot - fr[fl.work_torque] + fr[fl.damped]
+                                     + fr[fl.hinge_damped] + dissipated + lost)
+        row[cols.angular_momentum] = hm

@@ -18,7 +18,12 @@ Each discretization below gives everything the chain needs, as constant matrices
   without a separate term. The Gauss rule along x is exact for the kinetic energy.
 * ``K``: the elastic stiffness (Timoshenko ``EI psi'^2 + kGA (w' - psi)^2``, or
   Euler-Bernoulli ``EI w''^2`` with ``psi = w'``);
-* tip rows ``Nw_tip, Npsi_tip`` and the root-curvature row (root moment = ``EI * kappa(0)``).
+* tip rows ``Nw_tip, Npsi_tip`` and the root-curvature row (root moment = ``EI * kappa(0)``);
+* the bending moment along the link, ``M(x) = EI psi'(x)`` (Euler-Bernoulli ``EI w''(x)``),
+  at stations ``moment_x``: five per element (its ends, quarters and middle), each
+  element's own, so that a node between two elements has the value of each (the finite
+  element moment is discontinuous there): ``M = moment_rows e``. The first station is the
+  root, the last the tip.
 
 Timoshenko elements: Lagrange of order 1-3 for both w and psi on equally spaced nodes.
 Shear locking is removed by *selective reduced integration*: the shear energy is
@@ -56,6 +61,8 @@ class LinkFE:
     K: np.ndarray
     kappa_root: np.ndarray
     EI: float
+    moment_x: np.ndarray  # (s,) stations of the bending moment [m]
+    moment_rows: np.ndarray  # (s, n_dof): M(moment_x) = moment_rows e [N m]
     node_x: np.ndarray
     theory: str
     n_elements: int
@@ -132,7 +139,8 @@ def discretize(link: Link, theory: str, mesh: Mesh) -> LinkFE:
         x_p, y_p, m_p = _with_tip(x_p, y_p, m_p, link)
         z = np.zeros((x_p.size, 0))
         return LinkFE(L, 0, x_p, y_p, m_p, z, z.copy(), np.zeros(0), np.zeros(0),
-                      np.zeros((0, 0)), np.zeros(0), link.EI, np.array([0.0, L]), theory, 1, 1)
+                      np.zeros((0, 0)), np.zeros(0), link.EI, np.array([0.0, L]), np.zeros((2, 0)),
+                      np.array([0.0, L]), theory, 1, 1)
 
     n_el = mesh.elements_per_link
     h = L / n_el
@@ -219,8 +227,31 @@ def discretize(link: Link, theory: str, mesh: Mesh) -> LinkFE:
         _, dN = lagrange(order, np.array([-1.0]))
         _scatter_row(kappa[None, :], 0, dofs0[1::2], dN[0] * (2.0 / h))
     node_x = np.linspace(0.0, L, (n_el + 1) if theory == "euler-bernoulli" else n_el * order + 1)
+    moment_x, moment_rows = _moment_stations(theory, n_el, order, h, n_dof, link.EI)
     return LinkFE(L, n_dof, x_p, y_p, m_p, Nw_p, Npsi_p, Nw_tip, Npsi_tip, K, kappa,
-                  link.EI, node_x, theory, n_el, order)
+                  link.EI, moment_x, moment_rows, node_x, theory, n_el, order)
+
+
+MOMENT_STATIONS = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])  # per element, on [-1, 1]
+
+
+def _moment_stations(theory: str, n_el: int, order: int, h: float, n_dof: int, EI: float):
+    """``(x, rows)``: the stations of the bending moment and its rows (module docstring)."""
+    xs, rows = [], []
+    for e in range(n_el):
+        dofs = _element_dofs(theory, e, order)
+        R = np.zeros((MOMENT_STATIONS.size, n_dof))
+        if theory == "euler-bernoulli":
+            _, _, d2N = hermite(MOMENT_STATIONS, h)
+            for k in range(MOMENT_STATIONS.size):
+                _scatter_row(R, k, dofs, EI * d2N[k])
+        else:
+            _, dN = lagrange(order, MOMENT_STATIONS)
+            for k in range(MOMENT_STATIONS.size):
+                _scatter_row(R, k, dofs[1::2], EI * dN[k] * (2.0 / h))
+        xs.append(e * h + 0.5 * h * (MOMENT_STATIONS + 1.0))
+        rows.append(R)
+    return np.concatenate(xs), np.vstack(rows)
 
 
 def _with_tip(x_p, y_p, m_p, link: Link):

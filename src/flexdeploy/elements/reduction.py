@@ -48,4 +48,5 @@ def modal_reduction(fe: LinkFE, n_modes: int, tip_rotary_inertia: float = 0.0) -
     P = modal_basis(fe, n_modes, tip_rotary_inertia)
     return dataclasses.replace(
         fe, n_dof=P.shape[1], Nw_p=fe.Nw_p @ P, Npsi_p=fe.Npsi_p @ P, Nw_tip=fe.Nw_tip @ P,
-        Npsi_tip=fe.Npsi_tip @ P, K=P.T @ fe.K @ P, kappa_root=fe.kappa_root @ P, basis=P, full=fe)
+        Npsi_tip=fe.Npsi_tip @ P, K=P.T @ fe.K @ P, kappa_root=fe.kappa_root @ P, moment_rows=fe.moment_rows @ P,
+        basis=P, full=fe)

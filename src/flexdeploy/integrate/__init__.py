@@ -1,11 +1,12 @@
-"""Time integration: Newton-Raphson and the Newmark / generalized-alpha stepper.
+"""Time integration: the Newmark / generalized-alpha scheme.
 
-Nothing here knows about beams or joints: a stepper sees a :class:`~.base.MechanicalSystem`
-(residual and tangent functions of ``(q, qd, qdd)``) and a set of free coordinates.
+Nothing here knows about beams or joints: the scheme's update formulas act on the
+coordinates of any second-order system ``R(q, qd, qdd) = 0``, with only the coordinates
+listed in ``free`` unknown (:mod:`.base` states the rules; the Newton step that uses them is
+``flexdeploy.compiled.newton``).
 """
 
-from .base import MechanicalSystem, StepState
+from .base import StepState
 from .newmark import GeneralizedAlpha
-from .newton import NewtonStatus, newton
 
-__all__ = ["GeneralizedAlpha", "MechanicalSystem", "NewtonStatus", "StepState", "newton"]
+__all__ = ["GeneralizedAlpha", "StepState"]

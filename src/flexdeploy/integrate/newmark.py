@@ -21,23 +21,20 @@ The unknown of Newton's method is ``q_{n+1}`` on the free coordinates; its matri
 
 These formulas are written once, element by element in the subset of Python that numba
 compiles (:func:`newmark_predictor`, :func:`state_from_free`, :func:`newton_weights`,
-:func:`increment_tolerance`): the compiled Newton step (``flexdeploy.compiled.newton``)
-runs them compiled, :meth:`GeneralizedAlpha.step` compiled (``compiled=True``) or
-interpreted (:func:`flexdeploy.interpreted.interpreted`).
+:func:`increment_tolerance`): the Newton step (``flexdeploy.compiled.newton``) runs them,
+compiled on the numba backend and interpreted on the numpy one
+(:func:`flexdeploy.interpreted.interpreted`). :class:`GeneralizedAlpha` holds the
+coefficients.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from ..compiled.numba_internals import NO_REFCOUNT
-from ..interpreted import interpreted
-from .base import MechanicalSystem, StepState
-from .newton import NewtonStatus, newton
 
 
 @njit(cache=True, inline="always")
@@ -101,85 +98,22 @@ def state_from_free(xf, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_
         qdd[k] = ((1.0 - alpha_m) * aux[k] + alpha_m * saux[k] - alpha_f * sqdd[k]) / (1.0 - alpha_f)
 
 
-class UpdateFormulas(NamedTuple):
-    """The update formulas as :meth:`GeneralizedAlpha.step` calls them."""
-
-    increment_tolerance: Callable
-    newton_weights: Callable
-    newmark_predictor: Callable
-    state_from_free: Callable
-
-
-#: the code run by the interpreter (with the numpy backend: nothing compiled)
-INTERPRETED = UpdateFormulas(increment_tolerance=interpreted(increment_tolerance),
-                             newton_weights=interpreted(newton_weights),
-                             newmark_predictor=interpreted(newmark_predictor),
-                             state_from_free=interpreted(state_from_free))
-#: with the numba backend: ``state_from_free`` (called at every evaluation of the residual)
-#: compiled, which the loop compiles anyway. A GeneralizedAlpha.step of the paper case takes
-#: 1.35 ms all interpreted, 0.79 so, 0.62 all compiled (a script, alternating); compiling the
-#: three called once a step as well would add 0.4 s to the first run.
-COMPILED = INTERPRETED._replace(state_from_free=state_from_free)
-
-
+@dataclass(frozen=True)
 class GeneralizedAlpha:
-    """Stepper; ``rho_inf=None`` gives plain Newmark (average acceleration); ``compiled``:
-    run the update formulas compiled (the same numbers as interpreted)."""
+    """The scheme's coefficients: ``rho_inf = None`` gives plain Newmark (average
+    acceleration, ``alpha_m = alpha_f = 0``, ``beta = 1/4``, ``gamma = 1/2``); otherwise
+    Chung-Hulbert's generalized-alpha with spectral radius ``rho_inf`` at infinite frequency."""
 
-    def __init__(self, rho_inf: float | None = None, x_rtol: float = 1e-10, x_atol: float = 1e-12,
-                 max_iter: int = 20, compiled: bool = False):
+    alpha_m: float
+    alpha_f: float
+    beta: float
+    gamma: float
+
+    @classmethod
+    def from_rho_inf(cls, rho_inf: float | None) -> GeneralizedAlpha:
         if rho_inf is None:
-            self.alpha_m = self.alpha_f = 0.0
-            self.gamma, self.beta = 0.5, 0.25
-        else:
-            self.alpha_m = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
-            self.alpha_f = rho_inf / (rho_inf + 1.0)
-            self.gamma = 0.5 + self.alpha_f - self.alpha_m
-            self.beta = 0.25 * (self.gamma + 0.5) ** 2
-        self.x_rtol = x_rtol
-        self.x_atol = x_atol
-        self.max_iter = max_iter
-        self.formulas = COMPILED if compiled else INTERPRETED
-
-    def _accelerations(self, system: MechanicalSystem, q, qd, free) -> np.ndarray:
-        """Solve ``M_ff qdd_f = -R(q, qd, 0)_f`` (R is affine in qdd)."""
-        qdd = np.zeros_like(q)
-        if free.size == 0:
-            return qdd
-        R, _, M = system.residual_and_tangent(q, qd, qdd, 0.0, 0.0, 1.0)
-        qdd[free] = np.linalg.solve(M[np.ix_(free, free)], -R[free])
-        return qdd
-
-    def start(self, system: MechanicalSystem, t: float, q, qd, free) -> StepState:
-        qd = qd.copy()
-        locked = np.setdiff1d(np.arange(q.size), free)
-        qd[locked] = 0.0
-        qdd = self._accelerations(system, q, qd, free)
-        return StepState(t, q.copy(), qd, qdd, qdd.copy())
-
-    def restart(self, system: MechanicalSystem, state: StepState, free) -> StepState:
-        return self.start(system, state.t, state.q, state.qd, free)
-
-    def step(self, system: MechanicalSystem, s: StepState, h: float, free
-             ) -> tuple[StepState, NewtonStatus]:
-        b, g, am, af = self.beta, self.gamma, self.alpha_m, self.alpha_f
-        nq, f = s.q.size, self.formulas
-        tol = f.increment_tolerance(s.q, s.qd, h, self.x_rtol, self.x_atol)
-        c_v, c_qdd = f.newton_weights(h, b, g, am, af)
-        # the predictor keeps the acceleration
-        q0, q_base, v_base = f.newmark_predictor(s.q, s.qd, s.qdd, s.aux, h, b, g, am, free, np.empty(free.size),
-                                                 np.empty(nq), np.empty(nq))
-
-        def unpack(qf):
-            q, qd, qdd, aux = s.q.copy(), np.zeros(nq), np.zeros(nq), np.zeros(nq)
-            f.state_from_free(qf, free, q_base, v_base, s.qdd, s.aux, h, b, g, am, af, q, qd, qdd, aux)
-            return q, qd, qdd, aux
-
-        def fun(qf):
-            q, qd, qdd = unpack(qf)[:3]
-            R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd, want_mass=False)
-            return R[free], A[np.ix_(free, free)]
-
-        qf, status = newton(fun, q0, tol, self.max_iter)
-        q, qd, qdd, aux = unpack(qf)
-        return StepState(s.t + h, q, qd, qdd, aux), status
+            return cls(alpha_m=0.0, alpha_f=0.0, beta=0.25, gamma=0.5)
+        alpha_m = (2.0 * rho_inf - 1.0) / (rho_inf + 1.0)
+        alpha_f = rho_inf / (rho_inf + 1.0)
+        gamma = 0.5 + alpha_f - alpha_m
+        return cls(alpha_m=alpha_m, alpha_f=alpha_f, beta=0.25 * (gamma + 0.5) ** 2, gamma=gamma)

@@ -1,0 +1,93 @@
+"""The verdict of a finished run: ``ok``, ``warning`` or ``failed``, with the reasons.
+
+A run has ``failed`` when its energy balance residual or a tip deflection exceeds its limit
+in ``model.solver`` (the reasons say which, with the value and the limit); it has a
+``warning`` when there are warnings (a residual above 1 % of the largest energy, step cuts).
+An energy balance that drifts means an unresolved or unstable integration (the undamped
+Newmark rule can go energy-unstable on the stiff modes of a flexible chain when the step is
+too large); a tip deflection of a sizeable fraction of the link leaves the small-deflection
+model (docs/theory.md §Limits of the model).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .model import Model
+
+WARN_ENERGY_RESIDUAL_RATIO = 0.01  # a residual above 1 % of the largest energy: a warning
+
+
+class Verdict(NamedTuple):
+    """``status`` (``ok``, ``warning``, ``failed``), the reasons of a failure (or the
+    warnings, when there is none), and the warnings."""
+
+    status: str
+    reasons: list[str]
+    warnings: list[str]
+
+
+def model_warnings(model: Model) -> list[str]:
+    """Warnings about the model as it is stepped: a joint whose law depends on the relative
+    rotation's path or rate (friction, a hinge or latch damper) at the tip section of a
+    Timoshenko link that has no tip rotary inertia, under the undamped Newmark rule. That
+    section's rotation is a mode far above any step, which Newmark keeps alternating from
+    step to step in the joint's angle and rate (docs/theory.md §Friction)."""
+    if model.solver.scheme != "newmark" or model.beam_theory != "timoshenko" or model.reduction != "none":
+        return []
+    out = []
+    for i, j in enumerate(model.joints[1:], start=1):
+        sensitive = (j.torque_model == "friction" and j.torque_nm > 0) or j.damping_nms_per_rad > 0 or \
+            (j.latch_kind == "compliant" and (j.latch_damping_nms_per_rad or 0.0) > 0)
+        if sensitive and model.links[i - 1].tip_rotary_inertia_kg_m2 == 0.0:
+            out.append(f"joint {i + 1}'s friction or damper acts on link {i}'s tip section, which has no rotary "
+                       f"inertia: under the Newmark rule that section's rotation alternates from step to step and "
+                       f"the result depends on solver.dt_s; give links.{i}.tip_rotary_inertia_kg_m2 the inertia "
+                       f"of the hinge's half on link {i}, or use solver.scheme = \"generalized-alpha\"")
+    return out
+
+
+def verdict(model: Model, max_residual: float, max_tip: dict, step_cuts: int, rows: np.ndarray,
+            names: list[str], more_warnings: list[str] = ()) -> Verdict:
+    """The :class:`Verdict` of a run with the largest energy-balance residual
+    ``max_residual`` [J], the largest tip deflections ``max_tip`` (``(phase, link) -> m``),
+    ``step_cuts``, the output ``rows`` (columns ``names``) and the warnings of its events
+    (``more_warnings``: an engaged latch the step does not resolve)."""
+    sv = model.solver
+    scale = max(float(np.max(np.abs(rows[:, names.index(k)]), initial=0.0)) for k in
+                ("energy_kinetic_j", "energy_strain_j", "energy_spring_j"))
+    if sv.scheme == "newmark":
+        advice = "reduce solver.dt_s"
+    else:
+        advice = ("reduce solver.dt_s (the numerical dissipation of generalized-alpha counts in this "
+                  "residual too: solver.rho_inf closer to 1 dissipates less)")
+    failed, warnings = [], []
+    ratio = max_residual / scale if scale > 0 else 0.0
+    if not math.isfinite(max_residual) or ratio > sv.max_energy_residual_ratio:
+        failed.append(f"energy balance residual {max_residual:.3e} J is {100 * ratio:.3g} % of the largest "
+                      f"energy ({scale:.3e} J), beyond solver.max_energy_residual_ratio = "
+                      f"{sv.max_energy_residual_ratio:g}: the integration is unstable or unresolved; {advice}")
+    elif ratio > WARN_ENERGY_RESIDUAL_RATIO:
+        warnings.append(f"energy balance residual {max_residual:.3e} J exceeds "
+                        f"{100 * WARN_ENERGY_RESIDUAL_RATIO:g} % of the largest energy ({scale:.3e} J): the step "
+                        f"is too large for this motion; {advice}")
+    worst = None
+    for (phase, i), w in max_tip.items():
+        r = w / model.links[i].length_m
+        if not math.isfinite(r) or r > sv.max_tip_deflection_ratio:
+            if worst is None or not r <= worst[0]:
+                worst = (r, w, phase, i)
+    if worst is not None:
+        r, w, phase, i = worst
+        failed.append(f"tip deflection of link {i + 1} reached {w * 1e3:.4g} mm = {100 * r:.3g} % of its length "
+                      f"in phase {phase}, beyond solver.max_tip_deflection_ratio = {sv.max_tip_deflection_ratio:g} "
+                      "(the small-deflection model's validity)")
+    if step_cuts:
+        warnings.append(f"{step_cuts} step(s) were cut to converge Newton's method")
+    warnings += list(more_warnings) + model_warnings(model)
+    if failed:
+        return Verdict("failed", failed, warnings)
+    return Verdict("warning" if warnings else "ok", warnings, warnings)
