@@ -33,8 +33,10 @@ The Exudyn model:
   Lagrange multiplier. A hub of inertia J would add J theta''.
 * Time integration: Exudyn's generalized-alpha with spectral radius 0.9 (light numerical
   damping), fixed step, full Newton (a fresh Jacobian every iteration; Exudyn's modified
-  Newton needs 8 iterations a step here), absolute residual tolerance 1e-5 N (the default
-  1e-10 lies below the rounding of the axial forces: Newton stalls on it). The trapezoidal
+  Newton needs 8 iterations a step here), absolute residual tolerance 1e-4 N (the default
+  1e-10 lies below the rounding of the section forces once the hub has turned by tens of
+  radians: Newton stalls on it, at 1.5e-5 N by 25 s with 8 elements; ``--check`` shows that
+  1e-5 N changes nothing). The trapezoidal
   rule (Newmark, no numerical damping) runs away: its Newton iteration diverges at 20.9 s at
   Omega = 4 rad/s, 8 elements, dt 1e-2.
 * ``v_tip(t) = (-sin theta, cos theta) . (r_tip - r_root)``: the tip's deflection in the hub
@@ -80,7 +82,7 @@ RATES_RAD_S = (4.0, 6.0)
 END_S = 30.0
 OUTPUT_EVERY_S = 0.05
 SPECTRAL_RADIUS = 0.9
-NEWTON_ABSOLUTE_TOLERANCE = 1e-5
+NEWTON_ABSOLUTE_TOLERANCE = 1e-4
 REFERENCE_ELEMENTS = 64
 REFERENCE_DT_S = 1.25e-3
 CHECK_ELEMENTS = 32
@@ -126,7 +128,7 @@ class SpinupSeries(NamedTuple):
 
 def run_exudyn(n_el: int, dt: float, rate: float, rho: float = SPECTRAL_RADIUS,
                shear_stiffness: float = SHEAR_STIFFNESS_N, section_inertia: float = SECTION_INERTIA_KG_M,
-               end_s: float = END_S) -> SpinupSeries:
+               absolute_tolerance: float = NEWTON_ABSOLUTE_TOLERANCE, end_s: float = END_S) -> SpinupSeries:
     """The spin-up in Exudyn, ``n_el`` elements, fixed step ``dt`` (a divisor of the output
     interval), generalized-alpha with spectral radius ``rho``."""
     import exudyn as exu
@@ -165,7 +167,7 @@ def run_exudyn(n_el: int, dt: float, rate: float, rho: float = SPECTRAL_RADIUS,
 
     mbs.SetPostStepUserFunction(record)
     ss = simulation_settings(dt, 0.0, end_s, rho, adaptive=False, full_newton=True,
-                             absolute_tolerance=NEWTON_ABSOLUTE_TOLERANCE)
+                             absolute_tolerance=absolute_tolerance)
     t0 = time.perf_counter()
     mbs.SolveDynamic(ss, storeSolver=True)
     wall = time.perf_counter() - t0
@@ -292,7 +294,8 @@ def check(n_el: int, dt: float) -> None:
               f"(theta' passes 3.80 rad/s at {_rate_passes(3.798, rate):.2f} s)")
         for label, kw in (("k G A = E A / 3 (solid section)", {"shear_stiffness": AXIAL_STIFFNESS_N / 3}),
                           ("rho J / 100", {"section_inertia": SECTION_INERTIA_KG_M / 100}),
-                          ("spectral radius 0.8", {"rho": 0.8})):
+                          ("spectral radius 0.8", {"rho": 0.8}),
+                          ("Newton absolute tolerance 1e-5 N", {"absolute_tolerance": 1e-5})):
             r = run_exudyn(n_el, dt, rate, **kw)
             dv = _max_difference_pct(r.tip_w_m, ex.tip_w_m, ex.peak_tip_w_m)
             dtau = _max_difference_pct(r.drive_torque_nm, ex.drive_torque_nm, ex.peak_torque_nm)
