@@ -52,12 +52,16 @@ def hermite_root(t0, t1, g0, g1, d0, d1) -> float:
 
 
 def simulation_settings(dt: float, t0: float, t1: float, rho: float | None, adaptive: bool = True,
-                        full_newton: bool = False, absolute_tolerance: float | None = None):
+                        full_newton: bool = False, absolute_tolerance: float | None = None,
+                        initial_accelerations: bool = True):
     """Exudyn's settings from ``t0`` to ``t1`` at step ``dt``: Newmark (trapezoidal rule,
     beta 1/4, gamma 1/2) for ``rho`` None, else generalized-alpha with that spectral radius.
     ``adaptive``: Exudyn may cut the step when Newton fails (its default); ``full_newton``:
     a fresh Jacobian at every iteration instead of Exudyn's modified Newton;
-    ``absolute_tolerance``: Newton's absolute residual tolerance (Exudyn's default 1e-10)."""
+    ``absolute_tolerance``: Newton's absolute residual tolerance (Exudyn's default 1e-10);
+    ``initial_accelerations``: the solver computes the initial accelerations from the
+    equations of motion (else it starts from the initial accelerations set in the system,
+    ``SetODE2Coordinates_tt(..., configuration=Initial)``)."""
     import exudyn as exu
 
     ss = exu.SimulationSettings()
@@ -71,6 +75,9 @@ def simulation_settings(dt: float, t0: float, t1: float, rho: float | None, adap
         ti.newton.useModifiedNewton = False
     if absolute_tolerance is not None:
         ti.newton.absoluteTolerance = absolute_tolerance
+    if not initial_accelerations:
+        ti.generalizedAlpha.computeInitialAccelerations = False
+        ti.generalizedAlpha.resetAccelerations = False
     if rho is None:
         ti.generalizedAlpha.useNewmark = True
         ti.generalizedAlpha.newmarkBeta = 0.25
@@ -99,12 +106,14 @@ def solver_counts(mbs) -> SolverCounts:
     return SolverCounts(it.currentStepIndex, it.newtonStepsCount, it.newtonJacobiCount)
 
 
-def set_initial(mbs, q, v) -> None:
-    """Make ``(q, v)`` the initial state of the next ``SolveDynamic``."""
+def set_initial(mbs, q, v, a=None) -> None:
+    """Make ``(q, v)`` (and the accelerations ``a``) the initial state of the next ``SolveDynamic``."""
     import exudyn as exu
 
     mbs.systemData.SetODE2Coordinates(list(q), configuration=exu.ConfigurationType.Initial)
     mbs.systemData.SetODE2Coordinates_t(list(v), configuration=exu.ConfigurationType.Initial)
+    if a is not None:
+        mbs.systemData.SetODE2Coordinates_tt(list(a), configuration=exu.ConfigurationType.Initial)
 
 
 @dataclass(frozen=True)
@@ -273,12 +282,13 @@ def phase1_results(model, idx, watch: Watch) -> dict:
 
 
 class LockState(NamedTuple):
-    """The state at the located lock instant ``t_lock_s`` (``q``, ``v``), the results of
+    """The state at the located lock instant ``t_lock_s`` (``q``, ``v``, accelerations ``a``), the results of
     phase 1 (:func:`phase1_results`), the steps taken to get there and the watch's indices."""
 
     t_lock_s: float
     q: np.ndarray
     v: np.ndarray
+    a: np.ndarray
     phase1: dict
     steps: int
     watch: Watch
@@ -302,7 +312,8 @@ def advance_to_lock(model, peer: PeerModel, dt: float, rho: float | None, t_max:
     mbs.SolveDynamic(simulation_settings(t_lock - t_prev, t_prev, t_lock, rho))
     q = np.array(mbs.systemData.GetODE2Coordinates())
     v = np.array(mbs.systemData.GetODE2Coordinates_t())
-    return LockState(t_lock, q, v, p1, watch.counts.steps + 1, watch)
+    a = np.array(mbs.systemData.GetODE2Coordinates_tt())
+    return LockState(t_lock, q, v, a, p1, watch.counts.steps + 1, watch)
 
 
 def tip_series(model, idx, Q) -> list[np.ndarray]:

@@ -4,6 +4,7 @@
     python benchmarks/exudyn_latch.py                      # compliant latch, 4/8/16/32 elements x 4 steps
     python benchmarks/exudyn_latch.py --welded             # the latch a rigid coordinate constraint
     python benchmarks/exudyn_latch.py --modes              # the latched structure's modes and the damping
+    python benchmarks/exudyn_latch.py --rho-after 0        # after the engagement: spectral radius 0
 
 The model is ``exudyn_common.build_exudyn`` of flexdeploy's default benchmark
 (``paper_natural.toml``: ``ObjectBeamGeometricallyExact2D`` links, revolute joints,
@@ -28,8 +29,17 @@ and the damping ratios of the damped structure's complex eigenvalues, as a check
 
 Time integration: generalized-alpha, spectral radius 0.9 (Exudyn's trapezoidal rule does
 not hold this model: ``exudyn_peer.py`` at dt 1e-3 gives a lock time 15 ms early with
-theta_1 = 917 deg), from t = 0 to 1 s after the engagement, Exudyn's default Newton and
-adaptive step (the steps taken are printed).
+theta_1 = 917 deg). Phase 1 as ``exudyn_peer.py`` (Exudyn's default Newton and adaptive
+step); after the engagement a fixed step, full Newton, absolute tolerance 1e-6 (the default
+1e-10 lies below the rounding of the axial forces), and the accelerations carried on from
+the step to the engagement. Exudyn's default there, accelerations computed afresh from the
+equations of motion, puts the damper's torque ``c theta_2'`` on link 1's tip section, whose
+rotary inertia is that of a sliver of beam (rho I h / 3, about 1e-8 kg m^2; the tip mass is
+a point mass), and starts the run with an acceleration of order 1e9 rad/s^2: peaks of
+hundreds of N m. In the exact solution that section's rate jumps to link 2's within
+nanoseconds (its inertia over c), and the damper's torque at the engagement instant,
+``c theta_2'`` with the rate of phase 1, is gone as fast: it is printed (``jump``), not
+counted in the peaks, which are taken over the step ends after the engagement.
 
 Loads over that second, at every step end (``exudyn_common.element_end_moments``): the
 latch torque ``|k theta_2 + c theta_2'|``; the bending moment at link 2's root and at link
@@ -71,6 +81,9 @@ AFTER_S = 1.0
 #: steps carry the damper's fast transient
 EQUILIBRIUM_AFTER_S = 0.01
 SPECTRAL_RADIUS = 0.9
+#: Newton's absolute tolerance after the engagement (Exudyn's default 1e-10 lies below the
+#: rounding of the axial forces, E A / h ~ 1e8 N: Newton stalls at 1e-7)
+NEWTON_ABSOLUTE_TOLERANCE = 1e-6
 MESHES = (4, 8, 16, 32)
 STEPS_S = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
 
@@ -161,6 +174,7 @@ class LatchLoads(NamedTuple):
 
     t_engage_s: float
     rate_engage_deg_s: float
+    engage_torque_nm: float
     latch_torque: Peak
     latch_spring: Peak
     link2_root: Peak
@@ -174,17 +188,18 @@ class LatchLoads(NamedTuple):
     wall_s: float
 
 
-def _peak(series: np.ndarray, t: np.ndarray, x_over_l: float = math.nan) -> Peak:
+def _peak(series: np.ndarray, t: np.ndarray, t0: float, x_over_l: float = math.nan) -> Peak:
     k = int(np.argmax(np.abs(series)))
-    return Peak(float(abs(series[k])), float(t[k] - t[0]), x_over_l)
+    return Peak(float(abs(series[k])), float(t[k] - t0), x_over_l)
 
 
-def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float = SPECTRAL_RADIUS) -> LatchLoads:
+def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float = SPECTRAL_RADIUS,
+              rho_after: float | None = None, zero_accelerations: bool = False) -> LatchLoads:
     """Phase 1, the engagement at the located lock instant, AFTER_S with the latch."""
     import exudyn as exu
     import exudyn.solver
 
-    exudyn.solver.solverCheckMemoryAllocations = False  # the recording below allocates at every step
+    exudyn.solver.solverCheckMemoryAllocationsThreshold = 2**62  # the recording below allocates at every step
     peer = build_exudyn(model, n_el, latch=latch)
     mbs = peer.mbs
     t_wall = time.perf_counter()
@@ -194,7 +209,7 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
     if latch == "rigid":  # hold the relative rotation reached
         mbs.SetObjectParameter(latch_obj, "offset", float(lock.q[watch.i_root2] - lock.q[watch.i_tip1]))
     mbs.SetObjectParameter(latch_obj, "activeConnector", True)
-    set_initial(mbs, lock.q, lock.v)
+    set_initial(mbs, lock.q, lock.v, 0 * lock.a if zero_accelerations else lock.a)
     force = exu.OutputVariableType.Force
     j2 = model.joints[1]
     spring2 = peer.springs[1]
@@ -215,25 +230,32 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
         return True
 
     mbs.SetPostStepUserFunction(record)
-    mbs.SolveDynamic(simulation_settings(dt, lock.t_lock_s, lock.t_lock_s + AFTER_S, rho), storeSolver=True)
+    after = simulation_settings(dt, lock.t_lock_s, lock.t_lock_s + AFTER_S, rho if rho_after is None else rho_after,
+                                adaptive=False, full_newton=True, absolute_tolerance=NEWTON_ABSOLUTE_TOLERANCE,
+                                initial_accelerations=False)
+    mbs.SolveDynamic(after, storeSolver=True)
     wall = time.perf_counter() - t_wall
     steps_after = mbs.sys["dynamicSolver"].it.currentStepIndex
-    t = np.array(t_rows)
-    mom = [np.array([row[i] for row in moment_rows]) for i in range(len(model.links))]  # (steps, n_el, 3)
+    # row 0: the state at the engagement instant (recorded before the first step)
+    te = lock.t_lock_s
+    engage_torque = latch_rows[0]
+    t = np.array(t_rows[1:])
+    latch_rows, spring_rows, hinge_rows = latch_rows[1:], spring_rows[1:], hinge_rows[1:]
+    mom = [np.array([row[i] for row in moment_rows[1:]]) for i in range(len(model.links))]  # (steps, n_el, 3)
     along = []
     for m in mom:
         ends = m[:, :, [0, 2]]  # (steps, n_el, 2): root and tip end of every element
         s, e, side = np.unravel_index(int(np.argmax(np.abs(ends))), ends.shape)
-        along.append(Peak(float(abs(ends[s, e, side])), float(t[s] - t[0]), (e + side) / n_el))
+        along.append(Peak(float(abs(ends[s, e, side])), float(t[s] - te), (e + side) / n_el))
     tip1 = mom[0][:, -1, 2]
-    settled = t >= t[0] + EQUILIBRIUM_AFTER_S
+    settled = t >= te + EQUILIBRIUM_AFTER_S
     rate = math.degrees(watch.s2 * (lock.v[watch.i_root2] - lock.v[watch.i_tip1]))
     return LatchLoads(
-        t_engage_s=lock.t_lock_s, rate_engage_deg_s=rate, latch_torque=_peak(np.array(latch_rows), t),
-        latch_spring=_peak(np.array(spring_rows), t),
-        link2_root=_peak(mom[1][:, 0, 0], t, 0.0), link1_tip=_peak(tip1, t, 1.0),
-        link1_root=_peak(mom[0][:, 0, 0], t, 0.0), link2_root_element=_peak(mom[1][:, 0, 1], t, 0.5 / n_el),
-        link1_tip_element=_peak(mom[0][:, -1, 1], t, 1 - 0.5 / n_el),
+        t_engage_s=te, rate_engage_deg_s=rate, engage_torque_nm=float(engage_torque),
+        latch_torque=_peak(np.array(latch_rows), t, te), latch_spring=_peak(np.array(spring_rows), t, te),
+        link2_root=_peak(mom[1][:, 0, 0], t, te, 0.0), link1_tip=_peak(tip1, t, te, 1.0),
+        link1_root=_peak(mom[0][:, 0, 0], t, te, 0.0), link2_root_element=_peak(mom[1][:, 0, 1], t, te, 0.5 / n_el),
+        link1_tip_element=_peak(mom[0][:, -1, 1], t, te, 1 - 0.5 / n_el),
         max_along=along, tip_equilibrium_nm=float(np.max(np.abs(tip1 - np.array(hinge_rows))[settled])),
         steps_after=steps_after, wall_s=wall)
 
@@ -257,20 +279,20 @@ def _pct(a: float, b: float) -> str:
     return f"{100 * (a - b) / b:+.2f}" if math.isfinite(a) and math.isfinite(b) else "-"
 
 
-def table(meshes, steps, latch_of, title: str) -> None:
+def table(meshes, steps, latch_of, title: str, rho_after: float | None = None) -> None:
     model, _ = fd.load_model()
     runs = {}
     for n in meshes:
         latch = latch_of(n)
         for dt in steps:
-            runs[(n, dt)] = run_latch(model, n, dt, latch)
+            runs[(n, dt)] = run_latch(model, n, dt, latch, rho_after=rho_after)
     ref = runs[(meshes[-1], steps[-1])]
     print(f"\n{title}; peaks over {AFTER_S:g} s after the engagement [N m] (time after it [ms]; x/l)")
-    print(f"{'el':>3s} {'dt s':>8s} {'t_eng s':>8s} {'rate deg/s':>10s} {'latch':>15s} {'k|theta_2|':>15s} "
-          f"{'link 2 root':>15s} {'link 1 tip':>15s} {'max along 1':>21s} {'max along 2':>21s} "
+    print(f"{'el':>3s} {'dt s':>8s} {'t_eng s':>8s} {'rate deg/s':>10s} {'jump':>7s} {'latch':>15s} "
+          f"{'k|theta_2|':>15s} {'link 2 root':>15s} {'link 1 tip':>15s} {'max along 1':>21s} {'max along 2':>21s} "
           f"{'link 1 root':>15s} {'EIk 2 root':>10s} {'EIk 1 tip':>9s} {'equil.':>8s} {'steps':>6s} {'wall s':>6s}")
     for (n, dt), r in runs.items():
-        cells = [f"{n:3d} {dt:8.2e} {r.t_engage_s:8.5f} {r.rate_engage_deg_s:10.2f}"]
+        cells = [f"{n:3d} {dt:8.2e} {r.t_engage_s:8.5f} {r.rate_engage_deg_s:10.2f} {abs(r.engage_torque_nm):7.3f}"]
         for p in (r.latch_torque, r.latch_spring, r.link2_root, r.link1_tip):
             cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f})")
         for p in r.max_along:
@@ -296,6 +318,7 @@ def main() -> None:
     ap.add_argument("--modes", action="store_true", help="only the latched structure's modes and the damping c")
     ap.add_argument("--elements", type=int, nargs="*", default=list(MESHES), help="elements per link")
     ap.add_argument("--dt", type=float, nargs="*", default=list(STEPS_S), help="steps [s]")
+    ap.add_argument("--rho-after", type=float, help="spectral radius after the engagement (default: as before)")
     ap.add_argument("--damping-mesh", type=int, default=32, help="elements per link of the modes that give c")
     args = ap.parse_args()
     import exudyn
@@ -308,12 +331,12 @@ def main() -> None:
             print_modes(n)
             print()
     elif args.welded:
-        table(meshes, steps, lambda n: "rigid", "welded latch (rigid coordinate constraint)")
+        table(meshes, steps, lambda n: "rigid", "welded latch (rigid coordinate constraint)", args.rho_after)
     else:
         c = print_modes(args.damping_mesh).damping_nms_per_rad
         spring = LatchSpring(LATCH_STIFFNESS_NM_PER_RAD, c)
         table(meshes, steps, lambda n: spring,
-              f"compliant latch, k = {LATCH_STIFFNESS_NM_PER_RAD:g} N m/rad, c = {c:.5f} N m s/rad")
+              f"compliant latch, k = {LATCH_STIFFNESS_NM_PER_RAD:g} N m/rad, c = {c:.5f} N m s/rad", args.rho_after)
     print(f"\n{time.perf_counter() - t0:.0f} s")
 
 
