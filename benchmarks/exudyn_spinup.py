@@ -347,12 +347,21 @@ def write_reference(path: Path) -> None:
             f.write(",".join(COLUMNS) + "\n")
             t = OUTPUT_EVERY_S * np.arange(len(cols[0]))
             for k in range(len(t)):
-                f.write(",".join([f"{t[k]:.2f}"] + [f"{c[k]:.9g}" for c in cols]) + "\n")
+                f.write(",".join([f"{t[k]:.2f}"] + [f"{c[k] + 0.0:.9g}" for c in cols]) + "\n")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
     print(f"wrote {path}")
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """The columns of a CSV file with a header row, after any ``#`` comment lines."""
+    lines = [line for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
+    names = lines[0].strip().split(",")
+    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
+    return {name: data[:, i] for i, name in enumerate(names)}
 
 
 def _fail(message: str) -> None:
@@ -386,12 +395,13 @@ def compare(directory: Path, rate: float | None, reference: Path) -> None:
     match = [r for r in RATES_RAD_S if abs(r - rate) < 1e-9 * r]
     if not match:
         _fail(f"--omega = {rate:g} rad/s: the reference holds Omega = {', '.join(f'{r:g}' for r in RATES_RAD_S)} rad/s")
-    ref = np.loadtxt(reference, delimiter=",", skiprows=1, comments="#", ndmin=2)
-    ref_cols = {name: ref[:, i] for i, name in enumerate(COLUMNS)}
-    with open(directory / "timeseries.csv") as f:
-        names = f.readline().strip().split(",")
-    data = np.loadtxt(directory / "timeseries.csv", delimiter=",", skiprows=1, ndmin=2)
-    fx = {name: data[:, i] for i, name in enumerate(names)}
+    tables = {}
+    for key, path in (("reference", reference), ("flexdeploy", directory / "timeseries.csv")):
+        try:
+            tables[key] = read_csv(path)
+        except (ValueError, IndexError) as exc:
+            _fail(f"{path}: not a CSV table of numbers under a header row ({exc})")
+    ref_cols, fx = tables["reference"], tables["flexdeploy"]
     if "tip_w_1_m" not in fx:
         _fail(f"--compare {directory}: timeseries.csv has no column tip_w_1_m")
     t_ref = ref_cols["t_s"]
