@@ -5,8 +5,8 @@
     python benchmarks/exudyn_peer.py --dt 1e-3 --repeat 5
     python benchmarks/exudyn_peer.py --phase2     # also 2 s after the latch, side by side
 
-The Exudyn model is built from ``flexdeploy.load_model()[0]`` (the embedded Table 1
-benchmark, natural configuration), element by element:
+The Exudyn model is built by ``exudyn_common.build_exudyn`` from ``flexdeploy.load_model()[0]``
+(the embedded Table 1 benchmark, natural configuration), element by element:
 
 * each link: ``ObjectBeamGeometricallyExact2D`` (Timoshenko kinematics: axial, shear and
   bending; two ``NodeRigidBody2D`` per element, i.e. linear interpolation of position and
