@@ -294,13 +294,15 @@ class LockState(NamedTuple):
     watch: Watch
 
 
-def advance_to_lock(model, peer: PeerModel, dt: float, rho: float | None, t_max: float = 3.5) -> LockState:
+def advance_to_lock(model, peer: PeerModel, dt: float, rho: float | None, t_max: float = 3.5,
+                    **settings) -> LockState:
     """Phase 1 to the crossing of joint 2's lock angle, then one step from the state before
-    the crossing to the located lock instant (the step end that a latch switches on at)."""
+    the crossing to the located lock instant (the step end that a latch switches on at).
+    ``settings``: further keywords of :func:`simulation_settings` for both."""
     mbs = peer.mbs
     watch = Watch(mbs, model, peer.idx)
     mbs.SetPreStepUserFunction(watch)
-    mbs.SolveDynamic(simulation_settings(dt, 0.0, t_max, rho), storeSolver=True)
+    mbs.SolveDynamic(simulation_settings(dt, 0.0, t_max, rho, **settings), storeSolver=True)
     watch.counts = solver_counts(mbs)
     if not watch.crossed:
         raise RuntimeError(f"exudyn: no lock within {t_max} s")
@@ -309,7 +311,7 @@ def advance_to_lock(model, peer: PeerModel, dt: float, rho: float | None, t_max:
     t_prev, t_lock = watch.t[k - 1], p1["lock_t_s"]
     set_initial(mbs, watch.q[k - 1], watch.v[k - 1])
     mbs.SetPreStepUserFunction(lambda mbs, t: True)
-    mbs.SolveDynamic(simulation_settings(t_lock - t_prev, t_prev, t_lock, rho))
+    mbs.SolveDynamic(simulation_settings(t_lock - t_prev, t_prev, t_lock, rho, **settings))
     q = np.array(mbs.systemData.GetODE2Coordinates())
     v = np.array(mbs.systemData.GetODE2Coordinates_t())
     a = np.array(mbs.systemData.GetODE2Coordinates_tt())

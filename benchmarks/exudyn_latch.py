@@ -81,9 +81,14 @@ AFTER_S = 1.0
 #: steps carry the damper's fast transient
 EQUILIBRIUM_AFTER_S = 0.01
 SPECTRAL_RADIUS = 0.9
-#: Newton's absolute tolerance after the engagement (Exudyn's default 1e-10 lies below the
-#: rounding of the axial forces, E A / h ~ 1e8 N: Newton stalls at 1e-7)
+#: Newton's absolute tolerance (Exudyn's default 1e-10 lies below the rounding of the axial
+#: forces, E A / h ~ 1e8 N/m: Newton stalls at 1e-7)
 NEWTON_ABSOLUTE_TOLERANCE = 1e-6
+#: the solver settings of phase 1: full Newton, that tolerance, Exudyn's adaptive step (the
+#: first steps from the fold need it on fine meshes: the hinge springs' torques meet link 1's
+#: tip section, whose rotary inertia is a sliver's); after the engagement: a fixed step
+PHASE1 = {"full_newton": True, "absolute_tolerance": NEWTON_ABSOLUTE_TOLERANCE}
+FIXED_STEP = PHASE1 | {"adaptive": False}
 MESHES = (4, 8, 16, 32)
 STEPS_S = (1e-3, 5e-4, 2.5e-4, 1.25e-4)
 
@@ -184,6 +189,7 @@ class LatchLoads(NamedTuple):
     link1_tip_element: Peak
     max_along: list[Peak]  # per link
     tip_equilibrium_nm: float  # max |M(link 1 tip) - joint 2's torques on that node|
+    steps_before: int  # to the engagement
     steps_after: int
     wall_s: float
 
@@ -203,7 +209,7 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
     peer = build_exudyn(model, n_el, latch=latch)
     mbs = peer.mbs
     t_wall = time.perf_counter()
-    lock = advance_to_lock(model, peer, dt, rho)
+    lock = advance_to_lock(model, peer, dt, rho, **PHASE1)
     watch = lock.watch
     latch_obj = peer.latches[0]
     if latch == "rigid":  # hold the relative rotation reached
@@ -231,8 +237,7 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
 
     mbs.SetPostStepUserFunction(record)
     after = simulation_settings(dt, lock.t_lock_s, lock.t_lock_s + AFTER_S, rho if rho_after is None else rho_after,
-                                adaptive=False, full_newton=True, absolute_tolerance=NEWTON_ABSOLUTE_TOLERANCE,
-                                initial_accelerations=False)
+                                initial_accelerations=False, **FIXED_STEP)
     mbs.SolveDynamic(after, storeSolver=True)
     wall = time.perf_counter() - t_wall
     steps_after = mbs.sys["dynamicSolver"].it.currentStepIndex
@@ -257,7 +262,7 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
         link1_root=_peak(mom[0][:, 0, 0], t, te, 0.0), link2_root_element=_peak(mom[1][:, 0, 1], t, te, 0.5 / n_el),
         link1_tip_element=_peak(mom[0][:, -1, 1], t, te, 1 - 0.5 / n_el),
         max_along=along, tip_equilibrium_nm=float(np.max(np.abs(tip1 - np.array(hinge_rows))[settled])),
-        steps_after=steps_after, wall_s=wall)
+        steps_before=lock.steps, steps_after=steps_after, wall_s=wall)
 
 
 def print_modes(n_el: int) -> LatchedModes:
@@ -280,27 +285,29 @@ def _pct(a: float, b: float) -> str:
 
 
 def table(meshes, steps, latch_of, title: str, rho_after: float | None = None) -> None:
+    """Run every mesh and step, printing each row as it completes, then the differences
+    from the finest run."""
     model, _ = fd.load_model()
+    print(f"\n{title}; peaks over {AFTER_S:g} s after the engagement [N m] (time after it [ms]; x/l)")
+    print(f"{'el':>3s} {'dt s':>8s} {'t_eng s':>8s} {'rate deg/s':>10s} {'jump':>7s} {'latch':>15s} "
+          f"{'k|theta_2|':>15s} {'link 2 root':>15s} {'link 1 tip':>15s} {'max along 1':>21s} {'max along 2':>21s} "
+          f"{'link 1 root':>15s} {'EIk 2 root':>10s} {'EIk 1 tip':>9s} {'equil.':>8s} {'steps':>12s} {'wall s':>6s}",
+          flush=True)
     runs = {}
     for n in meshes:
         latch = latch_of(n)
         for dt in steps:
-            runs[(n, dt)] = run_latch(model, n, dt, latch, rho_after=rho_after)
+            r = runs[(n, dt)] = run_latch(model, n, dt, latch, rho_after=rho_after)
+            cells = [f"{n:3d} {dt:8.2e} {r.t_engage_s:8.5f} {r.rate_engage_deg_s:10.2f} {abs(r.engage_torque_nm):7.3f}"]
+            for p in (r.latch_torque, r.latch_spring, r.link2_root, r.link1_tip):
+                cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f})")
+            for p in r.max_along:
+                cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f}; {p.x_over_l:4.2f})")
+            cells.append(f"{r.link1_root.value_nm:7.4f} ({1e3 * r.link1_root.t_s:5.1f})")
+            cells.append(f"{r.link2_root_element.value_nm:10.4f} {r.link1_tip_element.value_nm:9.4f}")
+            cells.append(f"{r.tip_equilibrium_nm:8.1e} {r.steps_before:6d}+{r.steps_after:<5d} {r.wall_s:6.1f}")
+            print(" ".join(cells), flush=True)
     ref = runs[(meshes[-1], steps[-1])]
-    print(f"\n{title}; peaks over {AFTER_S:g} s after the engagement [N m] (time after it [ms]; x/l)")
-    print(f"{'el':>3s} {'dt s':>8s} {'t_eng s':>8s} {'rate deg/s':>10s} {'jump':>7s} {'latch':>15s} "
-          f"{'k|theta_2|':>15s} {'link 2 root':>15s} {'link 1 tip':>15s} {'max along 1':>21s} {'max along 2':>21s} "
-          f"{'link 1 root':>15s} {'EIk 2 root':>10s} {'EIk 1 tip':>9s} {'equil.':>8s} {'steps':>6s} {'wall s':>6s}")
-    for (n, dt), r in runs.items():
-        cells = [f"{n:3d} {dt:8.2e} {r.t_engage_s:8.5f} {r.rate_engage_deg_s:10.2f} {abs(r.engage_torque_nm):7.3f}"]
-        for p in (r.latch_torque, r.latch_spring, r.link2_root, r.link1_tip):
-            cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f})")
-        for p in r.max_along:
-            cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f}; {p.x_over_l:4.2f})")
-        cells.append(f"{r.link1_root.value_nm:7.4f} ({1e3 * r.link1_root.t_s:5.1f})")
-        cells.append(f"{r.link2_root_element.value_nm:10.4f} {r.link1_tip_element.value_nm:9.4f}")
-        cells.append(f"{r.tip_equilibrium_nm:8.1e} {r.steps_after:6d} {r.wall_s:6.1f}")
-        print(" ".join(cells), flush=True)
     print(f"\ndifferences in % from {meshes[-1]} elements, dt {steps[-1]:g} s")
     names = ("latch", "k|th2|", "2 root", "1 tip", "along 1", "along 2", "1 root", "EIk 2r", "EIk 1t")
     print(f"{'el':>3s} {'dt s':>8s} " + " ".join(f"{x:>7s}" for x in names))
