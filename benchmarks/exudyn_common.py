@@ -139,13 +139,14 @@ class PeerModel(NamedTuple):
 
 
 def build_exudyn(model, n_el: int, latch: str | LatchSpring | None = None,
-                 latch_active: bool = False) -> PeerModel:
+                 latch_active: bool = False, strain_damping_s: float = 0.0) -> PeerModel:
     """The chain of ``model`` (a flexdeploy ``Model``), ``n_el`` elements per link, in its
     initial configuration (stress free). ``latch``: None, ``"rigid"`` (an
     ``ObjectConnectorCoordinate`` between the two rotation coordinates of the joint) or a
     :class:`LatchSpring` (an ``ObjectConnectorCoordinateSpringDamper`` there, at rest at the
     lock angle), on every joint after the first with a lock angle; inactive unless
-    ``latch_active``."""
+    ``latch_active``. ``strain_damping_s``: viscous (Kelvin-Voigt) damping of every strain of
+    the beams, that time times the stiffness (0: none, the benchmark)."""
     import exudyn as exu
     import exudyn.itemInterface as ei
 
@@ -176,6 +177,9 @@ def build_exudyn(model, n_el: int, latch: str | LatchSpring | None = None,
             massPerLength=lk.density_kg_m3 * A, crossSectionInertia=lk.density_kg_m3 * I,
             bendingStiffness=lk.youngs_modulus_pa * I, axialStiffness=lk.youngs_modulus_pa * A,
             shearStiffness=lk.shear_coefficient * G * A, includeReferenceRotations=False,
+            bendingDamping=strain_damping_s * lk.youngs_modulus_pa * I,
+            axialDamping=strain_damping_s * lk.youngs_modulus_pa * A,
+            shearDamping=strain_damping_s * lk.shear_coefficient * G * A,
             visualization=HIDDEN_BODY)) for k in range(n_el)])
         if jt.rotary_inertia_kg_m2 > 0:
             mbs.AddObject(ei.ObjectRigidBody2D(nodeNumber=ns[0], mass=0.0, inertia=jt.rotary_inertia_kg_m2))

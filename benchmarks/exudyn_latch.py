@@ -5,6 +5,7 @@
     python benchmarks/exudyn_latch.py --welded             # the latch a rigid coordinate constraint
     python benchmarks/exudyn_latch.py --modes              # the latched structure's modes and the damping
     python benchmarks/exudyn_latch.py --rho-after 0        # after the engagement: spectral radius 0
+    python benchmarks/exudyn_latch.py --strain-damping 1e-5   # beams with Kelvin-Voigt damping
 
 The model is ``exudyn_common.build_exudyn`` of flexdeploy's default benchmark
 (``paper_natural.toml``: ``ObjectBeamGeometricallyExact2D`` links, revolute joints,
@@ -29,17 +30,25 @@ and the damping ratios of the damped structure's complex eigenvalues, as a check
 
 Time integration: generalized-alpha, spectral radius 0.9 (Exudyn's trapezoidal rule does
 not hold this model: ``exudyn_peer.py`` at dt 1e-3 gives a lock time 15 ms early with
-theta_1 = 917 deg). Phase 1 as ``exudyn_peer.py`` (Exudyn's default Newton and adaptive
-step); after the engagement a fixed step, full Newton, absolute tolerance 1e-6 (the default
-1e-10 lies below the rounding of the axial forces), and the accelerations carried on from
-the step to the engagement. Exudyn's default there, accelerations computed afresh from the
-equations of motion, puts the damper's torque ``c theta_2'`` on link 1's tip section, whose
-rotary inertia is that of a sliver of beam (rho I h / 3, about 1e-8 kg m^2; the tip mass is
-a point mass), and starts the run with an acceleration of order 1e9 rad/s^2: peaks of
-hundreds of N m. In the exact solution that section's rate jumps to link 2's within
-nanoseconds (its inertia over c), and the damper's torque at the engagement instant,
+theta_1 = 917 deg), full Newton, absolute tolerance 1e-6 (Exudyn's default 1e-10 lies below
+the rounding of the axial forces: Newton stalls on it at 32 elements). Phase 1 with
+Exudyn's adaptive step (the first steps from the fold need it on fine meshes); after the
+engagement a fixed step and the accelerations carried on from the step to the engagement.
+Exudyn's default there, accelerations computed afresh from the equations of motion, puts
+the damper's torque ``c theta_2'`` on link 1's tip section, whose rotary inertia is that of
+a sliver of beam (rho I h / 3, 3e-8 kg m^2 at 8 elements; the tip mass is a point mass),
+and starts the run with an acceleration of order 1e8 rad/s^2: peaks of hundreds of N m.
+In the exact solution that section's rate jumps to link 2's within a fraction of a
+microsecond (its inertia over c), and the damper's torque at the engagement instant,
 ``c theta_2'`` with the rate of phase 1, is gone as fast: it is printed (``jump``), not
 counted in the peaks, which are taken over the step ends after the engagement.
+
+The joint rate theta_2' that the damper sees carries the undamped high-frequency content
+of the beams (the rate at the engagement ranges over 90-220 deg/s across meshes and
+steps), so the undamped benchmark's peaks scatter by a few % in dt and mesh.
+``--strain-damping BETA`` gives the beams Kelvin-Voigt damping (BETA times each stiffness,
+a damping ratio BETA omega / 2: 5e-5 on the latch mode at 1e-5 s, 0.03 at 1 kHz) to show
+what the scatter is made of; it is not the benchmark.
 
 Loads over that second, at every step end (``exudyn_common.element_end_moments``): the
 latch torque ``|k theta_2 + c theta_2'|``; the bending moment at link 2's root and at link
@@ -200,13 +209,14 @@ def _peak(series: np.ndarray, t: np.ndarray, t0: float, x_over_l: float = math.n
 
 
 def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float = SPECTRAL_RADIUS,
-              rho_after: float | None = None, zero_accelerations: bool = False) -> LatchLoads:
+              rho_after: float | None = None, zero_accelerations: bool = False,
+              strain_damping_s: float = 0.0) -> LatchLoads:
     """Phase 1, the engagement at the located lock instant, AFTER_S with the latch."""
     import exudyn as exu
     import exudyn.solver
 
     exudyn.solver.solverCheckMemoryAllocationsThreshold = 2**62  # the recording below allocates at every step
-    peer = build_exudyn(model, n_el, latch=latch)
+    peer = build_exudyn(model, n_el, latch=latch, strain_damping_s=strain_damping_s)
     mbs = peer.mbs
     t_wall = time.perf_counter()
     lock = advance_to_lock(model, peer, dt, rho, **PHASE1)
@@ -231,7 +241,7 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
         spring_rows.append(k_latch * (mbs.GetObjectOutput(latch_obj, exu.OutputVariableType.Displacement) - rest))
         # generalized force of the coordinate connectors on their first marker (link 1's tip rotation)
         f_spring = mbs.GetObjectOutput(spring2, force) if spring2 is not None else 0.0
-        hinge_rows.append((f_latch if latch != "rigid" else -f_latch) + f_spring + torque_on_tip)
+        hinge_rows.append(f_latch + f_spring + torque_on_tip)
         moment_rows.append([element_end_moments(mbs, els, lk.length_m) for els, lk in zip(peer.elements, model.links)])
         return True
 
@@ -243,7 +253,7 @@ def run_latch(model, n_el: int, dt: float, latch: str | LatchSpring, rho: float 
     steps_after = mbs.sys["dynamicSolver"].it.currentStepIndex
     # row 0: the state at the engagement instant (recorded before the first step)
     te = lock.t_lock_s
-    engage_torque = latch_rows[0]
+    engage_torque = latch_rows[0] if latch != "rigid" else math.nan  # a constraint has no force before its first step
     t = np.array(t_rows[1:])
     latch_rows, spring_rows, hinge_rows = latch_rows[1:], spring_rows[1:], hinge_rows[1:]
     mom = [np.array([row[i] for row in moment_rows[1:]]) for i in range(len(model.links))]  # (steps, n_el, 3)
@@ -284,7 +294,7 @@ def _pct(a: float, b: float) -> str:
     return f"{100 * (a - b) / b:+.2f}" if math.isfinite(a) and math.isfinite(b) else "-"
 
 
-def table(meshes, steps, latch_of, title: str, rho_after: float | None = None) -> None:
+def table(meshes, steps, latch_of, title: str, rho_after: float | None = None, strain_damping_s: float = 0.0) -> None:
     """Run every mesh and step, printing each row as it completes, then the differences
     from the finest run."""
     model, _ = fd.load_model()
@@ -297,10 +307,10 @@ def table(meshes, steps, latch_of, title: str, rho_after: float | None = None) -
     for n in meshes:
         latch = latch_of(n)
         for dt in steps:
-            r = runs[(n, dt)] = run_latch(model, n, dt, latch, rho_after=rho_after)
+            r = runs[(n, dt)] = run_latch(model, n, dt, latch, rho_after=rho_after, strain_damping_s=strain_damping_s)
             cells = [f"{n:3d} {dt:8.2e} {r.t_engage_s:8.5f} {r.rate_engage_deg_s:10.2f} {abs(r.engage_torque_nm):7.3f}"]
             for p in (r.latch_torque, r.latch_spring, r.link2_root, r.link1_tip):
-                cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f})")
+                cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f})" if math.isfinite(p.value_nm) else f"{'-':>15s}")
             for p in r.max_along:
                 cells.append(f"{p.value_nm:7.4f} ({1e3 * p.t_s:5.1f}; {p.x_over_l:4.2f})")
             cells.append(f"{r.link1_root.value_nm:7.4f} ({1e3 * r.link1_root.t_s:5.1f})")
@@ -326,6 +336,8 @@ def main() -> None:
     ap.add_argument("--elements", type=int, nargs="*", default=list(MESHES), help="elements per link")
     ap.add_argument("--dt", type=float, nargs="*", default=list(STEPS_S), help="steps [s]")
     ap.add_argument("--rho-after", type=float, help="spectral radius after the engagement (default: as before)")
+    ap.add_argument("--strain-damping", type=float, default=0.0, metavar="BETA",
+                    help="viscous damping of the beams' strains, BETA [s] times their stiffness (default 0)")
     ap.add_argument("--damping-mesh", type=int, default=32, help="elements per link of the modes that give c")
     args = ap.parse_args()
     import exudyn
@@ -333,17 +345,20 @@ def main() -> None:
     print(f"paper benchmark, latch on joint 2; exudyn {exudyn.__version__}, flexdeploy {fd.__version__}")
     t0 = time.perf_counter()
     meshes, steps = sorted(args.elements), sorted(args.dt, reverse=True)
+    beams = f"; beams' strain damping {args.strain_damping:g} s" if args.strain_damping else ""
     if args.modes:
         for n in meshes:
             print_modes(n)
             print()
     elif args.welded:
-        table(meshes, steps, lambda n: "rigid", "welded latch (rigid coordinate constraint)", args.rho_after)
+        table(meshes, steps, lambda n: "rigid", f"welded latch (rigid coordinate constraint){beams}", args.rho_after,
+              args.strain_damping)
     else:
         c = print_modes(args.damping_mesh).damping_nms_per_rad
         spring = LatchSpring(LATCH_STIFFNESS_NM_PER_RAD, c)
         table(meshes, steps, lambda n: spring,
-              f"compliant latch, k = {LATCH_STIFFNESS_NM_PER_RAD:g} N m/rad, c = {c:.5f} N m s/rad", args.rho_after)
+              f"compliant latch, k = {LATCH_STIFFNESS_NM_PER_RAD:g} N m/rad, c = {c:.5f} N m s/rad{beams}",
+              args.rho_after, args.strain_damping)
     print(f"\n{time.perf_counter() - t0:.0f} s")
 
 
