@@ -117,23 +117,28 @@ def chain_model(n_links: int, theory="rigid", senses=None, lock=True, n_el=2, or
 # -- the regression cases ---------------------------------------------------------------
 
 
+# the kitchen sinks' friction (Dahl's model, the default presliding angle)
+_KITCHEN_FRICTION = {"torque_model": "friction", "torque_nm": 2e-3}
+
+
 def _kitchen_sink():
     """3 Euler-Bernoulli links with gravity, Rayleigh damping, friction torques, tip rotary
     inertia and generalized-alpha: every term of the residual and tangent is active."""
     m = chain_model(3, "euler-bernoulli", n_el=2, dt=2e-3, t_end=2.0, scheme="generalized-alpha")
     links = tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=1e-4) for lk in m.links)
-    joints = tuple(dataclasses.replace(j, torque_model="friction", torque_nm=2e-3) for j in m.joints)
+    joints = tuple(dataclasses.replace(j, **_KITCHEN_FRICTION) for j in m.joints)
     return dataclasses.replace(m, links=links, joints=joints, gravity_m_s2=(0.3, -0.5),
                                rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
 
 
 def _long_kitchen_sink():
     """4 Timoshenko links (a border of 10: the low-rank arrowhead of the compiled step, see
-    kernels.use_lowrank) with gravity, Rayleigh damping, friction torques and tip rotary
-    inertia, through its first latch."""
-    m = chain_model(4, "timoshenko", n_el=2, order=2, dt=1e-3, t_end=1.5)
+    layout.use_lowrank) with gravity, Rayleigh damping, friction torques and tip rotary
+    inertia, through its first latch (to 0.015 s after it: the undamped Newmark rule goes
+    energy-unstable on this coarse chain's stiff modes some 0.1 s after the latch)."""
+    m = chain_model(4, "timoshenko", n_el=2, order=2, dt=1e-3, t_end=1.21)
     links = tuple(dataclasses.replace(lk, tip_rotary_inertia_kg_m2=1e-4) for lk in m.links)
-    joints = tuple(dataclasses.replace(j, torque_model="friction", torque_nm=2e-3) for j in m.joints)
+    joints = tuple(dataclasses.replace(j, **_KITCHEN_FRICTION) for j in m.joints)
     return dataclasses.replace(m, links=links, joints=joints, gravity_m_s2=(0.3, -0.5),
                                rayleigh_mass_1_s=0.5, rayleigh_stiffness_s=1e-4)
 
@@ -194,7 +199,7 @@ def _perturbed_chain():
     return Perturbed
 
 
-def run(model, perturb: bool = False) -> dict:
+def run(model, perturb: bool = False, backend: str = "numba") -> dict:
     """The results a regression case is compared on (arrays by name)."""
     import numpy as np
 
@@ -204,9 +209,9 @@ def run(model, perturb: bool = False) -> dict:
         from unittest import mock
 
         with mock.patch("flexdeploy.simulate.Chain", _perturbed_chain()):
-            r = simulate(model)
+            r = simulate(model, backend=backend)
     else:
-        r = simulate(model)
+        r = simulate(model, backend=backend)
     s = r.summary
     lock_t = np.array([ev["t_s"] for ev in r.events], dtype=float)
     lock_j = np.array([ev["joint"] for ev in r.events], dtype=float)

@@ -7,7 +7,8 @@
 
 The benchmark (Timoshenko, cubic elements) with joint 2's latch compliant: ``k`` N m/rad and
 the damping that gives the latched mode ``--zeta`` of critical (``modes.latch_damping_for``
-on the deployed structure of the finest mesh; the same damping for every mesh). Printed per
+on the deployed structure of the finest mesh, with the ``--set`` overrides; the same damping
+for every mesh). Printed per
 mesh and step, over the first second after the engagement: the peak latch torque, the peak
 moments at the latched hinge (link 2's root, link 1's tip), the largest ``|M(x)|`` along each
 link with its place ``x/l``, and link 1's root moment at its hub. ``--plastic``: the plastic
@@ -33,9 +34,10 @@ from flexdeploy import load_model, modes, simulate  # noqa: E402
 from flexdeploy.chain import Chain  # noqa: E402
 
 
-def latch_damping(k: float, zeta: float, elements: int) -> float:
-    """The latch damping for ``zeta`` of critical on the deployed benchmark's latched mode."""
-    model = load_model(overrides=[f"mesh.elements_per_link={elements}", 'joints.2.latch="compliant"',
+def latch_damping(k: float, zeta: float, elements: int, overrides: list[str]) -> float:
+    """The latch damping for ``zeta`` of critical on the deployed benchmark's latched mode
+    (with ``overrides``)."""
+    model = load_model(overrides=[*overrides, f"mesh.elements_per_link={elements}", 'joints.2.latch="compliant"',
                                   f"joints.2.latch_stiffness_nm_per_rad={k}"])[0]
     q, latched = modes.deployed(model)
     return modes.latch_damping_for(model, q, latched, 2, zeta)
@@ -74,7 +76,7 @@ def main() -> None:
     args = ap.parse_args()
     base = [f'solver.scheme="{args.scheme}"', *args.set]
     if not args.plastic:
-        c = latch_damping(args.k, args.zeta, max(args.elements))
+        c = latch_damping(args.k, args.zeta, max(args.elements), args.set)
         print(f"k = {args.k:g} N m/rad, c = {c:.6g} N m s/rad ({args.zeta:g} of critical on the latched mode, "
               f"{max(args.elements)} elements)")
         base += ['joints.2.latch="compliant"', f"joints.2.latch_stiffness_nm_per_rad={args.k}",

@@ -27,6 +27,16 @@ applied (``h_ok = h_used if h_used < h else max(h_ok, h_used)``).
 Extended once: the case ``chain4_timoshenko_kitchen_sink`` (a border wide enough for the
 low-rank arrowhead) was run on that same code with the same fix and its entries added to
 the file; the other entries are untouched.
+
+Changed once for an intended change of the model: ``torque_model = "friction"`` became
+Dahl's rate-independent friction (docs/theory.md §Friction), which the two kitchen-sink
+cases use. Their entries alone were rewritten (``--cases chain3_eb_kitchen_sink
+chain4_timoshenko_kitchen_sink --backend numpy``): from the numpy backend of the code that
+introduced the model (its evaluation, not the compiled kernels, which the test then holds to
+it); every other entry is untouched.
+
+    python3 benchmarks/make_reference.py --cases NAME [NAME ...] [--backend numpy]
+        # rewrite only those cases' entries
 """
 
 from __future__ import annotations
@@ -49,20 +59,25 @@ OUT = ROOT / "tests" / "data" / "reference_results.npz"
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="compare with the stored file, write nothing")
-    ap.add_argument("--origin", default="benchmarks/make_reference.py on the code of this working tree",
-                    help="what the file is generated from, stored as its _origin entry")
+    ap.add_argument("--origin", default=None,
+                    help="what the file is generated from, stored as its _origin entry (with --cases: added to it)")
+    ap.add_argument("--cases", nargs="+", metavar="NAME", help="rewrite only these cases' entries of the file")
+    ap.add_argument("--backend", default="numba", choices=("numba", "numpy"), help="the backend to run them on")
     args = ap.parse_args()
     testkit.use_source_keyed_numba_cache()
     from threadpoolctl import threadpool_limits
 
     out: dict[str, np.ndarray] = {}
+    chosen = {k: m for k, m in cases().items() if args.cases is None or k in args.cases}
+    if args.cases and set(args.cases) - set(chosen):
+        raise SystemExit(f"--cases: no case {sorted(set(args.cases) - set(chosen))}; the cases: {sorted(cases())}")
     with threadpool_limits(limits=1, user_api="blas"):
-        for name, model in cases().items():
-            for key, val in run(model).items():
+        for name, model in chosen.items():
+            for key, val in run(model, backend=args.backend).items():
                 out[f"{name}/{key}"] = val
             if not args.check:
                 # round-off sensitivity of each compared result (see the test)
-                pert = run(model, perturb=True)
+                pert = run(model, perturb=True, backend=args.backend)
                 for key in COMPARED:
                     out[f"{name}/{key}_roundoff"] = np.array(
                         float(np.max(np.abs(pert[key] - out[f"{name}/{key}"]), initial=0.0)))
@@ -81,7 +96,13 @@ def main() -> None:
                 print(f"{k}: relative difference {err:.3e}")
         print(f"worst relative difference {worst:.3e}")
         return
-    out["_origin"] = np.array(args.origin)
+    origin = args.origin or f"benchmarks/make_reference.py ({args.backend} backend) on the code of this working tree"
+    if args.cases:  # the other entries as they are
+        ref = dict(np.load(OUT))
+        ref.update(out)
+        origin = f"{ref['_origin']}; {', '.join(args.cases)}: {origin}"
+        out = ref
+    out["_origin"] = np.array(origin)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     np.savez(OUT, **out)
     print("wrote", OUT)

@@ -230,7 +230,8 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 change = what[run.target][1]
                 chain.joint_state.contact[change.joint] = change.to
                 contacts[change.joint] = contacts.get(change.joint, 0) + 1
-                restart = True  # (the latch damper's torque jumps)
+                # (no restart: the state does not jump, and accelerations made consistent with
+                # the damper's jump would be those of the nearly massless tip section it acts on)
             elif run.code == stepper.EVENT:
                 j = what[run.target][1]
                 record(state)  # the instant before the event
@@ -239,16 +240,16 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 events.append(ev)
                 if kind == "stop":
                     break
-                if kind == "engage":
+                if kind == "engage":  # nothing jumps: the run goes on from the same state (as at a contact change)
                     engaged[j] = True
                     chain.joint_state.contact[j] = STOP
                     warnings_at_events += _latch_resolution(model, chain, state.q, free, j)
-                else:
+                else:  # the rates jumped: consistent accelerations
                     tally.lost += lost
                     free = free[free != j]
+                    restart = True
                 tally.phase += 1
                 record(state)
-                restart = True
     finally:
         if bar is not None:
             bar.close()

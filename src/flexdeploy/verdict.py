@@ -33,10 +33,11 @@ class Verdict(NamedTuple):
 def model_warnings(model: Model) -> list[str]:
     """Warnings about the model as it is stepped: a joint whose law depends on the relative
     rotation's path or rate (friction, a hinge or latch damper) at the tip section of a
-    Timoshenko link that has no tip rotary inertia, under the undamped Newmark rule. That
-    section's rotation is a mode far above any step, which Newmark keeps alternating from
-    step to step in the joint's angle and rate (docs/theory.md §Friction)."""
-    if model.solver.scheme != "newmark" or model.beam_theory != "timoshenko" or model.reduction != "none":
+    Timoshenko link that has no tip rotary inertia. That section's rotation is a mode far
+    above any step, which the Newmark rule keeps alternating from step to step in the
+    joint's angle and rate, and on which a damper makes generalized-alpha's rates and the
+    damper's dissipation meaningless (docs/theory.md §Friction)."""
+    if model.beam_theory != "timoshenko" or model.reduction != "none":
         return []
     out = []
     for i, j in enumerate(model.joints[1:], start=1):
@@ -44,9 +45,9 @@ def model_warnings(model: Model) -> list[str]:
             (j.latch_kind == "compliant" and (j.latch_damping_nms_per_rad or 0.0) > 0)
         if sensitive and model.links[i - 1].tip_rotary_inertia_kg_m2 == 0.0:
             out.append(f"joint {i + 1}'s friction or damper acts on link {i}'s tip section, which has no rotary "
-                       f"inertia: under the Newmark rule that section's rotation alternates from step to step and "
-                       f"the result depends on solver.dt_s; give links.{i}.tip_rotary_inertia_kg_m2 the inertia "
-                       f"of the hinge's half on link {i}, or use solver.scheme = \"generalized-alpha\"")
+                       f"inertia: that section's rotation is a mode far above the step, and the result depends on "
+                       f"solver.dt_s; give links.{i}.tip_rotary_inertia_kg_m2 the inertia of the hinge's half on "
+                       f"link {i}")
     return out
 
 
