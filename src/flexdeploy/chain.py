@@ -161,9 +161,13 @@ class Chain:
                 if a_m or b_k:
                     self.C_damp[sl, sl] = a_m * fe.mass_matrix() + b_k * fe.K
         self.has_damping = bool(np.any(self.C_damp))
+        from .columns import flows
+        from .drives import drives_of
         from .hinges import joint_laws, new_joint_state
 
         self.laws = joint_laws(model)
+        self.drives = drives_of(model)
+        self.flows = flows(n)
         #: the joints' memory during a run (mutable; shared with the compiled layout)
         self.joint_state = new_joint_state(np.array([j.theta_init for j in model.joints]), n)
         self.gravity = np.array(model.gravity_m_s2, dtype=float)
@@ -187,12 +191,15 @@ class Chain:
 
     # ------------------------------------------------------------------ layout
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(q0, qd0)``: joint angles and rates from the model, elastic DOFs at rest."""
+        """``(q0, qd0)``: joint angles and rates from the model (a driven joint's rate its
+        drive's), elastic DOFs at rest."""
+        from .drives import initial_rate
+
         q = np.zeros(self.n_q)
         v = np.zeros(self.n_q)
         for i, jt in enumerate(self.model.joints):
             q[i] = jt.theta_init
-            v[i] = jt.omega_init
+            v[i] = initial_rate(jt)
         return q, v
 
     # -------------------------------------------------------------- kinematics
@@ -331,6 +338,7 @@ class Chain:
         js.friction[:] = initial_friction(self.laws, q[:n], qd[:n])
         js.engaged[:] = False
         js.contact[:] = 0
+        js.driven[:] = [j.prescribed for j in self.model.joints]
 
     def joint_torques(self, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Q, dQ/dtheta, dQ/domega)`` of every joint's laws at ``(q, qd)``
@@ -356,9 +364,7 @@ class Chain:
         [J], by the trapezoidal rule on the coordinate increments (exact for the
         average-acceleration scheme on linear forces): the same sums as the compiled
         :func:`flexdeploy.compiled.evaluation.energy_flows`."""
-        from .columns import flows as flow_layout
-
-        fl = flow_layout(self.n_links)
+        fl = self.flows
         f = _hinge("joint_flows")
         for j in range(self.n_links):
             work, hinge, latch = f(self.laws, self.joint_state, j, q0[j], qd0[j], q1[j], qd1[j])
@@ -368,6 +374,30 @@ class Chain:
         if self.has_damping:
             fd = 0.5 * (self.C_damp @ qd0 + self.C_damp @ qd1)
             flows[fl.damped] += float(fd @ (q1 - q0))
+
+    def prescribe(self, t: float, q, qd, qdd, aux) -> None:
+        """The driven joints' coordinates at their drives' motion at ``t``
+        (:func:`flexdeploy.drives.prescribe_joints`, run by the interpreter)."""
+        from . import drives
+        from .interpreted import interpreted
+
+        if "prescribe_joints" not in _HINGES:
+            _HINGES["prescribe_joints"] = interpreted(drives.prescribe_joints)
+        _HINGES["prescribe_joints"](self.drives, self.joint_state.driven, t, q, qd, qdd, aux)
+
+    def drive_torques(self, q_old, q, qd, qdd, flows: np.ndarray, accumulate: bool) -> None:
+        """Each driven joint's drive torque at ``(q, qd, qdd)`` (the residual of its equation)
+        into ``flows``, and with ``accumulate`` the drives' work since ``q_old`` (trapezoidal):
+        :func:`flexdeploy.compiled.evaluation.drive_torques`."""
+        driven = self.joint_state.driven
+        if not np.any(driven):
+            return
+        if "record_drive_torques" not in _HINGES:
+            from . import drives
+            from .interpreted import interpreted
+
+            _HINGES["record_drive_torques"] = interpreted(drives.record_drive_torques)
+        _HINGES["record_drive_torques"](self.flows, driven, self.residual(q, qd, qdd), q_old, q, flows, accumulate)
 
     def step_accepted(self, q: np.ndarray) -> None:
         """After an accepted step ending at ``q``: the joints' memory advanced

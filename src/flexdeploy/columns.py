@@ -4,8 +4,8 @@
 :class:`flexdeploy.results.Result`) and their offsets in an output row (:class:`Columns`),
 which the compiled kernel (:func:`flexdeploy.compiled.outputs.output_rows`) and the
 recorder's numpy path (:class:`flexdeploy.recorder.Recorder`) both write by. A group of
-columns is one per run, one per link (``_{i}``), one per joint (``_{i}``) or one per joint
-with a lock angle (``_{j}``); docs/outputs.md describes each.
+columns is one per run, one per link (``_{i}``), one per joint (``_{i}``), one per joint with
+a lock angle or one per driven joint (``_{j}``); docs/outputs.md describes each.
 
 The energy flows of a step (:class:`Flows`) are the work and dissipations the stepping
 accumulates (trapezoidal on the coordinates' increments) in a vector, in this order.
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-#: ``(field of Columns, name pattern, one per: "run" | "link" | "joint" | "latch")``, in file order
+#: ``(field of Columns, name pattern, one per: "run" | "link" | "joint" | "latch" | "drive")``, in file order
 GROUPS = (
     ("t", "t_s", "run"),
     ("phase", "phase", "run"),
@@ -29,11 +29,13 @@ GROUPS = (
     ("tip_moment", "tip_moment_{i}_nm", "link"),
     ("max_moment", "max_moment_{i}_nm", "link"),
     ("latch_torque", "latch_torque_{i}_nm", "latch"),
+    ("drive_torque", "drive_torque_{i}_nm", "drive"),
     ("energy_kinetic", "energy_kinetic_j", "run"),
     ("energy_strain", "energy_strain_j", "run"),
     ("energy_spring", "energy_spring_j", "run"),
     ("energy_latch", "energy_latch_j", "run"),
     ("work_torque", "work_torque_j", "run"),
+    ("work_drive", "work_drive_j", "run"),
     ("energy_lost", "energy_lost_j", "run"),
     ("energy_gravity", "energy_gravity_j", "run"),
     ("energy_damped", "energy_damped_j", "run"),
@@ -60,11 +62,13 @@ class Columns(NamedTuple):
     tip_moment: int
     max_moment: int
     latch_torque: int
+    drive_torque: int
     energy_kinetic: int
     energy_strain: int
     energy_spring: int
     energy_latch: int
     work_torque: int
+    work_drive: int
     energy_lost: int
     energy_gravity: int
     energy_damped: int
@@ -76,21 +80,30 @@ class Columns(NamedTuple):
 
 
 class Flows(NamedTuple):
-    """The index of each energy flow in the stepping's flow vector (``n_flows`` entries
-    for ``n`` joints): the work of the joint torques (constant and friction), the energy
-    dissipated by Rayleigh damping, by the hinge dampers, and by each joint's latch damper
-    (``latch .. latch + n - 1``) [J]."""
+    """The index of each entry of the stepping's flow vector (``n_flows`` entries for ``n``
+    joints): the work of the joint torques (constant and friction), the energy dissipated by
+    Rayleigh damping, by the hinge dampers, and by each joint's latch damper (``latch ..
+    latch + n - 1``), the work of the drives [J]; and, not summed but at the step's end,
+    each joint's drive torque (``drive_torque .. drive_torque + n - 1``, 0 where none) [N m]."""
 
     work_torque: int
     damped: int
     hinge_damped: int
     latch: int
+    work_drive: int
+    drive_torque: int
     n_flows: int
 
 
 def flows(n_joints: int) -> Flows:
     """The :class:`Flows` of a chain of ``n_joints`` joints."""
-    return Flows(work_torque=0, damped=1, hinge_damped=2, latch=3, n_flows=3 + n_joints)
+    return Flows(work_torque=0, damped=1, hinge_damped=2, latch=3, work_drive=3 + n_joints,
+                 drive_torque=4 + n_joints, n_flows=4 + 2 * n_joints)
+
+
+def driven_joints(model) -> list[int]:
+    """The joints (0-based) with a drive: those with a ``drive_torque`` column."""
+    return [i for i, j in enumerate(model.joints) if j.prescribed]
 
 
 def latch_joints(model) -> list[int]:
@@ -102,7 +115,7 @@ def column_layout(model) -> tuple[Columns, list[str]]:
     """``(offsets, names)`` of ``model``'s time-series columns."""
     n = len(model.links)
     counts = {"run": [None], "link": list(range(1, n + 1)), "joint": list(range(1, n + 1)),
-              "latch": [j + 1 for j in latch_joints(model)]}
+              "latch": [j + 1 for j in latch_joints(model)], "drive": [j + 1 for j in driven_joints(model)]}
     offsets, names = {}, []
     for field, pattern, per in GROUPS:
         offsets[field] = len(names)

@@ -4,14 +4,15 @@ Layout (key names are the public contract)::
 
     title = "..."                      # optional
     [model]   beam_theory, gravity_m_s2, rayleigh_mass_1_s, rayleigh_stiffness_s,
-              reduction, modes_per_link
+              reduction, modes_per_link, geometric_stiffening
     [[links]] length_m, width_m + thickness_m | area_m2 + inertia_m4, density_kg_m3,
               youngs_modulus_pa, poisson_ratio | shear_modulus_pa, shear_coefficient,
               tip_mass_kg, tip_rotary_inertia_kg_m2
     [[joints]] sense, rotary_inertia_kg_m2, spring_stiffness_nm_per_rad, pre_rotation_deg,
               torque_nm, torque_model, friction_presliding_deg, damping_nms_per_rad,
               initial_angle_deg, initial_rate_deg_s, lock_angle_deg, latch,
-              latch_stiffness_nm_per_rad, latch_damping_nms_per_rad, latch_backlash_deg
+              latch_stiffness_nm_per_rad, latch_damping_nms_per_rad, latch_backlash_deg,
+              drive, drive_profile, drive_rate_deg_s, drive_ramp_s, drive_times_s, drive_angles_deg
     [mesh]    elements_per_link, element_order, shear_integration
     [solver]  dt_s, t_end_s, scheme, rho_inf, newton_rtol, newton_atol, newton_max_iter,
               max_step_cuts, lock_tol_rad, stop_at_lock
@@ -36,7 +37,7 @@ from .model import MISSING, ConfigError, Joint, Link, Mesh, Model, Output, Solve
 
 _SECTIONS = {"model": None, "mesh": Mesh, "solver": Solver, "output": Output}
 _MODEL_KEYS = ("beam_theory", "gravity_m_s2", "rayleigh_mass_1_s", "rayleigh_stiffness_s",
-               "reduction", "modes_per_link")
+               "reduction", "modes_per_link", "geometric_stiffening")
 #: keys that no longer exist, with what replaced them
 _REMOVED = {"model.friction_rate_deg_s": 'no longer used: torque_model = "friction" is Dahl\'s rate-independent '
                                          "model, whose presliding angle is joints.N.friction_presliding_deg "
@@ -138,8 +139,8 @@ def model_to_dict(model: Model, title: str | None = None) -> dict:
                     for k in _MODEL_KEYS}
     out["links"] = [{k: getattr(lk, k) for k in _keys(Link) if getattr(lk, k) is not None}
                     for lk in model.links]
-    out["joints"] = [{k: getattr(jt, k) for k in _keys(Joint) if getattr(jt, k) is not None}
-                     for jt in model.joints]
+    out["joints"] = [{k: (list(v) if isinstance(v, tuple) else v) for k in _keys(Joint)
+                      if (v := getattr(jt, k)) is not None} for jt in model.joints]
     for sec in ("mesh", "solver", "output"):
         obj = getattr(model, sec)
         out[sec] = {k: getattr(obj, k) for k in _keys(type(obj))}

@@ -63,12 +63,14 @@ PLAY, STOP, HOOK = 0, 1, -1
 class JointState(NamedTuple):
     """What the laws remember during a run (one entry per joint): the angle at the start
     of the current step and the friction torque there (Dahl's state), whether a compliant
-    latch has engaged, and its contact state (``PLAY``, ``STOP``, ``HOOK``)."""
+    latch has engaged, its contact state (``PLAY``, ``STOP``, ``HOOK``), and whether the
+    joint's drive still prescribes it (:mod:`flexdeploy.drives`; it ends at the latch)."""
 
     theta_start: np.ndarray  # [rad]
     friction: np.ndarray  # F at theta_start [N m]
     engaged: np.ndarray  # bool
     contact: np.ndarray  # int
+    driven: np.ndarray  # bool
 
 
 def joint_laws(model) -> JointLaws:
@@ -111,7 +113,8 @@ def new_joint_state(q: np.ndarray, n: int) -> JointState:
     """The :class:`JointState` at the start of a run from the coordinates ``q`` (``n``
     joints): no friction torque, no latch engaged."""
     return JointState(theta_start=np.ascontiguousarray(q[:n], dtype=float), friction=np.zeros(n),
-                      engaged=np.zeros(n, dtype=np.bool_), contact=np.zeros(n, dtype=np.int64))
+                      engaged=np.zeros(n, dtype=np.bool_), contact=np.zeros(n, dtype=np.int64),
+                      driven=np.zeros(n, dtype=np.bool_))
 
 
 class ContactTarget(NamedTuple):

@@ -3,7 +3,8 @@
 :func:`latch_summary` gives, per joint with a lock angle, when it latched and the load its
 latch carried: for a compliant latch the peak torque (from the ``latch_torque_{j}_nm``
 column) and the energy its damper dissipated; for a plastic latch the angular impulse and the
-kinetic energy lost at the impact. :func:`moment_summary` gives, per link, the largest
+kinetic energy lost at the impact. :func:`drive_summary` gives each drive's peak torque.
+:func:`moment_summary` gives, per link, the largest
 ``|M(x)|`` over the run and where and when it occurred, from the link's bending-moment
 stations (:class:`flexdeploy.elements.LinkFE`). Both go into ``summary.json``
 (docs/outputs.md) and the sweep tables. They are taken over the recorded rows (every step
@@ -15,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .columns import column_layout, flows, latch_joints
+from .columns import column_layout, driven_joints, flows, latch_joints
 
 
 def latch_summary(model, events: list[dict], rows: np.ndarray, peaks: dict, flow_totals: np.ndarray,
@@ -66,4 +67,17 @@ def moment_summary(chain, Q: np.ndarray, t: np.ndarray, peaks: dict) -> dict:
         s = int(np.argmax(np.abs(M)))
         out[f"link_{i + 1}"] = {"peak_nm": float(M[s]), "x_over_l": float(fe.moment_x[s] / fe.length),
                                 "t_s": float(t[row])}
+    return out
+
+
+def drive_summary(model, rows: np.ndarray, peaks: dict, flow_totals: np.ndarray) -> list[dict]:
+    """Per driven joint: ``joint``, ``peak_torque_nm`` and ``t_peak_s`` (the drive torque of
+    largest magnitude, signed, and when), and ``work_j`` (all drives' work over the run)."""
+    cols, _ = column_layout(model)
+    fl = flows(len(model.joints))
+    out = []
+    for a, j in enumerate(driven_joints(model)):
+        k = peaks[cols.drive_torque + a][1]
+        out.append({"joint": j + 1, "peak_torque_nm": float(rows[k, cols.drive_torque + a]),
+                    "t_peak_s": float(rows[k, cols.t]), "work_j": float(flow_totals[fl.work_drive])})
     return out

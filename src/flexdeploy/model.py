@@ -27,6 +27,8 @@ from typing import Any
 BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
 TORQUE_MODELS = ("constant", "friction")
 LATCHES = ("plastic", "compliant")
+DRIVES = ("free", "prescribed")
+DRIVE_PROFILES = ("spin-up",)
 #: Dahl friction's presliding angle F_c / sigma when none is given [deg] (docs/theory.md §Friction)
 FRICTION_PRESLIDING_DEG = 0.0005
 NEWTON_MATRIX = ("fresh", "reuse")
@@ -312,6 +314,12 @@ class Joint:
     latch_stiffness_nm_per_rad: float | None = None
     latch_damping_nms_per_rad: float | None = None
     latch_backlash_deg: float | None = None
+    drive: str = "free"
+    drive_profile: str | None = None
+    drive_rate_deg_s: float | None = None
+    drive_ramp_s: float | None = None
+    drive_times_s: tuple[float, ...] | None = None
+    drive_angles_deg: tuple[float, ...] | None = None
     name: str = "joints[?]"
 
     def __post_init__(self) -> None:
@@ -344,10 +352,81 @@ class Joint:
                                   f"must be below lock_angle_deg = {self.lock_angle_deg} (a joint unfolds "
                                   "towards larger angles in its sense; flip sense to approach from the other side)")
         self._check_latch()
+        self._check_drive()
         _as_floats(self, "rotary_inertia_kg_m2", "spring_stiffness_nm_per_rad", "pre_rotation_deg", "torque_nm",
                    "friction_presliding_deg", "damping_nms_per_rad", "initial_angle_deg", "initial_rate_deg_s",
                    "lock_angle_deg", "latch_stiffness_nm_per_rad", "latch_damping_nms_per_rad",
-                   "latch_backlash_deg")
+                   "latch_backlash_deg", "drive_rate_deg_s", "drive_ramp_s")
+
+    def _check_drive(self) -> None:
+        """A prescribed joint: either the named profile (``drive_profile``, ``drive_rate_deg_s``,
+        ``drive_ramp_s``) or a table (``drive_times_s``, ``drive_angles_deg``), not both; a
+        free one none of them."""
+        n = self.name
+        _choice(f"{n}.drive", self.drive, DRIVES)
+        profile_keys = ("drive_profile", "drive_rate_deg_s", "drive_ramp_s")
+        table_keys = ("drive_times_s", "drive_angles_deg")
+        given = [k for k in (*profile_keys, *table_keys) if getattr(self, k) is not None]
+        if self.drive == "free":
+            if given:
+                raise ConfigError(f"{n}.{given[0]}", getattr(self, given[0]),
+                                  'applies to drive = "prescribed" (this joint is free)')
+            return
+        profile = [k for k in given if k in profile_keys]
+        table = [k for k in given if k in table_keys]
+        if profile and table:
+            raise ConfigError(f"{n}.{table[0]}", getattr(self, table[0]),
+                              f"give either the profile ({', '.join(profile_keys)}) or the table "
+                              f"({', '.join(table_keys)}) of drive = \"prescribed\", not both")
+        if not profile and not table:
+            raise ConfigError(f"{n}.drive", self.drive, 'needs drive_profile = "spin-up" (with drive_rate_deg_s '
+                              "and drive_ramp_s) or a table (drive_times_s, drive_angles_deg)")
+        if profile:
+            if self.drive_profile is None:
+                raise ConfigError(f"{n}.drive_profile", MISSING, "must be given with drive_rate_deg_s and "
+                                  f"drive_ramp_s: one of {', '.join(repr(p) for p in DRIVE_PROFILES)}")
+            _choice(f"{n}.drive_profile", self.drive_profile, DRIVE_PROFILES)
+            for k in ("drive_rate_deg_s", "drive_ramp_s"):
+                if getattr(self, k) is None:
+                    raise ConfigError(f"{n}.{k}", MISSING, f'drive_profile = "{self.drive_profile}" needs it')
+            _finite(f"{n}.drive_rate_deg_s", self.drive_rate_deg_s)
+            _positive(f"{n}.drive_ramp_s", self.drive_ramp_s)
+            if self.initial_rate_deg_s != 0.0:
+                raise ConfigError(f"{n}.initial_rate_deg_s", self.initial_rate_deg_s,
+                                  "must be 0 with the spin-up profile (it starts from rest)")
+            return
+        for k in table_keys:
+            if getattr(self, k) is None:
+                raise ConfigError(f"{n}.{k}", MISSING, "the drive's table needs drive_times_s and drive_angles_deg")
+        times, angles = self.drive_times_s, self.drive_angles_deg
+        for k, v in (("drive_times_s", times), ("drive_angles_deg", angles)):
+            if not isinstance(v, (list, tuple)) or len(v) < 2:
+                raise ConfigError(f"{n}.{k}", v, "must be a list of at least two numbers")
+            for x in v:
+                _finite(f"{n}.{k}", x)
+        if len(times) != len(angles):
+            raise ConfigError(f"{n}.drive_angles_deg", list(angles), f"must have as many entries as drive_times_s "
+                              f"({len(times)}), has {len(angles)}")
+        if times[0] != 0 or any(b <= a for a, b in zip(times, times[1:])):
+            raise ConfigError(f"{n}.drive_times_s", list(times), "must start at 0 and increase strictly")
+        if angles[0] != self.initial_angle_deg:
+            raise ConfigError(f"{n}.initial_angle_deg", self.initial_angle_deg,
+                              f"must equal the drive's first angle, drive_angles_deg[0] = {angles[0]!r}")
+        object.__setattr__(self, "drive_times_s", tuple(float(x) for x in times))
+        object.__setattr__(self, "drive_angles_deg", tuple(float(x) for x in angles))
+        if self.initial_rate_deg_s != 0.0:
+            rate = self.drive_spline()(0.0, 1)
+            if abs(rate - self.initial_rate_deg_s) > 1e-9 * max(1.0, abs(rate)):
+                raise ConfigError(f"{n}.initial_rate_deg_s", self.initial_rate_deg_s,
+                                  f"must be 0 (its default) or the drive's rate at t = 0, {rate:.10g} deg/s: a "
+                                  "prescribed joint starts at its drive's rate")
+
+    def drive_spline(self):
+        """The table drive's C2 cubic spline (``scipy.interpolate.CubicSpline``, not-a-knot)
+        of the angle [deg] in time [s]."""
+        from scipy.interpolate import CubicSpline
+
+        return CubicSpline(list(self.drive_times_s), list(self.drive_angles_deg), bc_type="not-a-knot")
 
     def _check_latch(self) -> None:
         n = self.name
@@ -397,6 +476,11 @@ class Joint:
     def lock_direction(self) -> int:
         """+1: the joint locks when theta rises to its lock angle; 0: it never locks."""
         return 0 if self.lock_angle_deg is None else 1
+
+    @property
+    def prescribed(self) -> bool:
+        """Whether the joint's motion is prescribed (``drive = "prescribed"``)."""
+        return self.drive == "prescribed"
 
     @property
     def latch_kind(self) -> str | None:
@@ -536,6 +620,8 @@ class Model:
     ``reduction = "modes"``: each flexible link's elastic DOFs are replaced by its lowest
     ``modes_per_link`` clamped-free modes (with its tip mass and tip rotary inertia), a
     component-mode reduction of the same finite-element model; ``"none"``: the full model.
+    ``geometric_stiffening``: a link's bending feels the axial force of its own acceleration
+    field (centrifugal tension when it spins; docs/theory.md §Geometric stiffening).
     """
 
     links: tuple[Link, ...]
@@ -549,6 +635,7 @@ class Model:
     rayleigh_stiffness_s: float = 0.0
     reduction: str = "none"
     modes_per_link: int = 4
+    geometric_stiffening: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "links", tuple(self.links))
@@ -581,6 +668,13 @@ class Model:
                 raise ConfigError("model.modes_per_link", self.modes_per_link,
                                   f"{allowed}: the mesh has {n_dof} elastic DOFs per link and the "
                                   "reduced basis adds two static tip shapes")
+        if not isinstance(self.geometric_stiffening, bool):
+            raise ConfigError("model.geometric_stiffening", self.geometric_stiffening, "must be true or false")
+        for j in self.joints:
+            if j.drive_times_s is not None and j.drive_times_s[-1] < self.solver.t_end_s:
+                raise ConfigError(f"{j.name}.drive_times_s", list(j.drive_times_s),
+                                  f"must cover the run: its last time {j.drive_times_s[-1]:g} s is before "
+                                  f"solver.t_end_s = {self.solver.t_end_s:g} s")
 
     @property
     def n_links(self) -> int:

@@ -20,7 +20,7 @@ import os
 import numpy as np
 
 from .chain import Chain
-from .columns import column_layout, flows, latch_joints
+from .columns import column_layout, driven_joints, flows, latch_joints
 from .integrate import StepState
 
 
@@ -39,8 +39,10 @@ class Recorder:
         self.e0 = math.nan
         self.max_residual = 0.0
         #: the row of the largest |value| so far of each column of ``peak_columns``: (|value|, row)
+        self.driven_joints = np.array(driven_joints(chain.model), dtype=np.int64)
         self.peak_columns = [self.columns.max_moment + i for i in range(chain.n_links)] + \
-            [self.columns.latch_torque + a for a in range(self.latch_joints.size)]
+            [self.columns.latch_torque + a for a in range(self.latch_joints.size)] + \
+            [self.columns.drive_torque + a for a in range(self.driven_joints.size)]
         self.peaks = {c: (-1.0, 0) for c in self.peak_columns}
         self.storage = None
         self._files = None
@@ -91,6 +93,7 @@ class Recorder:
         spring, latch = pot[:, 0], pot[:, 1]
         work, damped, hinge = flows[:, fl.work_torque], flows[:, fl.damped], flows[:, fl.hinge_damped]
         dissipated = np.sum(flows[:, fl.latch:fl.latch + n], axis=1)
+        drive = flows[:, fl.work_drive]
         W = ch._W_tip
         groups = {"t": t, "phase": float(phase), "theta": np.degrees(Q[:, :n]), "omega": np.degrees(QD[:, :n]),
                   "tip_w": Q @ W.T, "tip_wdot": QD @ W.T, "tip_x": tips[:, :, 0], "tip_y": tips[:, :, 1],
@@ -98,10 +101,12 @@ class Recorder:
                   "tip_moment": tip, "max_moment": peak,
                   "latch_torque": np.array([ch.latch_torques(q, qd, self.latch_joints) for q, qd in zip(Q, QD)]
                                            ).reshape(len(t), self.latch_joints.size),
+                  "drive_torque": flows[:, fl.drive_torque + self.driven_joints],
                   "energy_kinetic": ke, "energy_strain": strain, "energy_spring": spring, "energy_latch": latch,
-                  "work_torque": work, "energy_lost": lost, "energy_gravity": grav, "energy_damped": damped,
-                  "energy_hinge_damped": hinge, "energy_latch_dissipated": dissipated,
-                  "energy_residual": ke + strain + spring + latch + grav - work + damped + hinge + dissipated + lost,
+                  "work_torque": work, "work_drive": drive, "energy_lost": lost, "energy_gravity": grav,
+                  "energy_damped": damped, "energy_hinge_damped": hinge, "energy_latch_dissipated": dissipated,
+                  "energy_residual": (ke + strain + spring + latch + grav - work - drive + damped + hinge + dissipated
+                                      + lost),
                   "angular_momentum": hmom}
         for name, v in groups.items():
             at = getattr(c, name)
@@ -116,7 +121,8 @@ class Recorder:
 
         ch = self.chain
         f64 = np.float64
-        output_rows(ch._layout, self.columns, self.flows, self.latch_joints, np.ascontiguousarray(Q, dtype=f64),
+        output_rows(ch._layout, self.columns, self.flows, self.latch_joints, self.driven_joints,
+                    np.ascontiguousarray(Q, dtype=f64),
                     np.ascontiguousarray(QD, dtype=f64), np.ascontiguousarray(t, dtype=f64), flows,
                     float(phase), float(lost), ch.has_gravity, ch._kappa_EI, ch._rigid, out)
 

@@ -25,7 +25,7 @@ from .columns import flows
 from .compiled.loop import EventTargets, Stepper, event_targets
 from .hinges import STOP, contact_targets
 from .integrate import GeneralizedAlpha, StepState
-from .loads import latch_summary, moment_summary
+from .loads import drive_summary, latch_summary, moment_summary
 from .locking import lock_event
 from .model import Model
 from .recorder import Recorder
@@ -168,7 +168,8 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
     direction = np.array([j.lock_direction for j in model.joints])
     stepper = Stepper(chain, step_params(model))
     q0, v0 = chain.initial_state()
-    free = np.arange(chain.n_q)
+    # the driven joints take no degree of freedom while their drives last
+    free = np.array([k for k in range(chain.n_q) if k >= n or not model.joints[k].prescribed], dtype=np.int64)
     state = StepState(0.0, q0, v0, np.zeros(chain.n_q), np.zeros(chain.n_q))
     tally = _Tally(flows=np.zeros(flows(n).n_flows))
     every = model.output.every
@@ -182,7 +183,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
         rec.record(s, tally.flows, tally.phase, tally.lost)
 
     chain.reset_joint_state(q0, v0)
-    engaged = chain.joint_state.engaged
+    engaged, driven = chain.joint_state.engaged, chain.joint_state.driven
     compliant = chain.laws.latch_compliant
     record(state)
     for i, w in enumerate(chain.tip_deflection(state.q)):
@@ -193,7 +194,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
         """The events the run can meet now, and what each is: the joints that can still
         latch (a lock angle, free, not engaged) reaching it, then the contact changes of
         the engaged compliant latches with play (:func:`flexdeploy.hinges.contact_targets`)."""
-        latch = [j for j in range(n) if direction[j] != 0 and j in free and not engaged[j]]
+        latch = [j for j in range(n) if direction[j] != 0 and (j in free or driven[j]) and not engaged[j]]
         contact = contact_targets(chain.laws, chain.joint_state)
         what = [("latch", j) for j in latch] + [("contact", c) for c in contact]
         return (event_targets(latch + [c.joint for c in contact], [theta_lock[j] for j in latch] +
@@ -236,16 +237,20 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 j = what[run.target][1]
                 record(state)  # the instant before the event
                 kind = "stop" if sv.stop_at_lock else "engage" if compliant[j] else "lock"
-                state, ev, lost = lock_event(chain, state, j, free, theta_lock, kind)
+                state, ev, lost = lock_event(chain, state, j, np.union1d(free, [j]), theta_lock, kind)
                 events.append(ev)
                 if kind == "stop":
                     break
                 if kind == "engage":  # nothing jumps: the run goes on from the same state (as at a contact change)
                     engaged[j] = True
                     chain.joint_state.contact[j] = STOP
+                    if driven[j]:  # the drive ends: the joint is free on its latch
+                        driven[j] = False
+                        free = np.union1d(free, [j])
                     warnings_at_events += _latch_resolution(model, chain, state.q, free, j)
                 else:  # the rates jumped: consistent accelerations
                     tally.lost += lost
+                    driven[j] = False  # a drive ends at its latch
                     free = free[free != j]
                     restart = True
                 tally.phase += 1
@@ -280,6 +285,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
         "max_abs_tip_deflection_m": _max_tip_table(tally),
         "latches": latch_summary(model, events, rows, rec.peaks, tally.flows, contacts),
         "max_moment": moment_summary(chain, q_rows, rows[:, rec.columns.t], rec.peaks),
+        "drives": drive_summary(model, rows, rec.peaks, tally.flows),
         "energy_residual_max_j": rec.max_residual,
         "warnings": warnings,
         "notes": model.unused_options(),
@@ -314,17 +320,27 @@ def _stepping_failure(run, model: Model, what: list) -> str:
 
 
 def _latch_resolution(model: Model, chain: Chain, q: np.ndarray, free: np.ndarray, j: int) -> list[str]:
-    """A warning when ``solver.dt_s`` does not resolve the mode that joint ``j``'s latch,
-    engaged at ``q``, holds (more than a tenth of its period), naming the step that would."""
+    """Warnings when ``solver.dt_s`` does not resolve joint ``j``'s latch, engaged at ``q``:
+    the mode it holds (more than a tenth of its period), or its damper's time constant on
+    the tip section it acts on (``J / c_L``, ``J`` that section's rotary inertia: more than a
+    tenth of it), each naming the step that would (docs/theory.md §Hinge laws)."""
     from .modes import latched_mode
 
-    f_hz, share = latched_mode(model, q, [i + 1 for i in range(chain.n_links) if i not in free], j + 1)
+    out = []
     dt = model.solver.dt_s
-    if f_hz <= 0 or dt <= 0.1 / f_hz:
-        return []
-    return [f"the latch of joint {j + 1} holds a mode of {f_hz:.4g} Hz (its spring {100 * share:.3g} % of the "
-            f"mode's stiffness energy), period {1 / f_hz:.3g} s: solver.dt_s = {dt:g} does not resolve it; "
-            f"solver.dt_s = {0.1 / f_hz:.2g} (a tenth of the period) would"]
+    f_hz, share = latched_mode(model, q, [i + 1 for i in range(chain.n_links) if i not in free], j + 1)
+    if f_hz > 0 and dt > 0.1 / f_hz:
+        out.append(f"the latch of joint {j + 1} holds a mode of {f_hz:.4g} Hz (its spring {100 * share:.3g} % of "
+                   f"the mode's stiffness energy), period {1 / f_hz:.3g} s: solver.dt_s = {dt:g} does not resolve it; "
+                   f"solver.dt_s = {0.1 / f_hz:.2g} (a tenth of the period) would")
+    c = model.joints[j].latch_damping_nms_per_rad or 0.0
+    inertia = model.links[j - 1].tip_rotary_inertia_kg_m2 if j > 0 else 0.0
+    if c > 0 and inertia > 0 and dt > 0.1 * inertia / c:
+        out.append(f"the latch damper of joint {j + 1} acts on link {j}'s tip section with the time constant "
+                   f"J / c = {inertia / c:.3g} s (its rotary inertia over the damping): solver.dt_s = {dt:g} does not "
+                   f"resolve it, and the peak latch torque, set at the contact, depends on the step; "
+                   f"solver.dt_s = {0.1 * inertia / c:.2g} would")
+    return out
 
 
 def _max_tip_table(tally: _Tally) -> dict:

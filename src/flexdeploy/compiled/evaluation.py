@@ -2,7 +2,7 @@
 
 The Newton step (:mod:`.newton`) and the stepping of a run (:mod:`.loop`) are written
 once, in the subset of Python that numba compiles. Everything they need from the model goes
-through the six functions of this module, whose first argument is the *system*::
+through the eight functions of this module, whose first argument is the *system*::
 
     newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd) -> bool
         residual and Newton matrix at the iterate (the residual of the free coordinates
@@ -18,6 +18,11 @@ through the six functions of this module, whose first argument is the *system*::
         (the order of flexdeploy.columns.flows)
     step_accepted(system, q)
         after an accepted step ending at q: the joints' memory advanced (friction state)
+    prescribe(system, t, q, qd, qdd, aux)
+        the driven joints' coordinates set to their drives' motion at t
+    drive_torques(system, ws, q_old, q, qd, qdd, flows, accumulate)
+        each driven joint's drive torque at (q, qd, qdd) into flows (the residual of its
+        equation), and with accumulate the drives' work over the step from q_old
     track_tips(system, q, max_tip)
         max_tip <- max(max_tip, |tip deflection of each link|) [m]
 
@@ -49,7 +54,7 @@ import scipy.linalg
 from numba import njit
 
 from ..chain import Chain
-from ..columns import flows as _flow_layout
+from ..drives import prescribe_joints, record_drive_torques
 from ..hinges import advance_joint_state, joint_flows
 from .arrowhead import gather_arrow
 from .assembly import assemble, runtime
@@ -59,10 +64,6 @@ from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
 
 # -- compiled (the system: a Layout) --------------------------------------------------------
-
-# the entries of the flow vector (flexdeploy.columns.Flows; the latch's, one per joint, from FLOW_LATCH)
-_FLOWS = _flow_layout(0)
-FLOW_WORK, FLOW_DAMPED, FLOW_HINGE, FLOW_LATCH = _FLOWS.work_torque, _FLOWS.damped, _FLOWS.hinge_damped, _FLOWS.latch
 
 
 @njit(cache=True, inline="always")
@@ -132,13 +133,13 @@ def newton_solve(lay, arrow, ws, lr, dx):
 def energy_flows(lay, q, qd, qn, qdn, flows):
     """Add the work of the joint torques and the energy dissipated by damping over the step
     from ``(q, qd)`` to ``(qn, qdn)`` to ``flows`` [J] (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
-    laws, js, K_ptr, K_idx, C_val = lay.joints, lay.joint_state, lay.K_ptr, lay.K_idx, lay.C_val
+    laws, js, K_ptr, K_idx, C_val, fl = lay.joints, lay.joint_state, lay.K_ptr, lay.K_idx, lay.C_val, lay.flows
     n = js.theta_start.size
     for j in range(n):
         work, hinge, latch = joint_flows(laws, js, j, q[j], qd[j], qn[j], qdn[j])
-        flows[FLOW_WORK] += work
-        flows[FLOW_HINGE] += hinge
-        flows[FLOW_LATCH + j] += latch
+        flows[fl.work_torque] += work
+        flows[fl.hinge_damped] += hinge
+        flows[fl.latch + j] += latch
     if lay.rayleigh:
         dis = 0.0
         for r in range(q.size):
@@ -146,13 +147,33 @@ def energy_flows(lay, q, qd, qn, qdn, flows):
             for m in range(K_ptr[r], K_ptr[r + 1]):
                 f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
             dis += 0.5 * f * (qn[r] - q[r])
-        flows[FLOW_DAMPED] += dis
+        flows[fl.damped] += dis
 
 
 @njit(cache=True, inline="always")
 def step_accepted(lay, q):
     """After an accepted step ending at ``q``: the joints' memory advanced."""
     advance_joint_state(lay.joints, lay.joint_state, q)
+
+
+@njit(cache=True, inline="always")
+def prescribe(lay, t, q, qd, qdd, aux):
+    """The driven joints' coordinates at their drives' motion at ``t``."""
+    prescribe_joints(lay.drives, lay.joint_state.driven, t, q, qd, qdd, aux)
+
+
+@njit(cache=True, inline="always")
+def drive_torques(lay, ws, q_old, q, qd, qdd, flows, accumulate):
+    """Each driven joint's drive torque at ``(q, qd, qdd)``, the residual of its equation
+    (the torque its drive adds to the joint's laws to make it follow), into
+    the flow vector's drive-torque entries; with ``accumulate`` the drives' work over the step
+    from ``q_old`` (trapezoidal) into its work entry (``Layout.flows``). Nothing without a
+    driven joint."""
+    driven = lay.joint_state.driven
+    if not np.any(driven):
+        return
+    assemble(lay, ws.scratch, q, qd, qdd, 1.0, 0.0, 0.0, ws.R, ws.A, runtime(False), None)
+    record_drive_torques(lay.flows, driven, ws.R, q_old, q, flows, accumulate)
 
 
 @njit(cache=True, inline="always")
@@ -185,6 +206,16 @@ def _numpy_newton_solve(system, arrow, ws, lr, dx):
     dx[:] = scipy.linalg.lu_solve((ws.factors.lu, ws.factors.piv), dx, check_finite=False)
 
 
+def _numpy_prescribe(system, t, q, qd, qdd, aux):
+    """The driven joints' coordinates at their drives' motion at ``t``."""
+    system.prescribe(t, q, qd, qdd, aux)
+
+
+def _numpy_drive_torques(system, ws, q_old, q, qd, qdd, flows, accumulate):
+    """Each driven joint's drive torque, and the drives' work (:func:`drive_torques`)."""
+    system.drive_torques(q_old, q, qd, qdd, flows, accumulate)
+
+
 def _numpy_track_tips(system, q, max_tip):
     """Raise ``max_tip`` to each link's ``|tip deflection|`` at ``q`` where larger."""
     np.maximum(max_tip, np.abs(system.tip_deflection(q)), out=max_tip)
@@ -202,4 +233,5 @@ class DenseFactors:
 #: module's functions for the numpy backend.
 NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
                     "newton_solve": _numpy_newton_solve, "energy_flows": Chain.energy_flows,
-                    "step_accepted": Chain.step_accepted, "track_tips": _numpy_track_tips}
+                    "step_accepted": Chain.step_accepted, "track_tips": _numpy_track_tips,
+                    "prescribe": _numpy_prescribe, "drive_torques": _numpy_drive_torques}

@@ -19,6 +19,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..columns import Flows
+from ..drives import Drives
 from ..hinges import JointLaws, JointState
 from .lowrank import LowRank
 
@@ -84,6 +86,8 @@ class Layout(NamedTuple):
     joints: JointLaws  # the joints' laws (flexdeploy.hinges)
     joint_state: JointState  # their memory during a run: the chain's joint_state (the one mutable field)
     rayleigh: bool  # the links have Rayleigh damping (C != 0)
+    drives: Drives  # the joints' drives (flexdeploy.drives)
+    flows: Flows  # the entries of the stepping's flow vector (flexdeploy.columns)
     grav: np.ndarray  # (2,) gravity
     mtot: np.ndarray  # (n,) sum m of each link
     MCx: np.ndarray  # (n, nq) sum m C of each link, x
@@ -253,7 +257,7 @@ def build_layout(chain) -> Layout:
         sl_hi=np.array([sl.stop for sl in chain.slices], dtype=np.int64),
         rc=_pad(rc, -1, np.int64), rv=_pad(rv, 0.0, float), rJ=np.ascontiguousarray(chain.rot_J, dtype=float),
         K_ptr=ptr, K_idx=idx, K_val=values(chain.K), C_val=values(chain.C_damp), joints=chain.laws,
-        joint_state=chain.joint_state, rayleigh=bool(chain.has_damping),
+        joint_state=chain.joint_state, rayleigh=bool(chain.has_damping), drives=chain.drives, flows=chain.flows,
         grav=np.ascontiguousarray(chain.gravity, dtype=float), mtot=mtot, MCx=MCx, MCy=MCy,
         E_ptr=ptr, E_idx=idx, E_M=values(EM), E_G=values(EG), E_link=E_link, Cd=Cd, CSd=CSd, md=md, Id=Id,
         Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val, moments=moment_stations(chain))

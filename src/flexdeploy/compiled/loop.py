@@ -37,10 +37,12 @@ from ..interpreted import interpreted
 from .evaluation import (
     NUMPY_EVALUATION,
     DenseFactors,
+    drive_torques,
     energy_flows,
     newton_matrix,
     newton_residual,
     newton_solve,
+    prescribe,
     step_accepted,
     track_tips,
 )
@@ -147,11 +149,13 @@ def _fresh(ws):
 
 
 @njit(cache=True, inline="always")
-def consistent_accelerations(system, perm, arrow, ws, lr, q, qd, qdd, aux):
-    """``qdd`` (and ``aux``) from ``M_ff qdd_f = -R(q, qd, 0)_f``, zero on the locked
-    coordinates (R is affine in qdd); False if the mass matrix is singular."""
+def consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
+    """``qdd`` (and ``aux``) at time ``t`` from ``M_ff qdd_f = -R(q, qd, qdd)_f`` with
+    ``qdd`` zero on the locked coordinates and the drives' on the driven ones (R is affine
+    in qdd); False if the mass matrix is singular."""
     for r in range(q.size):
         qdd[r] = 0.0
+    prescribe(system, t, q, qd, qdd, aux)
     if perm.size:
         if not newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, 0.0, 0.0, 1.0):
             return False
@@ -174,13 +178,15 @@ def consistent_accelerations(system, perm, arrow, ws, lr, q, qd, qdd, aux):
 
 
 @njit(cache=True, inline="always")
-def _step(system, perm, arrow, wk, lr, q, qd, qdd, aux, h, guess, careful, p):
-    """One Newton step of length ``h`` from ``(q, qd, qdd, aux)`` into ``wk.qn, qdn, qddn,
-    auxn`` (:func:`.newton.newton_step` with the run's constants ``p``; ``careful``: a fresh
-    matrix at every iterate and damped increments from the start)."""
+def _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, h, guess, careful, p):
+    """One Newton step of length ``h`` from ``(q, qd, qdd, aux)`` at ``t`` into ``wk.qn,
+    qdn, qddn, auxn`` (:func:`.newton.newton_step` with the run's constants ``p``, the driven
+    joints at their drives' motion at ``t + h``; ``careful``: a fresh matrix at every iterate
+    and damped increments from the start)."""
     qn = wk.qn
     for r in range(q.size):
         qn[r] = q[r]
+    prescribe(system, t + h, qn, wk.qdn, wk.qddn, wk.auxn)
     return newton_step(system, perm, arrow, wk.newton, lr, q, qd, qdd, aux, guess, h, p.beta, p.gamma, p.alpha_m,
                        p.alpha_f, p.x_rtol, p.x_atol, p.max_iter, p.reuse, THETA_MAX, THETA_CHORD, KAPPA, careful, qn,
                        wk.qdn, wk.qddn, wk.auxn)
@@ -201,11 +207,13 @@ def _keep(wk, restore):
 
 @njit(cache=True, inline="always")
 def _accept(system, wk, q, qd, qdd, aux, tally):
-    """The loop body after a step: the work of the joint torques and of damping over it
-    (trapezoidal, :func:`.evaluation.energy_flows`), the new state into ``q, qd, qdd, aux``,
-    the joints' memory advanced, the tip deflections tracked."""
+    """The loop body after a step: the work of the joint torques, of damping and of the
+    drives over it (:func:`.evaluation.energy_flows`, trapezoidal;
+    :func:`.evaluation.drive_torques`), the new state into ``q, qd, qdd, aux``, the joints'
+    memory advanced, the tip deflections tracked."""
     qn, qdn, qddn, auxn = wk.qn, wk.qdn, wk.qddn, wk.auxn
     energy_flows(system, q, qd, qn, qdn, tally.flows)
+    drive_torques(system, wk.newton, q, qn, qdn, qddn, tally.flows, True)
     # (element loops: a slice assignment may allocate a copy of its source, which a kernel
     # without reference counting cannot)
     for r in range(q.size):
@@ -247,8 +255,9 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
     ws, hist, guess = wk.newton, wk.hist, wk.guess
     if restart:
         step_accepted(system, q)  # (a latch may have moved the state by its tolerance)
-        if not consistent_accelerations(system, perm, arrow, ws, lr, q, qd, qdd, aux):
+        if not consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
             return Outcome(k0, t, 0, SINGULAR_MASS, -1, 0, h_ok, 0.0, 0, 0, 0, 0.0, 0.0)
+        drive_torques(system, ws, q, q, qd, qdd, tally.flows, False)
         n_hist = 0
     rows = 0
     cap = out_t.size
@@ -280,7 +289,7 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
                     for r in range(nq):
                         guess[r] = 2.0 * hist[a1, r] - hist[a3, r]
                 careful = not (ordinary and hh == h) or retried
-                st = _step(system, perm, arrow, wk, lr, q, qd, qdd, aux, hh, guess if use_guess else wk.no_guess,
+                st = _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, hh, guess if use_guess else wk.no_guess,
                            careful, p)
                 tally.iterations[0] += st.iterations
                 tally.factorizations[0] += st.factorizations
@@ -321,7 +330,7 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
                 grazing = False
                 for trial in range(LOCATE_MAX_TRIALS + 1):
                     _fresh(ws)
-                    st = _step(system, perm, arrow, wk, lr, q, qd, qdd, aux, x, wk.no_guess, True, p)
+                    st = _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, x, wk.no_guess, True, p)
                     tally.iterations[0] += st.iterations
                     tally.factorizations[0] += st.factorizations
                     tally.location_trials[0] += 1

@@ -165,7 +165,8 @@ def _link_moments(ms, i, q):
 
 
 @njit(cache=True)
-def output_rows(lay, cols, fl, latch_joints, Q, QD, t, flows, phase, lost, has_gravity, kappa_EI, rigid, out):
+def output_rows(lay, cols, fl, latch_joints, driven_joints, Q, QD, t, flows, phase, lost, has_gravity, kappa_EI,
+                rigid, out):
     """The output rows of the states ``Q[k], QD[k]`` at ``t[k]`` with the energy flows
     ``flows[k]`` so far (:class:`flexdeploy.columns.Flows` ``fl``), written into ``out`` (m,
     columns) at the offsets ``cols`` (:class:`flexdeploy.columns.Columns`), with the
@@ -173,8 +174,9 @@ def output_rows(lay, cols, fl, latch_joints, Q, QD, t, flows, phase, lost, has_g
     and the moments at the links' tips and the largest along them from the layout's moment
     stations (:class:`.layout.MomentStations`; NaN for rigid links): the numbers of
     ``flexdeploy.recorder.Recorder.rows_of`` on the numpy path (``kappa_EI``: the
-    root-moment rows of the chain, ``rigid``: links without elastic DOFs, ``latch_joints``:
-    the joints with a lock angle, in the order of their columns; the tip deflections from
+    root-moment rows of the chain, ``rigid``: links without elastic DOFs, ``latch_joints``,
+    ``driven_joints``: the joints with a lock angle and with a drive, in the order of their
+    columns; the tip deflections from
     the layout's tip columns, as :func:`tip_w`), in one pass instead of some twenty array
     operations per batch."""
     m, nq = Q.shape
@@ -215,6 +217,8 @@ def output_rows(lay, cols, fl, latch_joints, Q, QD, t, flows, phase, lost, has_g
             j = latch_joints[a]
             row[cols.latch_torque + a] = latch_torque(laws, js, j, q[j], qd[j])[0]
         fr = flows[r]
+        for a in range(driven_joints.size):
+            row[cols.drive_torque + a] = fr[fl.drive_torque + driven_joints[a]]
         dissipated = 0.0
         for j in range(n):
             dissipated += fr[fl.latch + j]
@@ -223,11 +227,12 @@ def output_rows(lay, cols, fl, latch_joints, Q, QD, t, flows, phase, lost, has_g
         row[cols.energy_spring] = spring
         row[cols.energy_latch] = latch
         row[cols.work_torque] = fr[fl.work_torque]
+        row[cols.work_drive] = fr[fl.work_drive]
         row[cols.energy_lost] = lost
         row[cols.energy_gravity] = pot
         row[cols.energy_damped] = fr[fl.damped]
         row[cols.energy_hinge_damped] = fr[fl.hinge_damped]
         row[cols.energy_latch_dissipated] = dissipated
-        row[cols.energy_residual] = (ke + strain + spring + latch + pot - fr[fl.work_torque] + fr[fl.damped]
-                                     + fr[fl.hinge_damped] + dissipated + lost)
+        row[cols.energy_residual] = (ke + strain + spring + latch + pot - fr[fl.work_torque] - fr[fl.work_drive]
+                                     + fr[fl.damped] + fr[fl.hinge_damped] + dissipated + lost)
         row[cols.angular_momentum] = hm
