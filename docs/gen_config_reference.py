@@ -50,6 +50,9 @@ MEANING = {
         "modes_per_link": "number of clamped-free modes kept per link with `reduction = \"modes\"`, >= 1 "
                           "(at most the link's elastic DOFs minus 2: `2 elements_per_link element_order` "
                           "for Timoshenko, `2 elements_per_link` for Euler-Bernoulli)",
+        "geometric_stiffening": "`true`: a link's bending feels the axial force of its own acceleration field "
+                                "and of the links beyond it (the centrifugal tension of a spinning link; "
+                                "theory.md, Geometric stiffening); default `false`, the paper's linear beam",
     },
     "links": {
         "length_m": "length `l` [m], > 0 (required)",
@@ -94,6 +97,18 @@ MEANING = {
                                      "the latch is in contact",
         "latch_backlash_deg": "compliant latch play `b` [deg], in [0, 90), default 0: no torque between "
                               "`lock_angle_deg - b` and `lock_angle_deg`",
+        "drive": "`\"free\"` (default) or `\"prescribed\"`: the joint's angle follows its drive, which "
+                 "supplies the torque it needs (`drive_torque_{i}_nm`); its spring, torque and damper still act; "
+                 "a lock angle ends the drive (drives.md)",
+        "drive_profile": "`\"spin-up\"`: `theta(0) + (Omega/T) (t^2/2 + (T/(2 pi))^2 (cos(2 pi t/T) - 1))` "
+                         "up to `T`, then `theta(0) + Omega (t - T/2)` (Kane's spin-up); with `drive_rate_deg_s` "
+                         "and `drive_ramp_s`; not with a table",
+        "drive_rate_deg_s": "the spin-up's final rate `Omega` [deg/s]",
+        "drive_ramp_s": "the spin-up's ramp time `T` [s], > 0",
+        "drive_times_s": "a table drive's times [s]: strictly increasing from 0, covering `solver.t_end_s`; "
+                         "interpolated with `drive_angles_deg` by a C2 cubic spline (not-a-knot)",
+        "drive_angles_deg": "a table drive's angles [deg], as many as `drive_times_s`, the first "
+                            "`initial_angle_deg`",
     },
     "mesh": {
         "elements_per_link": "finite elements per link, 1 to 10000",

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .chain_stiffening import chain_grams, point_grams, stiffening_forms, stiffening_terms
 from .elements import LinkFE, discretize, modal_reduction
 from .model import ConfigError, Model
 
@@ -65,6 +66,8 @@ class PointState:
     E: np.ndarray | None = None  # (P, 2, n_q) da/dqd
     D: np.ndarray | None = None  # (P, 2, n_q) da/dq at fixed qd, qdd
     tips: np.ndarray | None = None  # (n, 2) global tip positions of each link
+    root_a: np.ndarray | None = None  # (n, 2) acceleration of each link's root [m/s^2]
+    root_J: np.ndarray | None = None  # (n, 2, n_q) its Jacobian
 
 
 BACKENDS = ("numba", "numpy")
@@ -161,6 +164,9 @@ class Chain:
                 if a_m or b_k:
                     self.C_damp[sl, sl] = a_m * fe.mass_matrix() + b_k * fe.K
         self.has_damping = bool(np.any(self.C_damp))
+        #: geometric stiffening (flexdeploy.chain_stiffening), with the point sums of its matrices
+        self.stiffening = bool(model.geometric_stiffening) and any(fe.n_dof for fe in self.fe)
+        self._point_grams = point_grams(self) if self.stiffening else [None] * n
         from .columns import flows
         from .drives import drives_of
         from .hinges import joint_laws, new_joint_state
@@ -222,6 +228,8 @@ class Chain:
         E = np.empty((P, 2, nq)) if derivatives else None
         D = np.empty((P, 2, nq)) if derivatives else None
         tips = np.empty((n, 2))
+        root_a = np.empty((n, 2))
+        root_J = np.empty((n, 2, nq))
         R = np.zeros(2)
         JR = np.zeros((2, nq))
         AR = np.zeros(2)
@@ -233,6 +241,8 @@ class Chain:
             sl = self.slices[i]
             rg = self._ranges[i]
             e = q[sl]
+            root_a[i] = AR
+            root_J[i] = JR
             Cl = self._Cloc[i]
             Ct = self._Ctip[i]
             c_p = self._dloc[i] + Cl @ e
@@ -267,7 +277,7 @@ class Chain:
                         AR = aa[0]
                     if derivatives:
                         ER, DR = EE[0], DD[0]
-        return PointState(r, J, a, E, D, tips)
+        return PointState(r, J, a, E, D, tips, root_a if want_a else None, root_J)
 
     def _geometric(self, q: np.ndarray, at: np.ndarray) -> np.ndarray:
         """``d(sum_p m_p J_p^T at_p)/dq`` at fixed point accelerations ``at`` (symmetric)."""
@@ -308,10 +318,19 @@ class Chain:
         return np.einsum("pak,pal->kl", Jm, ps.J) + self.M_rot
 
     def inertia_force(self, q, qd, qdd) -> np.ndarray:
-        """Generalized inertia force ``Q = M(q) qdd + (velocity terms) - (gravity)``."""
+        """Generalized inertia force ``Q = M(q) qdd + (velocity terms) - (gravity)``, with
+        geometric stiffening the axial inertia forces' through the foreshortening too."""
         ps = self.points(q, qd, qdd)
         at = ps.a - self.gravity
-        return np.einsum("p,pak,pa->k", self.m_p, ps.J, at) + self.M_rot @ qdd
+        Q = np.einsum("p,pak,pa->k", self.m_p, ps.J, at) + self.M_rot @ qdd
+        if self.stiffening:
+            Q += stiffening_terms(self, q, qd, ps, at).force
+        return Q
+
+    def slope_grams(self):
+        """The links' matrices of geometric stiffness over all coordinates
+        (:func:`flexdeploy.chain_stiffening.chain_grams`)."""
+        return chain_grams(self)
 
     def inertia_tangents(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(Q, M, C_t, K_t)``: the inertia force and its exact derivatives by qdd, qd, q."""
@@ -322,6 +341,11 @@ class Chain:
         M = np.einsum("pak,pal->kl", Jm, ps.J) + self.M_rot
         Ct = np.einsum("pak,pal->kl", Jm, ps.E)
         Kt = np.einsum("pak,pal->kl", Jm, ps.D) + self._geometric(q, at)
+        if self.stiffening:  # (K_G's coefficients' dependence on q and qd left out)
+            st = stiffening_terms(self, q, qd, ps, at, 1.0)
+            Q += st.force
+            M += st.u @ st.v.T
+            Kt += st.matrix
         return Q, M, Ct, Kt
 
     # ------------------------------------------------------- internal/external
@@ -385,19 +409,27 @@ class Chain:
             _HINGES["prescribe_joints"] = interpreted(drives.prescribe_joints)
         _HINGES["prescribe_joints"](self.drives, self.joint_state.driven, t, q, qd, qdd, aux)
 
-    def drive_torques(self, q_old, q, qd, qdd, flows: np.ndarray, accumulate: bool) -> None:
+    def step_loads(self, q_old, q, qd, qdd, flows: np.ndarray, accumulate: bool) -> None:
         """Each driven joint's drive torque at ``(q, qd, qdd)`` (the residual of its equation)
-        into ``flows``, and with ``accumulate`` the drives' work since ``q_old`` (trapezoidal):
-        :func:`flexdeploy.compiled.evaluation.drive_torques`."""
-        driven = self.joint_state.driven
-        if not np.any(driven):
-            return
-        if "record_drive_torques" not in _HINGES:
-            from . import drives
-            from .interpreted import interpreted
+        and each link's coefficients of geometric stiffness into ``flows``, and with
+        ``accumulate`` the drives' and the stiffening's work since ``q_old`` (trapezoidal):
+        :func:`flexdeploy.compiled.evaluation.step_loads`."""
+        from . import drives
+        from .elements import stiffening
+        from .interpreted import interpreted
 
-            _HINGES["record_drive_torques"] = interpreted(drives.record_drive_torques)
-        _HINGES["record_drive_torques"](self.flows, driven, self.residual(q, qd, qdd), q_old, q, flows, accumulate)
+        driven = self.joint_state.driven
+        if np.any(driven):
+            if "record_drive_torques" not in _HINGES:
+                _HINGES["record_drive_torques"] = interpreted(drives.record_drive_torques)
+            _HINGES["record_drive_torques"](self.flows, driven, self.residual(q, qd, qdd), q_old, q, flows, accumulate)
+        if self.stiffening:
+            if "record_stiffening_work" not in _HINGES:
+                _HINGES["record_stiffening_work"] = interpreted(stiffening.record_stiffening_work)
+            ps = self.points(q, qd, qdd)
+            kg = stiffening_terms(self, q, qd, ps, ps.a - self.gravity).kg
+            _HINGES["record_stiffening_work"](self.flows, kg, stiffening_forms(self, q_old), stiffening_forms(self, q),
+                                              flows, accumulate)
 
     def step_accepted(self, q: np.ndarray) -> None:
         """After an accepted step ending at ``q``: the joints' memory advanced
@@ -441,9 +473,14 @@ class Chain:
             if self._scratch is None:
                 self._scratch = new_scratch(self._layout)
             q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in (q, qd, qdd))
+            sc = self._scratch
             if want_mass:
-                assemble(self._layout, self._scratch, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, None)
-            assemble(self._layout, self._scratch, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, None)
+                assemble(self._layout, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, None)
+                if self.stiffening:  # the coupling the compiled solve adds by Woodbury's identity
+                    M += sc.sU @ sc.sV.T
+            assemble(self._layout, sc, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, None)
+            if self.stiffening:
+                A += sc.sU @ sc.sV.T
             return R, A, (M if want_mass else None)
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 
@@ -473,6 +510,11 @@ class Chain:
         X = (c_q * ps.D + c_qd * ps.E).reshape(-1, nq)
         Kq, Cq = self.internal_tangents(q, qd)
         A = Jm.T @ X + c_qdd * M + c_q * (self._geometric(q, at) + Kq) + c_qd * Cq
+        if self.stiffening:
+            st = stiffening_terms(self, q, qd, ps, at, 1.0)
+            R += st.force
+            M += st.u @ st.v.T
+            A += c_q * st.matrix + c_qdd * (st.u @ st.v.T)
         return R, A, M
 
     # ---------------------------------------------------------------- outputs

@@ -36,6 +36,7 @@ GROUPS = (
     ("energy_latch", "energy_latch_j", "run"),
     ("work_torque", "work_torque_j", "run"),
     ("work_drive", "work_drive_j", "run"),
+    ("work_stiffening", "work_stiffening_j", "run"),
     ("energy_lost", "energy_lost_j", "run"),
     ("energy_gravity", "energy_gravity_j", "run"),
     ("energy_damped", "energy_damped_j", "run"),
@@ -69,6 +70,7 @@ class Columns(NamedTuple):
     energy_latch: int
     work_torque: int
     work_drive: int
+    work_stiffening: int
     energy_lost: int
     energy_gravity: int
     energy_damped: int
@@ -81,24 +83,30 @@ class Columns(NamedTuple):
 
 class Flows(NamedTuple):
     """The index of each entry of the stepping's flow vector (``n_flows`` entries for ``n``
-    joints): the work of the joint torques (constant and friction), the energy dissipated by
-    Rayleigh damping, by the hinge dampers, and by each joint's latch damper (``latch ..
-    latch + n - 1``), the work of the drives [J]; and, not summed but at the step's end,
-    each joint's drive torque (``drive_torque .. drive_torque + n - 1``, 0 where none) [N m]."""
+    joints and links): the work of the joint torques (constant and friction), the energy
+    dissipated by Rayleigh damping, by the hinge dampers, and by each joint's latch damper
+    (``latch .. latch + n - 1``), the work of the drives and that of the axial inertia forces
+    through the links' foreshortening (geometric stiffening) [J]; and, not summed but at the
+    step's end, each joint's drive torque (``drive_torque .. drive_torque + n - 1``, 0 where
+    none) [N m] and each link's three coefficients of its geometric stiffness
+    (``stiffening + 3 i .. stiffening + 3 i + 2``, :mod:`flexdeploy.elements.stiffening`)."""
 
     work_torque: int
     damped: int
     hinge_damped: int
     latch: int
     work_drive: int
+    work_stiffening: int
     drive_torque: int
+    stiffening: int
     n_flows: int
 
 
 def flows(n_joints: int) -> Flows:
-    """The :class:`Flows` of a chain of ``n_joints`` joints."""
-    return Flows(work_torque=0, damped=1, hinge_damped=2, latch=3, work_drive=3 + n_joints,
-                 drive_torque=4 + n_joints, n_flows=4 + 2 * n_joints)
+    """The :class:`Flows` of a chain of ``n_joints`` joints (and as many links)."""
+    n = n_joints
+    return Flows(work_torque=0, damped=1, hinge_damped=2, latch=3, work_drive=3 + n, work_stiffening=4 + n,
+                 drive_torque=5 + n, stiffening=5 + 2 * n, n_flows=5 + 5 * n)
 
 
 def driven_joints(model) -> list[int]:

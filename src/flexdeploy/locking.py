@@ -52,12 +52,19 @@ def momentum_balance(M: np.ndarray, qd: np.ndarray, free: np.ndarray, joint: int
 
 
 def lock_event(chain: Chain, state: StepState, j: int, free: np.ndarray, theta_lock: np.ndarray,
-               kind: str) -> tuple[StepState, dict, float]:
+               kind: str) -> tuple[StepState, dict, float, float]:
     """The latch of joint ``j`` (0-based) at ``state``: ``(post-event state, event record,
-    kinetic energy lost)``. ``kind``: ``"lock"`` (a plastic latch: the momentum balance),
-    ``"engage"`` (a compliant latch: nothing jumps; the caller switches its law on) or
-    ``"stop"`` (the run ends here; nothing is applied)."""
+    kinetic energy lost, work of the drives)``. ``kind``: ``"lock"`` (a plastic latch: the
+    momentum balance), ``"engage"`` (a compliant latch: nothing jumps; the caller switches
+    its law on) or ``"stop"`` (the run ends here; nothing is applied).
+
+    A driven joint (the model's prescribed joints that are not ``j`` nor in ``free``) keeps
+    its rate through the impact: its drive supplies the angular impulse ``(M dqd)_d``
+    (``drive_impulse_{d}_nms`` in the record, for every prescribed joint of the model) and
+    does the work ``impulse * rate`` (``drive_work_j``): the kinetic energy changes by that
+    work less the loss."""
     n = chain.n_links
+    prescribed = [d for d, jt in enumerate(chain.model.joints) if jt.prescribed]
     q = state.q.copy()
     lock_err = float(q[j] - theta_lock[j])
     M = chain.mass_matrix(q)
@@ -74,7 +81,9 @@ def lock_event(chain: Chain, state: StepState, j: int, free: np.ndarray, theta_l
         ev.update(kinetic_before_j=ke_before, kinetic_after_j=ke_before, energy_lost_j=0.0,
                   latch_angular_impulse_nms=0.0, angular_momentum_before_nms=h_before,
                   angular_momentum_after_nms=h_before)
-        return state, ev, 0.0
+        if prescribed:
+            ev.update({f"drive_impulse_{d + 1}_nms": 0.0 for d in prescribed}, drive_work_j=0.0)
+        return state, ev, 0.0, 0.0
     q[j] = theta_lock[j]  # within lock_tol_rad already; makes the locked angle exact
     latch = momentum_balance(M, state.qd, free, j)
     ke_after = 0.5 * float(latch.qd_after @ M @ latch.qd_after)
@@ -83,4 +92,14 @@ def lock_event(chain: Chain, state: StepState, j: int, free: np.ndarray, theta_l
     ev.update(kinetic_before_j=ke_before, kinetic_after_j=ke_after, energy_lost_j=latch.energy_lost,
               latch_angular_impulse_nms=latch.impulse, angular_momentum_before_nms=h_before,
               angular_momentum_after_nms=chain.angular_momentum(q, latch.qd_after))
-    return StepState(state.t, q, latch.qd_after, state.qdd, state.aux), ev, latch.energy_lost
+    held = np.zeros(n, dtype=bool)
+    held[prescribed] = True
+    held[free[free < n]] = False
+    impulse = M[:n] @ (latch.qd_after - state.qd)
+    work = 0.0
+    if prescribed:
+        for d in prescribed:
+            ev[f"drive_impulse_{d + 1}_nms"] = float(impulse[d]) if held[d] else 0.0
+            work += float(impulse[d] * state.qd[d]) if held[d] else 0.0
+        ev["drive_work_j"] = work
+    return StepState(state.t, q, latch.qd_after, state.qdd, state.aux), ev, latch.energy_lost, work

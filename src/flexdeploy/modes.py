@@ -1,6 +1,7 @@
 """Natural frequencies and mode shapes of the chain linearized about a configuration.
 
-The linearization is about a configuration ``q`` **at rest**: the equations of motion
+The linearization is about a configuration ``q`` **at rest**, or with ``rates`` about
+``q`` moving at the rates ``qd`` (a spinning structure): the equations of motion
 ``M(q) qdd + C(q, qd) qd + K q = W`` are reduced to ``M(q) dqdd + K_lin dq = 0`` with
 
 * ``M(q)`` the exact mass matrix at ``q`` (:meth:`flexdeploy.chain.Chain.mass_matrix`),
@@ -8,17 +9,22 @@ The linearization is about a configuration ``q`` **at rest**: the equations of m
 * ``K_lin`` the beams' elastic stiffness ``K`` (:attr:`flexdeploy.chain.Chain.K`) plus, on
   the row and column of each **free** joint, its torsion-spring stiffness ``k_s``, and of a
   joint whose **compliant** latch holds (a latched joint with ``latch = "compliant"``), the
-  latch spring's ``k`` too.
+  latch spring's ``k`` too;
+* with ``rates``, the stiffness of the motion: the symmetric part of the inertia forces'
+  ``dQ/dq`` at ``(q, qd, qdd = 0)`` less that at rest (centrifugal: the softening of a beam
+  bending in its plane of rotation, the centrifugal restoring stiffness of a free joint),
+  and with ``model.geometric_stiffening`` the centrifugal tension's geometric stiffness
+  (:mod:`flexdeploy.chain_stiffening`). A spinning beam without it softens by
+  ``omega^2`` and becomes unstable above its first bending frequency: an unstable mode's
+  frequency is reported negative, ``-sqrt(-omega^2) / (2 pi)``, its growth rate.
 
-Ignored, and so absent from the frequencies: every velocity term (centrifugal, Coriolis,
-gyroscopic; the structure is taken at rest, so a deploying chain's instantaneous rates do
-not enter), the geometric stiffness of the current loads (spring preload, joint torques,
-gravity, and the centrifugal stiffening of a spinning chain), damping, and the friction
-torques. A **locked** joint (a latched hinge with a plastic latch, or every hinge with
-``locked="all"``, which also clamps joint 1 to the ground) loses its coordinate: its angle
-is frozen at its value in ``q``; a latched joint with a compliant latch keeps its
-coordinate, held by the latch spring. A free joint without a spring gives a
-zero-frequency rigid-body mode.
+Ignored, and so absent from the frequencies: the Coriolis (gyroscopic) coupling of a
+moving structure, the geometric stiffness of the loads other than its spin (spring
+preload, joint torques, gravity), damping, and the friction torques. A **locked** joint
+(a latched hinge with a plastic latch, or every hinge with ``locked="all"``, which also
+clamps joint 1 to the ground) loses its coordinate: its angle is frozen at its value in
+``q``; a latched joint with a compliant latch keeps its coordinate, held by the latch
+spring. A free joint without a spring gives a zero-frequency rigid-body mode.
 
 Active coordinates: the free joint angles, then every elastic coordinate (none for rigid
 links). Mode shapes are mass-normalized (``phi^T M phi = 1``) and returned in the full
@@ -50,11 +56,13 @@ class Modes:
     spring_share: np.ndarray
 
 
-def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = ()):
+def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = (),
+               rates: np.ndarray | None = None):
     """``(chain, M, K_lin, active, locked)``: the reduced matrices about ``q`` (default: the
     model's initial configuration), with the joints in ``locked`` (1-based, or ``"all"``)
     latched: locked, or held by their latch spring where the latch is compliant (not with
-    ``"all"``, which locks every joint); ``locked`` in the result: the joints locked."""
+    ``"all"``, which locks every joint), and moving at ``rates`` if given (module
+    docstring); ``locked`` in the result: the joints locked."""
     from .chain import Chain
 
     chain = Chain(model)
@@ -86,9 +94,27 @@ def linearized(model: Model, q: np.ndarray | None = None, locked: Iterable[int] 
     K = chain.K.copy()
     for i in free:
         K[i, i] += joint_stiffness(model, i, i + 1 in held)
+    if rates is not None:
+        rates = np.asarray(rates, dtype=float)
+        if rates.shape != (chain.n_q,):
+            raise ConfigError("rates", f"{rates.size} coordinates", f"the model has {chain.n_q} coordinates")
+        K += motion_stiffness(model, q, rates)
     M = chain.mass_matrix(q)
     ix = np.ix_(active, active)
     return chain, M[ix], K[ix], active, tuple(sorted(locked_set))
+
+
+def motion_stiffness(model: Model, q: np.ndarray, rates: np.ndarray) -> np.ndarray:
+    """The stiffness of the motion at ``(q, rates)`` (module docstring): the symmetric part of
+    ``dQ/dq (q, rates, 0) - dQ/dq (q, 0, 0)`` of the numpy chain, with the geometric
+    stiffening's ``K_G`` in it where the model has that (n_q x n_q)."""
+    from .chain import Chain
+
+    chain = Chain(model, backend="numpy")
+    zero = np.zeros(chain.n_q)
+    chain.reset_joint_state(q, zero)
+    Kt = chain.inertia_tangents(q, rates, zero)[3] - chain.inertia_tangents(q, zero, zero)[3]
+    return 0.5 * (Kt + Kt.T)
 
 
 def joint_stiffness(model: Model, i: int, latch_holds: bool) -> float:
@@ -119,16 +145,19 @@ def deployed(model: Model) -> tuple[np.ndarray, tuple[int, ...]]:
 
 
 def modes(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str = (),
-          n_modes: int | None = None) -> Modes:
-    """The ``n_modes`` lowest natural modes (all of them when None); see the module docstring."""
+          n_modes: int | None = None, rates: np.ndarray | None = None) -> Modes:
+    """The ``n_modes`` lowest natural modes (all of them when None), about ``q`` at rest or
+    moving at ``rates``; see the module docstring."""
     from scipy.linalg import eigh
 
-    chain, M, K, active, locked_t = linearized(model, q, locked)
+    chain, M, K, active, locked_t = linearized(model, q, locked, rates)
     if q is None:
         q = chain.initial_state()[0]
     k = active.size if n_modes is None else min(int(n_modes), active.size)
     w2, phi = eigh(K, M, subset_by_index=[0, k - 1])
-    w2 = np.where(w2 < 0.0, 0.0, w2)  # round-off on zero-frequency (free, springless) modes
+    # below zero by round-off (free, springless modes): 0; by a softening motion: unstable
+    unstable = w2 < -1e-9 * max(float(np.max(np.abs(w2))), 1e-300)
+    w2 = np.where(unstable, w2, np.maximum(w2, 0.0))
     shapes = np.zeros((chain.n_q, k))
     shapes[active] = phi
     n_free = int(np.sum(active < chain.n_links))
@@ -137,7 +166,8 @@ def modes(model: Model, q: np.ndarray | None = None, locked: Iterable[int] | str
     spring = np.einsum("ik,i,ik->k", phi, ks, phi)
     total = np.einsum("ik,ij,jk->k", phi, K, phi)
     share = np.divide(spring, total, out=np.zeros_like(spring), where=total > 0)
-    return Modes(np.sqrt(w2) / (2.0 * np.pi), shapes, np.asarray(q, float).copy(), locked_t, active, share)
+    freq = np.sign(w2) * np.sqrt(np.abs(w2)) / (2.0 * np.pi)
+    return Modes(freq, shapes, np.asarray(q, float).copy(), locked_t, active, share)
 
 
 def _latch_mode(model: Model, q: np.ndarray, latched: Iterable[int], joint: int) -> tuple[float, float, float]:
@@ -181,7 +211,7 @@ def table(m: Modes) -> str:
     """A plain-text table of the modes."""
     lines = [f"{'mode':>4}  {'frequency [Hz]':>15}  {'period [s]':>11}  {'joint springs [%]':>17}"]
     for k, f in enumerate(m.frequencies_hz, start=1):
-        period = f"{1.0 / f:11.5g}" if f > 0 else f"{'inf':>11}"
+        period = f"{1.0 / f:11.5g}" if f > 0 else f"{'inf':>11}" if f == 0 else f"{'unstable':>11}"
         lines.append(f"{k:>4}  {f:15.6g}  {period}  {100 * m.spring_share[k - 1]:17.2f}")
     return "\n".join(lines)
 

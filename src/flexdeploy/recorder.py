@@ -94,6 +94,7 @@ class Recorder:
         work, damped, hinge = flows[:, fl.work_torque], flows[:, fl.damped], flows[:, fl.hinge_damped]
         dissipated = np.sum(flows[:, fl.latch:fl.latch + n], axis=1)
         drive = flows[:, fl.work_drive]
+        stiff = flows[:, fl.work_stiffening]
         W = ch._W_tip
         groups = {"t": t, "phase": float(phase), "theta": np.degrees(Q[:, :n]), "omega": np.degrees(QD[:, :n]),
                   "tip_w": Q @ W.T, "tip_wdot": QD @ W.T, "tip_x": tips[:, :, 0], "tip_y": tips[:, :, 1],
@@ -103,10 +104,11 @@ class Recorder:
                                            ).reshape(len(t), self.latch_joints.size),
                   "drive_torque": flows[:, fl.drive_torque + self.driven_joints],
                   "energy_kinetic": ke, "energy_strain": strain, "energy_spring": spring, "energy_latch": latch,
-                  "work_torque": work, "work_drive": drive, "energy_lost": lost, "energy_gravity": grav,
-                  "energy_damped": damped, "energy_hinge_damped": hinge, "energy_latch_dissipated": dissipated,
-                  "energy_residual": (ke + strain + spring + latch + grav - work - drive + damped + hinge + dissipated
-                                      + lost),
+                  "work_torque": work, "work_drive": drive, "work_stiffening": stiff, "energy_lost": lost,
+                  "energy_gravity": grav, "energy_damped": damped, "energy_hinge_damped": hinge,
+                  "energy_latch_dissipated": dissipated,
+                  "energy_residual": (ke + strain + spring + latch + grav - work - drive - stiff + damped + hinge
+                                      + dissipated + lost),
                   "angular_momentum": hmom}
         for name, v in groups.items():
             at = getattr(c, name)

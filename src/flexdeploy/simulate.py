@@ -237,7 +237,8 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 j = what[run.target][1]
                 record(state)  # the instant before the event
                 kind = "stop" if sv.stop_at_lock else "engage" if compliant[j] else "lock"
-                state, ev, lost = lock_event(chain, state, j, np.union1d(free, [j]), theta_lock, kind)
+                state, ev, lost, drive_work = lock_event(chain, state, j, np.union1d(free, [j]), theta_lock, kind)
+                tally.flows[flows(n).work_drive] += drive_work
                 events.append(ev)
                 if kind == "stop":
                     break

@@ -6,7 +6,8 @@ in ``model.solver`` (the reasons say which, with the value and the limit); it ha
 An energy balance that drifts means an unresolved or unstable integration (the undamped
 Newmark rule can go energy-unstable on the stiff modes of a flexible chain when the step is
 too large); a tip deflection of a sizeable fraction of the link leaves the small-deflection
-model (docs/theory.md §Limits of the model).
+model (docs/theory.md §Limits of the model); for a link that spun fast without geometric
+stiffening the reason says so.
 """
 
 from __future__ import annotations
@@ -51,6 +52,31 @@ def model_warnings(model: Model) -> list[str]:
     return out
 
 
+SPIN_HINT_RATIO = 0.5  # a link turning faster than this fraction of its first bending frequency
+
+
+def _spin_hint(model: Model, i: int, rows: np.ndarray, names: list[str]) -> str:
+    """Why link ``i`` may have deflected without bound: it turned at more than
+    ``SPIN_HINT_RATIO`` of its first clamped-free bending frequency without geometric
+    stiffening, so that the centrifugal softening (``omega^2``, docs/theory.md §Geometric
+    stiffening) took a large part of its bending stiffness ('' otherwise)."""
+    if model.geometric_stiffening or model.beam_theory == "rigid":
+        return ""
+    from .elements import discretize
+    from .elements.reduction import clamped_free_modes
+
+    rate = sum(model.joints[j].sense * rows[:, names.index(f"omega_{j + 1}_deg_s")] for j in range(i + 1))
+    spin = math.radians(float(np.max(np.abs(rate), initial=0.0)))
+    fe = discretize(model.links[i], model.beam_theory, model.mesh)
+    first = float(clamped_free_modes(fe, model.links[i].tip_rotary_inertia_kg_m2)[0][0])
+    if not spin > SPIN_HINT_RATIO * first:
+        return ""
+    return (f"; link {i + 1} turned at up to {spin:.3g} rad/s, {spin / first:.3g} times its first bending frequency "
+            f"{first:.3g} rad/s: without geometric stiffening (model.geometric_stiffening = false) a spinning beam "
+            "softens as omega^2 and above that frequency deflects without bound; set model.geometric_stiffening = "
+            "true")
+
+
 def verdict(model: Model, max_residual: float, max_tip: dict, step_cuts: int, rows: np.ndarray,
             names: list[str], more_warnings: list[str] = ()) -> Verdict:
     """The :class:`Verdict` of a run with the largest energy-balance residual
@@ -85,7 +111,7 @@ def verdict(model: Model, max_residual: float, max_tip: dict, step_cuts: int, ro
         r, w, phase, i = worst
         failed.append(f"tip deflection of link {i + 1} reached {w * 1e3:.4g} mm = {100 * r:.3g} % of its length "
                       f"in phase {phase}, beyond solver.max_tip_deflection_ratio = {sv.max_tip_deflection_ratio:g} "
-                      "(the small-deflection model's validity)")
+                      "(the small-deflection model's validity)" + _spin_hint(model, i, rows, names))
     if step_cuts:
         warnings.append(f"{step_cuts} step(s) were cut to converge Newton's method")
     warnings += list(more_warnings) + model_warnings(model)

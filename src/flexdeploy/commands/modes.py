@@ -1,12 +1,13 @@
 """``flexdeploy modes [CONFIG] [--set ...] [--deployed] [--locked | --at-time T DIR] [--n N] [--json] [--out DIR]``.
 
-Natural frequencies and mode shapes linearized about a configuration at rest (see
+Natural frequencies and mode shapes linearized about a configuration (see
 :mod:`flexdeploy.modes`): by default CONFIG's initial (stowed) configuration with every
 joint free on its spring; ``--deployed``: the fully latched structure (every joint with a
 lock angle latched at it, whatever the initial angles; the others free on their springs);
 ``--locked``: every joint locked, joint 1 clamping the chain to the ground (with
 ``--deployed``: the deployed structure clamped); ``--at-time T RESULT_DIR``: the saved
-state of a run at time T, with the joints latched by then locked.
+state of a run at time T moving at its rates (a spinning structure's centrifugal terms
+in), with the joints latched by then and the driven joints locked.
 Prints a table (``--json``: ``{"frequencies_hz": [...]}``); ``--out DIR`` also writes
 ``modes.csv`` and ``mode_shapes.png`` (or ``.svg``).
 """
@@ -39,9 +40,10 @@ def _at_time(args):
     if T < t[0] - tol or T > t[-1] + tol:
         raise ConfigError("--at-time", t_text, f"T must lie within the run, from {t[0]:g} to {t[-1]:g} s")
     row = int(np.clip(np.searchsorted(t, T + tol, side="right") - 1, 0, t.size - 1))
-    locked = sorted({int(e["joint"]) for e in result.events if e["kind"] in ("lock", "engage")
-                     and float(e["t_s"]) <= T + tol})
-    return result.model, result.title, result.q[row], locked, float(t[row])
+    locked = {int(e["joint"]) for e in result.events if e["kind"] in ("lock", "engage")
+              and float(e["t_s"]) <= T + tol}
+    locked |= {i + 1 for i, j in enumerate(result.model.joints) if j.prescribed}  # held by their drives
+    return result.model, result.title, result.q[row], result.qd[row], sorted(locked), float(t[row])
 
 
 def _cmd_modes(args: argparse.Namespace) -> int:
@@ -57,8 +59,8 @@ def _cmd_modes(args: argparse.Namespace) -> int:
             bad = "CONFIG" if args.config is not None else "--preset" if args.preset else "--set"
             raise ConfigError(bad, args.config or args.preset or args.set[0],
                               "cannot be combined with --at-time (the model comes from RESULT_DIR)")
-        model, title, q, locked, t_row = _at_time(args)
-        where = f"at t = {t_row:.6g} s of the run"
+        model, title, q, rates, locked, t_row = _at_time(args)
+        where = f"at t = {t_row:.6g} s of the run, moving at its rates (Coriolis terms left out)"
     else:
         model, title = load_model(args.config, args.set, args.preset)
         if args.deployed:
@@ -68,15 +70,17 @@ def _cmd_modes(args: argparse.Namespace) -> int:
         else:
             q, locked = None, ("all" if args.locked else [])
             where = "at the initial (stowed) configuration"
+        rates = None
+        where += ", at rest"
     out = Path(args.out) if args.out else None
     if out is not None:
         check_writable_dir("--out", out)
-    m = md.modes(model, q, locked, args.n)
+    m = md.modes(model, q, locked, args.n, rates=rates)
     if args.json:
         print(json.dumps({"frequencies_hz": [float(f) for f in m.frequencies_hz]}))
     else:
         locked_txt = ", ".join(map(str, m.locked)) or "none"
-        print(f"{title or 'model'}\n  linearized {where}, at rest; locked joints: {locked_txt}; "
+        print(f"{title or 'model'}\n  linearized {where}; locked joints: {locked_txt}; "
               f"{m.active.size} coordinates")
         print(md.table(m))
     if out is not None:

@@ -15,7 +15,15 @@ import numpy as np
 from numba import njit
 
 from .elastic_products import _band_products
-from .link_terms import _geometric, _joints_and_internal, _link_sums_invariants, _link_sums_points, _to_next_root
+from .link_terms import (
+    _geometric,
+    _joints_and_internal,
+    _link_sums_invariants,
+    _link_sums_points,
+    _stiffening,
+    _stiffening_rows,
+    _to_next_root,
+)
 from .numba_internals import NO_REFCOUNT
 
 
@@ -76,7 +84,8 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     DR, AR, cols, JRl, XRl, ya, yb, betas = sc.DR, sc.AR, sc.cols, sc.JRl, sc.XRl, sc.ya, sc.yb, sc.betas
     v_own, w_own, g_own, F_own, s2_own, v1v = sc.v_own, sc.w_own, sc.g_own, sc.F_own, sc.s2_own, sc.v1v
     f_int, fC, a_zero, Pc, Qc, lr_on, ownb = sc.f_int, sc.fC, sc.a_zero, sc.Pc, sc.Qc, sc.lr_on, sc.ownb
-    has_int, Uc, rc_link = sc.has_int, sc.Uc, sc.rc_link
+    has_int, Uc, rc_link, kg = sc.has_int, sc.Uc, sc.rc_link, sc.kg
+    stiff = lay.stiffening  # geometric stiffening: the coefficients kg of each link (_stiffening)
     # the low-rank arrowhead (lr_on, set by loop.new_workspace): the couplings of
     # the interior own DOFs with the frame columns are not written to A but kept as the
     # factors of their rank-3 form (Pc, Qc and the vectors MCx, MCy, w_own, v_own; see
@@ -155,9 +164,14 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
         for a in range(nfi):
             f = cols[a]
             R[f] += JR[0, f] * F0 + JR[1, f] * F1 + B[i, f] * s_R
+        F_own[i, 0] = F0
+        F_own[i, 1] = F1
+        if stiff:
+            kg[i, 0] = -U0
+            kg[i, 1] = w2
+            if tangent:
+                _stiffening_rows(i, lay, sc, cols[:nfi], JR, cb, sb, mt, Mc0, Mc1, c_qdd)
         if tangent:
-            F_own[i, 0] = F0
-            F_own[i, 1] = F1
             s2_own[i] = s2
             for a in range(nfi):
                 fa = cols[a]
@@ -223,4 +237,6 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
                     if E_link[k] >= 0:
                         w_own[k] += c_q * v1v[k]
                         v_own[k] += c_q * v1v[k]
+    if stiff:
+        _stiffening(lay, sc, q, c_q, c_qdd, betas, F_own, R, A, tangent)
     _joints_and_internal(lay, q, qd, qdd, c_q, c_qd, c_qdd, f_int, R, A, tangent, lowrank, has_int, Uc, rc_link)

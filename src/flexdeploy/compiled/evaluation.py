@@ -20,9 +20,10 @@ through the eight functions of this module, whose first argument is the *system*
         after an accepted step ending at q: the joints' memory advanced (friction state)
     prescribe(system, t, q, qd, qdd, aux)
         the driven joints' coordinates set to their drives' motion at t
-    drive_torques(system, ws, q_old, q, qd, qdd, flows, accumulate)
+    step_loads(system, ws, q_old, q, qd, qdd, flows, accumulate)
         each driven joint's drive torque at (q, qd, qdd) into flows (the residual of its
-        equation), and with accumulate the drives' work over the step from q_old
+        equation) and the links' coefficients of geometric stiffness, and with accumulate
+        the drives' work and the stiffening's over the step from q_old
     track_tips(system, q, max_tip)
         max_tip <- max(max_tip, |tip deflection of each link|) [m]
 
@@ -55,11 +56,13 @@ from numba import njit
 
 from ..chain import Chain
 from ..drives import prescribe_joints, record_drive_torques
+from ..elements.stiffening import record_stiffening_work
 from ..hinges import advance_joint_state, joint_flows
 from .arrowhead import gather_arrow
 from .assembly import assemble, runtime
+from .dense_lu import lu_factor, lu_solve
 from .free_system import apply_free_inplace, factor_arrow, factor_dense
-from .link_terms import tip_w
+from .link_terms import stiffening_forms, tip_w
 from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
 
@@ -113,8 +116,38 @@ def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
         lr_on[0] = False
         assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
         lr_on[0] = on
-        return factor_dense(A, perm, fac)
-    return st == 0
+        ok = factor_dense(A, perm, fac)
+    else:
+        ok = st == 0
+    if ok and lay.stiffening:
+        ok = _woodbury_factor(Af, arrow, fac, lr, sc, perm, ws.dx)
+    return ok
+
+
+@njit(cache=True, inline="always")
+def _woodbury_factor(Af, arrow, fac, lr, sc, perm, x):
+    """The geometric stiffening's coupling ``sU sV^T`` (:func:`.link_terms._stiffening`),
+    outside the factored matrix's pattern, added by the Woodbury identity:
+    ``(A + U V^T)^-1 = A^-1 - Y C^-1 V^T A^-1`` with ``Y = A^-1 U`` (``sc.wY``, one solve per
+    column) and ``C = I + V^T Y`` (``sc.wC``, factored), both on the free coordinates
+    ``perm`` (``x``: a work vector of their size). False if ``C`` is singular."""
+    U, V, Y, Vp, C, piv = sc.sU, sc.sV, sc.wY, sc.wV, sc.wC, sc.wpiv
+    m = U.shape[1]
+    nf = perm.size
+    for c in range(m):
+        for a in range(nf):
+            x[a] = U[perm[a], c]
+            Vp[a, c] = V[perm[a], c]
+        apply_free_inplace(Af, arrow, fac, x, lr)
+        for a in range(nf):
+            Y[a, c] = x[a]
+    for c in range(m):
+        for d in range(m):
+            s = 1.0 if c == d else 0.0
+            for a in range(nf):
+                s += Vp[a, c] * Y[a, d]
+            C[c, d] = s
+    return lu_factor(C, piv)
 
 
 @njit(cache=True, inline="always")
@@ -125,8 +158,24 @@ def newton_residual(lay, perm, ws, q, qd, qdd, c_v, c_qdd):
 
 @njit(cache=True, inline="always")
 def newton_solve(lay, arrow, ws, lr, dx):
-    """Overwrite ``dx`` with the solution of the factored matrix's system."""
+    """Overwrite ``dx`` with the solution of the factored matrix's system (with geometric
+    stiffening, its Woodbury correction: :func:`_woodbury_factor`)."""
     apply_free_inplace(ws.Af, arrow, ws.factors, dx, lr)
+    if lay.stiffening:
+        sc = ws.scratch
+        Y, Vp, t = sc.wY, sc.wV, sc.wt
+        m = t.size
+        for c in range(m):
+            s = 0.0
+            for a in range(dx.size):
+                s += Vp[a, c] * dx[a]
+            t[c] = s
+        lu_solve(sc.wC, sc.wpiv, t)
+        for a in range(dx.size):
+            s = 0.0
+            for c in range(m):
+                s += Y[a, c] * t[c]
+            dx[a] -= s
 
 
 @njit(cache=True, inline="always")
@@ -163,17 +212,25 @@ def prescribe(lay, t, q, qd, qdd, aux):
 
 
 @njit(cache=True, inline="always")
-def drive_torques(lay, ws, q_old, q, qd, qdd, flows, accumulate):
-    """Each driven joint's drive torque at ``(q, qd, qdd)``, the residual of its equation
-    (the torque its drive adds to the joint's laws to make it follow), into
-    the flow vector's drive-torque entries; with ``accumulate`` the drives' work over the step
-    from ``q_old`` (trapezoidal) into its work entry (``Layout.flows``). Nothing without a
-    driven joint."""
+def step_loads(lay, ws, q_old, q, qd, qdd, flows, accumulate):
+    """At an accepted state ``(q, qd, qdd)``: each driven joint's drive torque, the residual
+    of its equation (the torque its drive adds to the joint's laws to make it follow), and
+    each link's coefficients of geometric stiffness into the flow vector's entries for them;
+    with ``accumulate`` the drives' work and the stiffening's over the step from ``q_old``
+    (trapezoidal) into its work entries (``Layout.flows``). Nothing without a driven joint
+    or geometric stiffening."""
     driven = lay.joint_state.driven
-    if not np.any(driven):
+    any_driven = np.any(driven)
+    if not any_driven and not lay.stiffening:
         return
-    assemble(lay, ws.scratch, q, qd, qdd, 1.0, 0.0, 0.0, ws.R, ws.A, runtime(False), None)
-    record_drive_torques(lay.flows, driven, ws.R, q_old, q, flows, accumulate)
+    sc = ws.scratch
+    assemble(lay, sc, q, qd, qdd, 1.0, 0.0, 0.0, ws.R, ws.A, runtime(False), None)
+    if any_driven:
+        record_drive_torques(lay.flows, driven, ws.R, q_old, q, flows, accumulate)
+    if lay.stiffening:
+        stiffening_forms(lay, q_old, sc.phi_old)
+        stiffening_forms(lay, q, sc.phi_new)
+        record_stiffening_work(lay.flows, sc.kg, sc.phi_old, sc.phi_new, flows, accumulate)
 
 
 @njit(cache=True, inline="always")
@@ -211,9 +268,9 @@ def _numpy_prescribe(system, t, q, qd, qdd, aux):
     system.prescribe(t, q, qd, qdd, aux)
 
 
-def _numpy_drive_torques(system, ws, q_old, q, qd, qdd, flows, accumulate):
-    """Each driven joint's drive torque, and the drives' work (:func:`drive_torques`)."""
-    system.drive_torques(q_old, q, qd, qdd, flows, accumulate)
+def _numpy_step_loads(system, ws, q_old, q, qd, qdd, flows, accumulate):
+    """The drive torques and the stiffening's coefficients, and their work (:func:`step_loads`)."""
+    system.step_loads(q_old, q, qd, qdd, flows, accumulate)
 
 
 def _numpy_track_tips(system, q, max_tip):
@@ -234,4 +291,4 @@ class DenseFactors:
 NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
                     "newton_solve": _numpy_newton_solve, "energy_flows": Chain.energy_flows,
                     "step_accepted": Chain.step_accepted, "track_tips": _numpy_track_tips,
-                    "prescribe": _numpy_prescribe, "drive_torques": _numpy_drive_torques}
+                    "prescribe": _numpy_prescribe, "step_loads": _numpy_step_loads}

@@ -106,6 +106,10 @@ class Layout(NamedTuple):
     D_off: np.ndarray  # (nd,) int: M_E, G_E, K, C by diagonals (DIA):
     D_val: np.ndarray  # (4, nd, nq): D_val[s, d, r] = X_s[r, r + D_off[d]]; empty where it does not pay
     moments: MomentStations  # the links' bending-moment stations (outputs)
+    stiffening: bool  # geometric stiffening (model.geometric_stiffening)
+    S_mass: np.ndarray  # its matrices G_mass, G_moment, G_1 on the pattern of E_ptr, E_idx
+    S_moment: np.ndarray  # (flexdeploy.elements.stiffening; zero without stiffening)
+    S_one: np.ndarray
 
 
 class Scratch(NamedTuple):
@@ -145,6 +149,19 @@ class Scratch(NamedTuple):
     has_int: np.ndarray  # (n,) bool: the link has interior DOFs
     Uc: np.ndarray  # (n, nf, 3) the frame-frame factor of each link
     rc_link: np.ndarray  # (nr,) int: the link each rotary inertia turns with (_rotary_links)
+    # geometric stiffening (link_terms._stiffening; without it every array below has no entries)
+    kg: np.ndarray  # (n, 3) each link's coefficients of its geometric stiffness
+    phi_old: np.ndarray  # (n, 3) its quadratic forms at a step's start (link_terms.stiffening_forms)
+    phi_new: np.ndarray  # (n, 3) and end
+    P_acc: np.ndarray  # (n, 2, nq) each link's sum m J_p
+    P_out: np.ndarray  # (2, nq) their sum beyond a link
+    sU: np.ndarray  # (nq, 2n) the Newton matrix's stiffening coupling sU sV^T
+    sV: np.ndarray  # (nq, 2n)
+    wY: np.ndarray  # (nq, 2n) its Woodbury factors (evaluation.newton_matrix): A^-1 sU (free, in order)
+    wV: np.ndarray  # (nq, 2n) sV of the free coordinates in order
+    wC: np.ndarray  # (2n, 2n) the capacitance I + wV^T wY, LU-factored
+    wpiv: np.ndarray  # (2n,) int: its pivots
+    wt: np.ndarray  # (2n,)
 
 
 def new_scratch(lay) -> Scratch:
@@ -159,7 +176,18 @@ def new_scratch(lay) -> Scratch:
                    XRl=z((2, nf)), ya=z(n), yb=z(n), betas=z(n), v_own=z(nq), w_own=z(nq), g_own=z(nq),
                    F_own=z((n, 2)), s2_own=z(n), v1v=z(nq), f_int=z(nq), fC=z(nq), a_zero=z(1, dtype=np.bool_),
                    Pc=z((n, nf1, 3)), Qc=z((n, nf1, 3)), lr_on=z(1, dtype=np.bool_), ownb=ownb, has_int=has_int,
-                   Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay))
+                   Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay), **_stiffening_scratch(lay))
+
+
+def _stiffening_scratch(lay) -> dict:
+    """The geometric stiffening's arrays of :class:`Scratch` (no entries without it)."""
+    n, nq = lay.B.shape
+    if not lay.stiffening:
+        n = nq = 0
+    z = np.zeros
+    return dict(kg=z((n, 3)), phi_old=z((n, 3)), phi_new=z((n, 3)), P_acc=z((n, 2, nq)), P_out=z((2, nq)),
+                sU=z((nq, 2 * n)), sV=z((nq, 2 * n)), wY=z((nq, 2 * n)), wV=z((nq, 2 * n)), wC=z((2 * n, 2 * n)),
+                wpiv=z(2 * n, dtype=np.int64), wt=z(2 * n))
 
 
 def _rotary_links(lay) -> np.ndarray:
@@ -236,9 +264,13 @@ def build_layout(chain) -> Layout:
         rc.append(list(nz))
         rv.append(list(row[nz]))
     mtot, MCx, MCy, EM, EG, E_link, Cd, CSd, md, Id = _own_blocks(chain)
-    # one CSR pattern for K, C, M_E and G_E (the union; each is zero where it has no entry):
+    # one CSR pattern for K, C, M_E, G_E and the stiffening's matrices (the union; each is
+    # zero where it has no entry):
     # one pass over it gives all their products (the assembly, the output rows)
     pat = (chain.K != 0) | (chain.C_damp != 0) | (EM != 0) | (EG != 0)
+    grams = chain.slope_grams() if chain.stiffening else None
+    for G in grams or ():
+        pat |= G != 0
     if pat[:n].any() or pat[:, :n].any():
         raise AssertionError("internal: K, C or the link inertia couple a joint angle")
     ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
@@ -260,7 +292,16 @@ def build_layout(chain) -> Layout:
         joint_state=chain.joint_state, rayleigh=bool(chain.has_damping), drives=chain.drives, flows=chain.flows,
         grav=np.ascontiguousarray(chain.gravity, dtype=float), mtot=mtot, MCx=MCx, MCy=MCy,
         E_ptr=ptr, E_idx=idx, E_M=values(EM), E_G=values(EG), E_link=E_link, Cd=Cd, CSd=CSd, md=md, Id=Id,
-        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val, moments=moment_stations(chain))
+        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val, moments=moment_stations(chain),
+        stiffening=chain.stiffening, **_stiffening_values(grams, values, idx.size))
+
+
+def _stiffening_values(grams, values, nnz: int) -> dict:
+    """``Layout.S_mass``, ``S_moment``, ``S_one``: the chain's matrices of geometric
+    stiffness (``grams``, None without it: zeros) on the own-block pattern."""
+    if grams is None:
+        return {"S_mass": np.zeros(nnz), "S_moment": np.zeros(nnz), "S_one": np.zeros(nnz)}
+    return {"S_mass": values(grams.mass), "S_moment": values(grams.moment), "S_one": values(grams.one)}
 
 
 class Points(NamedTuple):

@@ -348,3 +348,105 @@ def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, JR, ER, DR,
         v1 = -w * w * cy
         DR[0, col] = cb * v0 - sb * v1
         DR[1, col] = sb * v0 + cb * v1
+
+
+@njit(cache=True, inline="always")
+def _stiffening_rows(i, lay, sc, cols, JR, cb, sb, mt, Mc0, Mc1, c_qdd):
+    """The rows of link ``i`` that the Newton matrix's stiffening coupling needs (the pass
+    from the root, with ``tangent``): ``sc.P_acc[i] = sum m J_p = d(sum m a_p)/dqdd`` of its
+    points (``mt JR + T S sum m c (x) B_i`` on its frame columns ``cols``, ``T sum m C`` on its
+    DOFs; ``Mc0, Mc1``: ``S sum m c`` in its frame) and ``sc.sV[:, 2 i] = -c_qdd dU_x/dqdd``
+    (``U_x``: its root's acceleration along its axis; :func:`_stiffening`)."""
+    B, sl_lo, sl_hi, MCx, MCy = lay.B, lay.sl_lo, lay.sl_hi, lay.MCx, lay.MCy
+    P, V = sc.P_acc, sc.sV
+    nq = B.shape[1]
+    for k in range(nq):
+        P[i, 0, k] = 0.0
+        P[i, 1, k] = 0.0
+        V[k, 2 * i] = 0.0
+    m0 = cb * Mc0 - sb * Mc1
+    m1 = sb * Mc0 + cb * Mc1
+    for a in range(cols.size):
+        f = cols[a]
+        P[i, 0, f] = mt * JR[0, f] + m0 * B[i, f]
+        P[i, 1, f] = mt * JR[1, f] + m1 * B[i, f]
+        V[f, 2 * i] = -c_qdd * (cb * JR[0, f] + sb * JR[1, f])
+    for k in range(sl_lo[i], sl_hi[i]):
+        P[i, 0, k] = cb * MCx[i, k] - sb * MCy[i, k]
+        P[i, 1, k] = sb * MCx[i, k] + cb * MCy[i, k]
+
+
+@njit(cache=True, inline="always")
+def _stiffening(lay, sc, q, c_q, c_qdd, betas, F_own, R, A, tangent):
+    """Add the geometric stiffness's forces ``K_G e`` of every link to ``R`` and, with
+    ``tangent``, ``c_q K_G`` to its own-own block of ``A``, with ``K_G = kg_0 G_mass + kg_1
+    G_moment + kg_2 G_1`` (:mod:`flexdeploy.elements.stiffening`; the matrices on the
+    own-block pattern, ``Layout.S_mass``, ``S_moment``, ``S_one``).
+    ``kg[i, 0] = -U_x``, ``kg[i, 1] = omega^2`` come from the assembly's pass from the root;
+    this pass from the free end sets ``kg[i, 2] = -N_out``, the axial component in link
+    ``i``'s frame of ``sum m (a - g)`` over the links beyond it (``F_own``: each link's).
+
+    The coefficients depend on the accelerations: ``d(K_G e)/dqdd`` is, per link, the
+    rank-2 ``-(G_mass e) (x) dU_x/dqdd - (G_1 e) (x) dN_out/dqdd``, coupling the link's
+    DOFs to everything beyond it (outside the matrix's pattern). With ``tangent`` its
+    factors go to ``sc.sU``, ``sc.sV`` (times ``c_qdd``: ``A + sU sV^T`` is the Newton
+    matrix), for the solve to add by the Woodbury identity (:mod:`.evaluation`). The
+    coefficients' dependence on ``q`` and ``qd`` is left out of the matrix
+    (docs/theory.md §Geometric stiffening)."""
+    sl_lo, sl_hi, E_ptr, E_idx = lay.sl_lo, lay.sl_hi, lay.E_ptr, lay.E_idx
+    S_mass, S_moment, S_one = lay.S_mass, lay.S_moment, lay.S_one
+    kg, P, U, V, W = sc.kg, sc.P_acc, sc.sU, sc.sV, sc.P_out
+    nq = q.size
+    F0 = 0.0
+    F1 = 0.0
+    if tangent:
+        for k in range(nq):
+            W[0, k] = 0.0
+            W[1, k] = 0.0
+    for i in range(betas.size - 1, -1, -1):
+        cb = np.cos(betas[i])
+        sb = np.sin(betas[i])
+        kg[i, 2] = -(cb * F0 + sb * F1)
+        F0 += F_own[i, 0]
+        F1 += F_own[i, 1]
+        a = kg[i, 0]
+        b = kg[i, 1]
+        c = kg[i, 2]
+        if tangent:
+            # dN_out/dqdd: sum of the outer links' P_acc (W), along this link's axis
+            for k in range(nq):
+                V[k, 2 * i + 1] = -c_qdd * (cb * W[0, k] + sb * W[1, k])
+                U[k, 2 * i] = 0.0
+                U[k, 2 * i + 1] = 0.0
+                W[0, k] += P[i, 0, k]
+                W[1, k] += P[i, 1, k]
+        for r in range(sl_lo[i], sl_hi[i]):
+            f = 0.0
+            gm = 0.0
+            g1 = 0.0
+            for k in range(E_ptr[r], E_ptr[r + 1]):
+                x = q[E_idx[k]]
+                g = a * S_mass[k] + b * S_moment[k] + c * S_one[k]
+                f += g * x
+                gm += S_mass[k] * x
+                g1 += S_one[k] * x
+                if tangent:
+                    A[r, E_idx[k]] += c_q * g
+            R[r] += f
+            if tangent:
+                U[r, 2 * i] = gm
+                U[r, 2 * i + 1] = g1
+
+
+@njit(cache=True, inline="always")
+def stiffening_forms(lay, q, phi):
+    """``phi[i] = 1/2 e_i^T (G_mass, G_moment, G_1) e_i`` of every link at ``q``."""
+    sl_lo, sl_hi, E_ptr, E_idx = lay.sl_lo, lay.sl_hi, lay.E_ptr, lay.E_idx
+    for i in range(sl_lo.size):
+        phi[i, 0] = phi[i, 1] = phi[i, 2] = 0.0
+        for r in range(sl_lo[i], sl_hi[i]):
+            for k in range(E_ptr[r], E_ptr[r + 1]):
+                qq = 0.5 * q[r] * q[E_idx[k]]
+                phi[i, 0] += lay.S_mass[k] * qq
+                phi[i, 1] += lay.S_moment[k] * qq
+                phi[i, 2] += lay.S_one[k] * qq

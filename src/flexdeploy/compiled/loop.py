@@ -37,13 +37,13 @@ from ..interpreted import interpreted
 from .evaluation import (
     NUMPY_EVALUATION,
     DenseFactors,
-    drive_torques,
     energy_flows,
     newton_matrix,
     newton_residual,
     newton_solve,
     prescribe,
     step_accepted,
+    step_loads,
     track_tips,
 )
 from .events import crossing, illinois_next
@@ -207,13 +207,13 @@ def _keep(wk, restore):
 
 @njit(cache=True, inline="always")
 def _accept(system, wk, q, qd, qdd, aux, tally):
-    """The loop body after a step: the work of the joint torques, of damping and of the
-    drives over it (:func:`.evaluation.energy_flows`, trapezoidal;
-    :func:`.evaluation.drive_torques`), the new state into ``q, qd, qdd, aux``, the joints'
+    """The loop body after a step: the work of the joint torques, of damping, of the
+    drives and of the geometric stiffening over it (:func:`.evaluation.energy_flows`, trapezoidal;
+    :func:`.evaluation.step_loads`), the new state into ``q, qd, qdd, aux``, the joints'
     memory advanced, the tip deflections tracked."""
     qn, qdn, qddn, auxn = wk.qn, wk.qdn, wk.qddn, wk.auxn
     energy_flows(system, q, qd, qn, qdn, tally.flows)
-    drive_torques(system, wk.newton, q, qn, qdn, qddn, tally.flows, True)
+    step_loads(system, wk.newton, q, qn, qdn, qddn, tally.flows, True)
     # (element loops: a slice assignment may allocate a copy of its source, which a kernel
     # without reference counting cannot)
     for r in range(q.size):
@@ -257,7 +257,7 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
         step_accepted(system, q)  # (a latch may have moved the state by its tolerance)
         if not consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
             return Outcome(k0, t, 0, SINGULAR_MASS, -1, 0, h_ok, 0.0, 0, 0, 0, 0.0, 0.0)
-        drive_torques(system, ws, q, q, qd, qdd, tally.flows, False)
+        step_loads(system, ws, q, q, qd, qdd, tally.flows, False)
         n_hist = 0
     rows = 0
     cap = out_t.size

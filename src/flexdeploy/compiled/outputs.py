@@ -228,11 +228,12 @@ def output_rows(lay, cols, fl, latch_joints, driven_joints, Q, QD, t, flows, pha
         row[cols.energy_latch] = latch
         row[cols.work_torque] = fr[fl.work_torque]
         row[cols.work_drive] = fr[fl.work_drive]
+        row[cols.work_stiffening] = fr[fl.work_stiffening]
         row[cols.energy_lost] = lost
         row[cols.energy_gravity] = pot
         row[cols.energy_damped] = fr[fl.damped]
         row[cols.energy_hinge_damped] = fr[fl.hinge_damped]
         row[cols.energy_latch_dissipated] = dissipated
         row[cols.energy_residual] = (ke + strain + spring + latch + pot - fr[fl.work_torque] - fr[fl.work_drive]
-                                     + fr[fl.damped] + fr[fl.hinge_damped] + dissipated + lost)
+                                     - fr[fl.work_stiffening] + fr[fl.damped] + fr[fl.hinge_damped] + dissipated + lost)
         row[cols.angular_momentum] = hm

@@ -43,6 +43,7 @@ import numpy as np
 
 from ..model import Link, Mesh
 from .shape import gauss, hermite, lagrange
+from .stiffening import SlopeGrams, slope_grams
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,7 @@ class LinkFE:
     theory: str
     n_elements: int
     order: int
+    grams: SlopeGrams | None = None  # the geometric stiffness's matrices (elements.stiffening)
     basis: np.ndarray | None = None  # reduced models: full DOFs = basis @ modal coordinates
     full: LinkFE | None = None  # reduced models: the discretization the basis lives on
 
@@ -140,7 +142,7 @@ def discretize(link: Link, theory: str, mesh: Mesh) -> LinkFE:
         z = np.zeros((x_p.size, 0))
         return LinkFE(L, 0, x_p, y_p, m_p, z, z.copy(), np.zeros(0), np.zeros(0),
                       np.zeros((0, 0)), np.zeros(0), link.EI, np.array([0.0, L]), np.zeros((2, 0)),
-                      np.array([0.0, L]), theory, 1, 1)
+                      np.array([0.0, L]), theory, 1, 1, grams=SlopeGrams(*(np.zeros((0, 0)),) * 3))
 
     n_el = mesh.elements_per_link
     h = L / n_el
@@ -228,8 +230,9 @@ def discretize(link: Link, theory: str, mesh: Mesh) -> LinkFE:
         _scatter_row(kappa[None, :], 0, dofs0[1::2], dN[0] * (2.0 / h))
     node_x = np.linspace(0.0, L, (n_el + 1) if theory == "euler-bernoulli" else n_el * order + 1)
     moment_x, moment_rows = _moment_stations(theory, n_el, order, h, n_dof, link.EI)
+    grams = slope_grams(theory, order, n_el, L, n_dof, link.rhoA, link.tip_mass_kg)
     return LinkFE(L, n_dof, x_p, y_p, m_p, Nw_p, Npsi_p, Nw_tip, Npsi_tip, K, kappa,
-                  link.EI, moment_x, moment_rows, node_x, theory, n_el, order)
+                  link.EI, moment_x, moment_rows, node_x, theory, n_el, order, grams=grams)
 
 
 MOMENT_STATIONS = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])  # per element, on [-1, 1]

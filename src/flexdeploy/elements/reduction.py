@@ -7,8 +7,9 @@ and a unit tip moment, ``K^-1 [Nw_tip, Npsi_tip]^T`` (attachment modes: the next
 the latch load a link at its tip, which free-interface modes alone represent slowly). The
 basis is made M-orthonormal with diagonal stiffness by solving the eigenproblem projected
 on that span. Every constant matrix of the link is transformed by ``Phi`` (shape rows, tip
-rows, stiffness), so the chain, its tangents and the compiled kernels work on the reduced
-link unchanged; the neglected modes are the stiff ones that the time steps do not resolve.
+rows, stiffness, the geometric stiffness's matrices), so the chain, its tangents and the
+compiled kernels work on the reduced link unchanged; the neglected modes are the stiff ones
+that the time steps do not resolve.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 from scipy.linalg import eigh
 
 from .beam import LinkFE
+from .stiffening import SlopeGrams
 
 
 def clamped_free_modes(fe: LinkFE, tip_rotary_inertia: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -49,4 +51,4 @@ def modal_reduction(fe: LinkFE, n_modes: int, tip_rotary_inertia: float = 0.0) -
     return dataclasses.replace(
         fe, n_dof=P.shape[1], Nw_p=fe.Nw_p @ P, Npsi_p=fe.Npsi_p @ P, Nw_tip=fe.Nw_tip @ P,
         Npsi_tip=fe.Npsi_tip @ P, K=P.T @ fe.K @ P, kappa_root=fe.kappa_root @ P, moment_rows=fe.moment_rows @ P,
-        basis=P, full=fe)
+        grams=SlopeGrams(*(P.T @ G @ P for G in fe.grams)), basis=P, full=fe)
