@@ -2,6 +2,7 @@
 
     python benchmarks/spin_up_convergence.py                 # the tables (both Omega)
     python benchmarks/spin_up_convergence.py --figure F.png  # and the figure of docs/drives.md
+    python benchmarks/spin_up_convergence.py --write-reference  # tests/data/spin_up_reference.csv
 
 For Omega = 4 and 6 rad/s: the peak of the tip's deflection in the hub frame (``tip_w_1_m``)
 and its value at 30 s, with geometric stiffening, on Euler-Bernoulli meshes of 4 to 32
@@ -28,6 +29,7 @@ EXAMPLE = HERE.parent / "examples" / "spin_up.toml"
 PEER = HERE / "data" / "spinup_exudyn.csv"
 MESHES = (4, 8, 16, 32)
 STEPS = (2e-2, 1e-2, 5e-3, 2.5e-3)
+REFERENCE = HERE.parent / "tests" / "data" / "spin_up_reference.csv"
 
 
 def peer() -> dict:
@@ -82,6 +84,23 @@ def tables(ref: dict) -> dict:
     return finest
 
 
+def write_reference(path: Path) -> None:
+    """The finest run at Omega = 4 rad/s (32 elements, dt 2.5e-3), every 0.1 s: the stored
+    converged run tests/test_stiffening.py checks the example against. Written under a
+    temporary name, then renamed."""
+    r = run(4.0, MESHES[-1], STEPS[-1])
+    t = np.round(np.arange(0.0, r.t[-1] + 1e-9, 0.1), 10)
+    cols = {"t_s": t, "tip_w_1_m": np.interp(t, r.t, r["tip_w_1_m"]),
+            "drive_torque_1_nm": np.interp(t, r.t, r["drive_torque_1_nm"])}
+    lines = [f"# examples/spin_up.toml at Omega = 4 rad/s, {MESHES[-1]} elements, dt {STEPS[-1]} s "
+             "(benchmarks/spin_up_convergence.py --write-reference)", ",".join(cols)]
+    lines += [",".join(repr(float(cols[k][i])) for k in cols) for i in range(len(t))]
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
+    print(f"written: {path}")
+
+
 def figure(runs: dict, ref: dict, path: Path) -> None:
     """Tip deflection over time: with stiffening, without, the peer; both Omega."""
     import matplotlib
@@ -109,7 +128,11 @@ def figure(runs: dict, ref: dict, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--figure", type=Path, help="write the figure of the tip deflection to this file")
+    ap.add_argument("--write-reference", action="store_true", help=f"write {REFERENCE.relative_to(HERE.parent)} only")
     args = ap.parse_args()
+    if args.write_reference:
+        write_reference(REFERENCE)
+        return
     ref = peer()
     runs = tables(ref)
     if args.figure:

@@ -37,7 +37,10 @@ def test_a_rigid_link_spun_up_needs_its_inertia_times_the_acceleration():
     assert drive["peak_torque_nm"] == pytest.approx(2 * inertia * omega / ramp, rel=1e-6)
     assert drive["t_peak_s"] == pytest.approx(ramp / 2, abs=m.solver.dt_s)
     assert drive["work_j"] == pytest.approx(0.5 * inertia * omega**2, rel=1e-6)
-    assert np.max(np.abs(r["energy_residual_j"])) < 1e-9
+    # (the drive's work is the trapezoidal rule over each step: exact at the end of the ramp,
+    # within its O(dt^2) error on the way)
+    assert np.max(np.abs(r["energy_residual_j"])) < 1e-5 * np.max(r["energy_kinetic_j"])
+    assert abs(r["energy_residual_j"][-1]) < 1e-12
 
 
 MOTOR = ("joints.1.drive_rate_deg_s=22.918311805232928", "joints.1.drive_ramp_s=2.0",
@@ -77,12 +80,14 @@ def test_rigid_chain_driven_at_joint_1_matches_the_independent_solution():
 
 
 def test_flexible_motor_deployment_ledger_and_drive_impulse():
-    """The motor-driven deployment (flexible links): the ledger closes through the latch,
-    the drive supplies a positive impulse there, and after the latch the drive holds the
-    vibrating structure at its rate (a nonzero torque, unlike the rigid chain's)."""
+    """The motor-driven deployment (flexible links): the ledger closes through the latch;
+    the plastic latch stops the hinge hardware only (docs/theory.md §Latch loads in mesh and
+    step), so the drive takes no impulse there, unlike on the rigid chain; the latch shock
+    reaches the drive through the structure instead: after the latch the drive holds the
+    vibrating structure at its rate with a torque far above the rigid chain's zero."""
     r = simulate(paper(*SPIN, *MOTOR, "solver.t_end_s=3.6"))
     (ev,) = r.events
-    assert ev["drive_impulse_1_nms"] > 0.05 and ev["drive_work_j"] > 0.0
+    assert abs(ev["drive_impulse_1_nms"]) < 1e-9 and abs(ev["drive_work_j"]) < 1e-9
     assert np.max(np.abs(r["energy_residual_j"])) < 2e-3 * np.max(r["energy_kinetic_j"])
     after = r.t > ev["t_s"] + 0.05
     assert np.max(np.abs(r["drive_torque_1_nm"][after])) > 0.1

@@ -14,7 +14,8 @@ import pytest
 from scipy.linalg import eigh
 
 from conftest import paper
-from flexdeploy import load_model, modes, simulate
+from flexdeploy import load_model, simulate
+from flexdeploy.modes import modes
 from flexdeploy.chain import Chain
 from flexdeploy.elements import discretize
 from flexdeploy.elements.stiffening import foreshortening
@@ -89,7 +90,7 @@ def test_spinning_beam_frequencies_match_an_independent_ritz_solution(spin):
     """``modes`` about the hub spinning at ``spin``: with stiffening the first three bending
     frequencies of the Ritz solution; without it the first mode softens by ``spin^2`` and is
     unstable above the first bending frequency (3.80 rad/s)."""
-    q = np.zeros(Chain(spin_up(), "numpy").n_q)
+    q = np.zeros(Chain(spin_up("mesh.elements_per_link=16"), "numpy").n_q)
     rates = q.copy()
     rates[0] = spin
     on = modes(spin_up("mesh.elements_per_link=16"), q, [1], 3, rates=rates).frequencies_hz
@@ -168,8 +169,9 @@ def test_without_stiffening_the_6_rad_s_spin_up_diverges_and_fails_naming_it():
 def test_numpy_backend_takes_the_same_steps_with_stiffening(model):
     m = model()
     a, b = simulate(m), simulate(m, backend="numpy")
-    assert a.summary["steps"] == b.summary["steps"] and a.summary["newton_iterations"] == b.summary[
-        "newton_iterations"]
+    assert a.summary["steps"] == b.summary["steps"]
+    # (round-off may move one iteration's convergence test across the tolerance)
+    assert abs(a.summary["newton_iterations"] - b.summary["newton_iterations"]) <= 1
     for col in ("tip_w_1_m", "energy_residual_j", "work_stiffening_j", "theta_1_deg"):
         assert np.max(np.abs(a[col] - b[col])) <= 1e-7 * max(np.max(np.abs(b[col])), 1e-12), col
 

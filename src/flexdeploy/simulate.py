@@ -30,7 +30,7 @@ from .locking import lock_event
 from .model import Model
 from .recorder import Recorder
 from .results import Result, run_id
-from .verdict import verdict
+from .verdict import massless_tip_section, verdict
 
 
 class SimulationError(RuntimeError):
@@ -185,6 +185,12 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
     chain.reset_joint_state(q0, v0)
     engaged, driven = chain.joint_state.engaged, chain.joint_state.driven
     compliant = chain.laws.latch_compliant
+    # the initial accelerations made consistent (and with them the drive torques): a call of no steps
+    start = stepper.run(state, 1, 0, free, event_targets([], [], []), tally.flows, True)
+    if start.code == stepper.SINGULAR_MASS:
+        raise SimulationError(_singular_mass_message(state.t))
+    state = start.state
+    tally.add(start.tally, n)
     record(state)
     for i, w in enumerate(chain.tip_deflection(state.q)):
         tally.track_tip(i, float(w))
@@ -206,7 +212,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
 
         bar = tqdm(total=n_steps, unit="step", leave=False, dynamic_ncols=True)
     block = n_steps // 50 + 1 if bar is not None else n_steps
-    k, restart = 1, True
+    k, restart = 1, False
     warnings_at_events: list[str] = []
     try:
         while k <= n_steps:
@@ -231,8 +237,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 change = what[run.target][1]
                 chain.joint_state.contact[change.joint] = change.to
                 contacts[change.joint] = contacts.get(change.joint, 0) + 1
-                # (no restart: the state does not jump, and accelerations made consistent with
-                # the damper's jump would be those of the nearly massless tip section it acts on)
+                restart = _law_jump_restarts(model, change.joint)
             elif run.code == stepper.EVENT:
                 j = what[run.target][1]
                 record(state)  # the instant before the event
@@ -242,12 +247,14 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 events.append(ev)
                 if kind == "stop":
                     break
-                if kind == "engage":  # nothing jumps: the run goes on from the same state (as at a contact change)
+                if kind == "engage":  # the state does not jump; the latch damper's torque may
                     engaged[j] = True
                     chain.joint_state.contact[j] = STOP
+                    restart = _law_jump_restarts(model, j)
                     if driven[j]:  # the drive ends: the joint is free on its latch
                         driven[j] = False
                         free = np.union1d(free, [j])
+                        restart = True
                     warnings_at_events += _latch_resolution(model, chain, state.q, free, j)
                 else:  # the rates jumped: consistent accelerations
                     tally.lost += lost
@@ -301,6 +308,15 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                     q=q_rows, qd=qd_rows)
     result.storage = rec.storage  # the streamed files live as long as the result
     return result
+
+
+def _law_jump_restarts(model: Model, j: int) -> bool:
+    """Whether the accelerations are made consistent after joint ``j``'s law changes (an
+    engagement or a contact change, where the latch damper's torque jumps and the state does
+    not). Not where the law acts on a section of nearly no inertia (its accelerations would
+    be the jump over that inertia, on which generalized-alpha blows up; the model's warning
+    names that case): there the run goes on from the same accelerations."""
+    return not massless_tip_section(model, j)
 
 
 def _stepping_failure(run, model: Model, what: list) -> str:

@@ -38,18 +38,24 @@ def model_warnings(model: Model) -> list[str]:
     above any step, which the Newmark rule keeps alternating from step to step in the
     joint's angle and rate, and on which a damper makes generalized-alpha's rates and the
     damper's dissipation meaningless (docs/theory.md §Friction)."""
-    if model.beam_theory != "timoshenko" or model.reduction != "none":
-        return []
     out = []
     for i, j in enumerate(model.joints[1:], start=1):
         sensitive = (j.torque_model == "friction" and j.torque_nm > 0) or j.damping_nms_per_rad > 0 or \
             (j.latch_kind == "compliant" and (j.latch_damping_nms_per_rad or 0.0) > 0)
-        if sensitive and model.links[i - 1].tip_rotary_inertia_kg_m2 == 0.0:
+        if sensitive and massless_tip_section(model, i):
             out.append(f"joint {i + 1}'s friction or damper acts on link {i}'s tip section, which has no rotary "
                        f"inertia: that section's rotation is a mode far above the step, and the result depends on "
                        f"solver.dt_s; give links.{i}.tip_rotary_inertia_kg_m2 the inertia of the hinge's half on "
                        f"link {i}")
     return out
+
+
+def massless_tip_section(model: Model, i: int) -> bool:
+    """Whether joint ``i + 1`` (0-based ``i``) acts on a section of nearly no inertia: the tip
+    section of a full Timoshenko link ``i`` without tip rotary inertia, whose own rotation
+    is a degree of freedom with only the element's rotary inertia."""
+    return i > 0 and model.beam_theory == "timoshenko" and model.reduction == "none" and \
+        model.links[i - 1].tip_rotary_inertia_kg_m2 == 0.0
 
 
 SPIN_HINT_RATIO = 0.5  # a link turning faster than this fraction of its first bending frequency
