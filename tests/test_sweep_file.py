@@ -43,17 +43,17 @@ def test_grid_of_three_parameters_orders_like_nested_loops():
     spec = spec_of(RIGID + '''
 [[parameters]]
 key = "joints.1.torque_nm"
-values = [-0.03, -0.04]
+values = [0.03, 0.04]
 [[parameters]]
 key = "mesh.elements_per_link"
 values = [2, 3]
 [[parameters]]
-key = "joints.2.torque_model"
+key = "joints.1.torque_model"
 values = ["constant", "friction"]
 ''')
-    assert spec.cases() == list(itertools.product([-0.03, -0.04], [2, 3], ["constant", "friction"]))
-    assert spec.overrides(spec.cases()[1]) == ["joints.1.torque_nm=-0.03", "mesh.elements_per_link=2",
-                                               'joints.2.torque_model="friction"']
+    assert spec.cases() == list(itertools.product([0.03, 0.04], [2, 3], ["constant", "friction"]))
+    assert spec.overrides(spec.cases()[1]) == ["joints.1.torque_nm=0.03", "mesh.elements_per_link=2",
+                                               'joints.1.torque_model="friction"']
 
 
 def test_zip_puts_the_lists_side_by_side():
@@ -185,7 +185,8 @@ BAD = {
     "empty values": ('[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = []\n', "parameters[1].values",
                      "non-empty list"),
     "bad fixed override": ('set = ["solver.dt_s=-1"]\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n',
-                           "set (on base paper-natural)", "dt_s"),
+                           "set[1] = 'solver.dt_s=-1': solver.dt_s = -1: must be a finite number > 0",
+                           "(on base paper-natural)"),
     "unknown base": ('base = "paper-natrual"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n',
                      "base", "neither a preset"),
 }

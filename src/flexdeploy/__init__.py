@@ -18,20 +18,18 @@ from .results import Result, column_names, load  # noqa: E402
 from .simulate import SimulationError, simulate  # noqa: E402
 
 
-def sweep(path_or_dict, out="sweep", client=None, workers=None, scheduler=None, keep_series=False,
-          progress=False):
-    """Run a sweep file on Dask; the table of cases as an xarray Dataset (docs/sweeps.md,
-    :func:`flexdeploy.sweep_run.sweep`). Imports dask only when called."""
+def sweep(path_or_dict, out="sweep", **options):
+    """Run a sweep file on Dask; the table of cases as an xarray Dataset (docs/sweeps.md;
+    the options are those of :func:`flexdeploy.sweep_run.sweep`). Imports dask only when called."""
     from .sweep_run import sweep as _sweep
 
-    return _sweep(path_or_dict, out=out, client=client, workers=workers, scheduler=scheduler,
-                  keep_series=keep_series, progress=progress)
+    return _sweep(path_or_dict, out=out, **options)
 
 
 def load_sweep(directory, grid=False):
     """A sweep directory's table (``sweep.nc``) as an xarray Dataset along ``case``;
-    ``grid=True``: one dimension per parameter (:func:`flexdeploy.sweep_run.load_sweep`)."""
-    from .sweep_run import load_sweep as _load_sweep
+    ``grid=True``: one dimension per parameter (:func:`flexdeploy.sweep_table.load_sweep`)."""
+    from .sweep_table import load_sweep as _load_sweep
 
     return _load_sweep(directory, grid=grid)
 

@@ -92,10 +92,10 @@ def model_from_dict(data: dict) -> Model:
     joints_raw = data.get("joints")
     if links_raw is None:
         raise ConfigError("links", MISSING, "at least one [[links]] table is required")
-    if joints_raw is None:
-        raise ConfigError("joints", MISSING, "one [[joints]] table per link is required")
     if not isinstance(links_raw, list):
         raise ConfigError("links", links_raw, "must be an array of tables ([[links]])")
+    if joints_raw is None:
+        raise ConfigError("joints", MISSING, "one [[joints]] table per link is required")
     if not isinstance(joints_raw, list):
         raise ConfigError("joints", joints_raw, "must be an array of tables ([[joints]])")
     links = []

@@ -8,8 +8,11 @@
 
 The nominal case (the base configuration) is marked (a star, or a dashed line); failed
 cases are drawn apart: red crosses on a strip below the data, grey cells in a heat map,
-and counted in the titles. Results that are the same in every case (such as a rigid
-link's zero tip deflection) or never defined (a rigid link's root moment) are left out.
+and counted in the titles (cases with a ``warning`` verdict are data like ``ok`` ones).
+Results that are the same in every case (such as a rigid link's zero tip deflection) or
+never defined (a rigid link's root moment) are left out. Legends sit below the panels;
+the figures are drawn without numpy or matplotlib warnings (an empty or all-NaN result is
+simply not drawn).
 """
 
 from __future__ import annotations
@@ -59,12 +62,17 @@ def _scale(name: str, ds=None) -> float:
     return 1e3 if name.startswith("max_tip_w_") else 1.0
 
 
+def _ran(ds) -> np.ndarray:
+    """The cases that ran to their end (``ok`` or ``warning``), as a mask."""
+    return ds["status"].values != "failed"
+
+
 def _results(ds) -> list[str]:
     """The result variables worth a panel: defined somewhere and not the same everywhere."""
     names = []
-    ok = ds["status"].values == "ok"
+    ok = _ran(ds)
     for name in ds.data_vars:
-        if name in ("status", "error", "steps", "wall_s"):
+        if name in ("status", "reason", "steps", "wall_s"):
             continue
         v = np.asarray(ds[name].values, float)[ok]
         v = v[np.isfinite(v)]
@@ -84,7 +92,7 @@ def _panels(n: int):
 
     cols = min(3, n)
     rows = -(-n // cols)
-    fig = Figure(figsize=(4.2 * cols, 3.3 * rows))
+    fig = Figure(figsize=(4.2 * cols, 3.3 * rows + 0.5), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
     for ax in axes.flat[n:]:
@@ -96,8 +104,52 @@ def _numeric(values) -> bool:
     return np.asarray(values).dtype.kind in "iuf"
 
 
+def _legend_below(fig, ax) -> None:
+    """The legend of the panels' markers below them (never on the data)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=len(handles), frameon=False, fontsize=8)
+
+
+def _same_precision(values) -> list[str]:
+    """Numbers with one number of decimals, enough to tell their spread apart (three
+    significant digits of it); values over more than two decades get three digits each."""
+    v = np.asarray(values, float)
+    a = np.abs(v[v != 0])
+    if a.size > 1 and a.max() > 100 * a.min():  # values over decades (a log grid): three digits each
+        return [f"{x:.3g}" for x in v]
+    spread = float(np.ptp(v)) if v.size else 0.0
+    scale = spread if spread > 0 else float(np.max(np.abs(v), initial=0.0))
+    decimals = 0 if scale == 0 else int(min(12, max(0, 2 - np.floor(np.log10(scale)))))
+    return [f"{x:.{decimals}f}" for x in v]
+
+
+MAX_TICK_LABELS = 8
+
+
+def _ticks(ax, axis: str, values) -> None:
+    """Tick labels of a heat map's axis: at most MAX_TICK_LABELS of them (every k-th
+    value), numbers at one precision."""
+    vals = np.asarray(values)
+    text = _same_precision(vals) if _numeric(vals) else [str(v) for v in vals]
+    step = -(-len(vals) // MAX_TICK_LABELS)
+    where = list(range(0, len(vals), step))
+    if axis == "x":
+        ax.set_xticks(where, [text[i] for i in where], rotation=30, ha="right", fontsize=7)
+    else:
+        ax.set_yticks(where, [text[i] for i in where], fontsize=7)
+
+
+def _title(ds) -> str:
+    return ds.attrs.get("sweep_title") or "sweep"
+
+
+def _failed_note(n_failed: int, how: str) -> str:
+    return f"; {n_failed} failed ({how})" if n_failed else ""
+
+
 def _vs_parameter(ds, key: str, names, nominal: dict, n_failed: int):
-    ok = ds["status"].values == "ok"
+    ok = _ran(ds)
     x_all = np.asarray(ds[key].values)
     numeric = _numeric(x_all)
     cats = sorted(set(x_all.tolist())) if not numeric else None
@@ -121,16 +173,14 @@ def _vs_parameter(ds, key: str, names, nominal: dict, n_failed: int):
         ax.set_ylabel(label(name, ds))
         ax.set_xlabel(key)
         if cats is not None:
-            ax.set_xticks(range(len(cats)), [str(c) for c in cats])
+            ax.set_xticks(range(len(cats)), [str(c) for c in cats], rotation=30 if len(cats) > 4 else 0)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"{ds.attrs.get('sweep_title') or 'sweep'}: results against {key}"
-                 + (f" ({n_failed} failed, crosses on the axis)" if n_failed else ""), fontsize=10)
-    fig.tight_layout()
+    _legend_below(fig, axes[0])
+    fig.suptitle(f"{_title(ds)}: results against {key}" + _failed_note(n_failed, "crosses on the axis"), fontsize=10)
     return fig
 
 
-def _heatmap(grid, keys, pair, names, nominal: dict):
+def _heatmap(grid, keys, pair, names, nominal: dict, n_failed: int):
     import matplotlib
 
     k1, k2 = pair
@@ -140,15 +190,15 @@ def _heatmap(grid, keys, pair, names, nominal: dict):
     x, y = np.asarray(sub[k2].values), np.asarray(sub[k1].values)
     for ax, name in zip(axes, names):
         z = np.asarray(sub[name].transpose(k1, k2).values, float) * _scale(name, grid)
-        failed = np.asarray(sub["status"].transpose(k1, k2).values) != "ok"
+        failed = np.asarray(sub["status"].transpose(k1, k2).values) == "failed"
         z = np.where(failed, np.nan, z)
         cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.8")
         im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap)
         fig.colorbar(im, ax=ax, label=label(name, grid))
         for i, j in zip(*np.nonzero(failed)):
             ax.plot(j, i, "x", color="red", ms=8)
-        ax.set_xticks(range(len(x)), [f"{v:.4g}" if _numeric(x) else str(v) for v in x], rotation=45, fontsize=7)
-        ax.set_yticks(range(len(y)), [f"{v:.4g}" if _numeric(y) else str(v) for v in y], fontsize=7)
+        _ticks(ax, "x", x)
+        _ticks(ax, "y", y)
         ax.set_xlabel(k2)
         ax.set_ylabel(k1)
         xn, yn = nominal["parameters"].get(k2), nominal["parameters"].get(k1)
@@ -157,14 +207,13 @@ def _heatmap(grid, keys, pair, names, nominal: dict):
                     np.interp(yn, y, np.arange(len(y)), left=np.nan, right=np.nan),
                     "*", ms=13, color="C3", mec="k", mew=0.6)
     others = ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}" for k, v in sel.items())
-    fig.suptitle(f"{k1} x {k2}" + (f" ({others})" if others else "")
-                 + "; nominal: star, failed: grey with a cross", fontsize=10)
-    fig.tight_layout()
+    fig.suptitle(f"{_title(grid)}: {k1} x {k2}" + (f" ({others})" if others else "") + "; nominal: star"
+                 + _failed_note(n_failed, "grey, with a cross"), fontsize=10)
     return fig
 
 
 def _distributions(ds, names, nominal: dict, n_failed: int):
-    ok = ds["status"].values == "ok"
+    ok = _ran(ds)
     fig, axes = _panels(len(names))
     for ax, name in zip(axes, names):
         v = np.asarray(ds[name].values, float)[ok] * _scale(name, ds)
@@ -179,20 +228,18 @@ def _distributions(ds, names, nominal: dict, n_failed: int):
         y_nom = nominal.get("results", {}).get(name)
         if y_nom is not None:
             ax.axvline(y_nom * _scale(name, ds), color="C3", ls="--", lw=1.3, label="nominal")
-        p5, p50, p95 = np.percentile(v, [5, 50, 95])
-        ax.set_title(f"median {p50:.4g}, 5-95 % {p5:.4g} to {p95:.4g}", fontsize=8)
+        p5, p50, p95 = _same_precision(np.percentile(v, [5, 50, 95]))
+        ax.set_title(f"median {p50}, 5-95 % {p5} to {p95}", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper left")
-    n_ok = int(ok.sum())
-    fig.suptitle(f"{ds.attrs.get('sweep_title') or 'sweep'}: {n_ok} cases"
-                 + (f"; {n_failed} failed, not in the histograms" if n_failed else ""), fontsize=10)
-    fig.tight_layout()
+    _legend_below(fig, axes[0])
+    fig.suptitle(f"{_title(ds)}: {int(ok.sum())} cases" + _failed_note(n_failed, "not in the histograms"),
+                 fontsize=10)
     return fig
 
 
 def sweep_figures(directory: str | Path) -> dict[str, object]:
     """The figures of a sweep directory, by file stem (see the module docstring)."""
-    from .sweep_run import load_sweep
+    from .sweep_table import load_sweep
 
     ds = load_sweep(directory)
     keys = json.loads(ds.attrs["sweep_parameters_json"])
@@ -200,7 +247,7 @@ def sweep_figures(directory: str | Path) -> dict[str, object]:
     names = _results(ds)
     if not names:
         raise ConfigError("SWEEP_DIR", str(directory), "has no result that varies over its ok cases (nothing to plot)")
-    n_failed = int((ds["status"].values != "ok").sum())
+    n_failed = int((~_ran(ds)).sum())
     figs: dict[str, object] = {}
     for key in keys:
         figs[f"vs_{_safe(key)}"] = _vs_parameter(ds, key, names, nominal, n_failed)
@@ -210,7 +257,7 @@ def sweep_figures(directory: str | Path) -> dict[str, object]:
         for a in range(len(keys)):
             for b in range(a + 1, len(keys)):
                 figs[f"heatmap_{_safe(keys[a])}__{_safe(keys[b])}"] = _heatmap(grid, keys, (keys[a], keys[b]),
-                                                                                names, nominal)
+                                                                                names, nominal, n_failed)
     if mode in ("monte-carlo", "latin-hypercube"):
         figs["distributions"] = _distributions(ds, names, nominal, n_failed)
     from .plotting import _plain_tick_labels

@@ -1,286 +1,81 @@
-"""Running a sweep on Dask, and its output directory.
+"""Running a sweep, and its output directory.
 
 :func:`sweep` runs every case of a sweep file (:mod:`flexdeploy.sweep_file`) as one
 ``dask.distributed`` task (a LocalCluster of single-threaded worker processes by default,
-or any cluster through a ``Client`` or a scheduler address) and writes into ``DIR``:
+or any cluster through a ``Client`` or a scheduler address; :mod:`flexdeploy.sweep_cluster`
+drives Dask) and writes into ``DIR``:
 
-* ``sweep.toml`` - the sweep file as read (first thing written: it marks the directory);
-* ``cases.csv`` - one row per case (:func:`table_columns`); each row is appended with a
-  single write when its case finishes, so an interrupted sweep loses only the cases in
-  flight; at the end the file is rewritten in case order;
+* ``cases.csv`` - one row per case (:mod:`flexdeploy.sweep_table`); each row is appended
+  with a single write when its case finishes, so an interrupted sweep loses only the cases
+  in flight; at the end the file is rewritten in case order;
 * ``sweep.nc`` - the table as an xarray Dataset along ``case`` (:func:`load_sweep`);
-* ``summary.json`` - counts, workers, wall time, cases per minute, the nominal case;
+* ``summary.json`` - counts, workers, times, recoveries, the nominal case;
+* ``sweep.toml`` - the sweep file as read; ``.base-config.json`` - its base configuration;
+* ``.lock`` - held while a sweep runs into ``DIR`` (a second one exits 2);
 * ``cases/NNNN/`` with ``keep_series``: each case's full result directory.
 
-A case whose values make an invalid model, or whose simulation raises or reports
-``status = "failed"``, is a ``failed`` row with a one-line error; the others go on. Running
-the same sweep into the same directory again runs only the cases without a row.
+Nothing is written before the cluster is up and the first case is submitted. A case whose
+simulation fails or reports ``status = "failed"`` (or ``"warning"``) is such a row, with
+its reasons; the others go on. Running the same sweep into the same directory again runs
+only the cases without a row (``rerun_failed``: and the failed ones). A sweep that stops
+early (Ctrl-C, a lost scheduler) writes the table of the cases done and raises
+:class:`SweepInterrupted` or :class:`SweepStopped`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import os
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from distributed.diagnostics.plugin import WorkerPlugin
-
-from .config import apply_overrides, model_from_dict
 from .model import ConfigError
-from .sweep_file import SweepSpec, read_sweep
+from .sweep_cluster import ClusterFault, ClusterOptions, fault_of, interrupts_ignored, open_cluster, start_workers
+from .sweep_file import MAX_CASES, SweepSpec, read_sweep
+from .sweep_runner import CaseRunner, RunStats
+from .sweep_table import (
+    LOST_WORKER,
+    STATUSES,
+    TableLayout,
+    atomic_text,
+    csv_line,
+    dataset,
+    json_default,
+    load_sweep,
+    read_rows,
+    run_case,
+    table_columns,
+    write_table,
+)
 
-LOST_WORKER = "worker lost"  # the error of a case whose worker died on every try (re-run on resume)
+__all__ = ["SweepInterrupted", "SweepStopped", "load_sweep", "plan", "sweep"]
 
-
-# ----------------------------------------------------------------------------- the table
-def table_columns(spec: SweepSpec) -> tuple[list[str], list[str]]:
-    """``(all columns of cases.csv, the result columns)``: ``case``, the parameter keys,
-    ``status``, ``error``, then lock times (joints with a lock angle in the base model or
-    swept), final angles, peak tip deflection and root moment per link, ``energy_lost_j``,
-    ``steps``, ``wall_s``."""
-    model = model_from_dict(spec.base_config)
-    swept_locks = {int(k.split(".")[1]) for k in spec.keys
-                   if k.startswith("joints.") and k.endswith(".lock_angle_deg") and k.split(".")[1] != "*"}
-    all_locks = any(k == "joints.*.lock_angle_deg" for k in spec.keys)
-    n = len(model.links)
-    results = [f"lock_time_{j}_s" for j in range(1, n + 1)
-               if model.joints[j - 1].lock_angle_deg is not None or j in swept_locks or all_locks]
-    results += [f"theta_{i}_final_deg" for i in range(1, n + 1)]
-    results += [f"max_tip_w_{i}_m" for i in range(1, n + 1)]
-    results += [f"max_root_moment_{i}_nm" for i in range(1, n + 1)]
-    results += ["energy_lost_j", "steps", "wall_s"]
-    return ["case", *spec.keys, "status", "error", *results], results
+PROGRESS_S = 10.0  # a progress line this often when stderr is not a terminal
 
 
-def one_line(exc: BaseException) -> str:
-    """An exception as one line: the message's first line (type name prefixed unless it is
-    one of flexdeploy's own errors, whose messages name the field)."""
-    from .simulate import SimulationError
-
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-    if isinstance(exc, (ConfigError, SimulationError)) and text:
-        return text
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+class SweepStopped(RuntimeError):
+    """The sweep stopped before its end because the cluster failed (the cases done are kept;
+    running the same sweep again resumes it)."""
 
 
-def _metrics(result, result_columns: list[str]) -> dict[str, float]:
-    cols, n = result.columns, len(result.model.links)
-    row: dict[str, float] = {}
-    for name in result_columns:
-        if name.startswith("lock_time_"):
-            j = int(name.split("_")[2])
-            times = [float(e["t_s"]) for e in result.events if e["kind"] in ("lock", "stop") and int(e["joint"]) == j]
-            row[name] = times[0] if times else math.nan
-    for i in range(1, n + 1):
-        row[f"theta_{i}_final_deg"] = float(cols[f"theta_{i}_deg"][-1])
-    peak = result.summary.get("max_abs_tip_deflection_m", {})
-    for i in range(1, n + 1):  # over every step (the summary), not only the output rows
-        vals = [float(links[f"link_{i}"]) for links in peak.values() if links.get(f"link_{i}") is not None]
-        w = np.abs(np.asarray(cols[f"tip_w_{i}_m"], float))
-        row[f"max_tip_w_{i}_m"] = max(vals) if vals else float(np.max(w)) if w.size else math.nan
-    for i in range(1, n + 1):
-        m = np.abs(np.asarray(cols[f"root_moment_{i}_nm"], float))
-        row[f"max_root_moment_{i}_nm"] = float(np.max(m)) if m.size and np.isfinite(m).any() else math.nan
-    row["energy_lost_j"] = float(sum(float(e.get("energy_lost_j", 0.0)) for e in result.events))
-    row["steps"] = int(result.summary.get("steps", 0))
-    return row
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the sweep (the cases done are kept; running it again resumes it)."""
 
 
-def run_case(case: int, base_config: dict, overrides: list[str], result_columns: list[str],
-             title: str | None = None, keep_dir: str | None = None) -> dict[str, Any]:
-    """One case (runs on a worker): the base configuration with ``overrides``, simulated;
-    the row of cases.csv as a dict (without the parameter columns). Never raises for a bad
-    case: the row says ``failed`` and why."""
-    from .simulate import simulate
-
-    t0 = time.perf_counter()
-    row: dict[str, Any] = {"case": case, "status": "ok", "error": ""}
-    try:
-        model = model_from_dict(apply_overrides(base_config, overrides))
-        result = simulate(model)
-    except Exception as exc:  # a bad model or a failed run is this case's result, not the sweep's
-        row.update(status="failed", error=one_line(exc))
-        result = None
-    if result is not None:
-        if result.summary.get("status") == "failed":
-            reasons = result.summary.get("status_reasons") or ["the simulation reported failure"]
-            row.update(status="failed", error=str(reasons[0]).splitlines()[0])
-        try:
-            row.update(_metrics(result, result_columns))
-        except (KeyError, IndexError, ValueError) as exc:
-            row.update(status="failed", error=f"results incomplete ({one_line(exc)})")
-        if keep_dir is not None:
-            result.title = title
-            result.write(Path(keep_dir) / f"{case:04d}")
-        row["simulate_s"] = float(result.summary.get("wall_s", math.nan))
-    row["wall_s"] = time.perf_counter() - t0
-    return row
-
-
-def _cell(v: Any) -> str:
-    if isinstance(v, np.generic):
-        v = v.item()
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return ""
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return str(v)
-
-
-def _csv_line(values: list[Any]) -> str:
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([_cell(v) for v in values])
-    return buf.getvalue()
-
-
-def _read_rows(path: Path, header: list[str]) -> tuple[dict[int, dict[str, str]], bool]:
-    """The complete rows of cases.csv by case (a partial last line is dropped) and whether
-    the file needs rewriting (it had one)."""
-    if not path.exists():
-        return {}, False
-    text = path.read_text("utf-8")
-    torn = bool(text) and not text.endswith("\n")
-    lines = text.splitlines(keepends=True)
-    if torn:
-        lines = lines[:-1]
-    if not lines:
-        return {}, True
-    reader = csv.reader(lines)
-    got = next(reader)
-    if got != header:
-        raise ConfigError("--out", str(path.parent), "holds a cases.csv with other columns than this sweep's")
-    rows = {}
-    for rec in reader:
-        if len(rec) != len(header):
-            continue
-        rows[int(rec[0])] = dict(zip(header, rec))
-    return rows, torn
-
-
-def _write_table(path: Path, header: list[str], rows: dict[int, dict[str, str]]) -> None:
-    """cases.csv with ``rows`` in case order (atomically)."""
-    _atomic_text(path, "".join([_csv_line(header)] + [_csv_line([r[c] for c in header])
-                                                      for _, r in sorted(rows.items())]))
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, "utf-8")
-    os.replace(tmp, path)
-
-
-# ----------------------------------------------------------------------------- workers
-def warm_up(base_config: dict) -> float:
-    """Load the compiled kernels in this process (numba's on-disk cache) by running the
-    base model for ten steps; returns the seconds it took."""
-    import dataclasses
-
-    from .simulate import simulate
-
-    t0 = time.perf_counter()
-    model = model_from_dict(base_config)
-    sv = model.solver
-    model = model.replace(solver=dataclasses.replace(sv, t_end_s=min(sv.t_end_s, 10 * sv.dt_s)))
-    simulate(model)
-    return time.perf_counter() - t0
-
-
-class WarmUp(WorkerPlugin):
-    """A worker plugin: :func:`warm_up` on every worker, also on one that joins later (a
-    restarted worker). It runs in a thread beside the worker's event loop, which goes on
-    answering the scheduler's heartbeats (a compile of minutes inside the event loop made
-    the scheduler restart the worker)."""
-
-    name = "flexdeploy-warm-up"
-
-    def __init__(self, base_config: dict):
-        self.base_config = base_config
-
-    async def setup(self, worker) -> None:
-        import asyncio
-
-        try:
-            await asyncio.get_running_loop().run_in_executor(None, warm_up, self.base_config)
-        except Exception:  # a model that fails to run fails its cases, with their errors
-            pass
-
-
-def cache_is_warm() -> bool:
-    """Whether this process would load the compiled kernels from numba's cache rather than
-    compile them: the ``NUMBA_CACHE_DIR`` directory when that is set (numba keeps the files
-    in a tree below it), otherwise the package's ``__pycache__``."""
-    from .compiled import cache_is_warm as package_cache_is_warm
-
-    where = os.environ.get("NUMBA_CACHE_DIR")
-    if where:
-        return any(Path(where).rglob("loop.advance-*.nbi"))
-    return package_cache_is_warm()
-
-
-def _check_scheduler(client, field_name: str) -> None:
-    """Raise :class:`ConfigError` unless the scheduler can import flexdeploy. The scheduler
-    unpickles the tasks, and so imports the module of their function; without flexdeploy
-    in its environment every case would fail there."""
-
-    def flexdeploy_importable() -> bool:  # a nested function: the scheduler gets its code, not a reference
-        import importlib
-
-        try:
-            importlib.import_module("flexdeploy")
-        except ImportError:
-            return False
-        return True
-
-    if not client.run_on_scheduler(flexdeploy_importable):
-        raise ConfigError(field_name, client.scheduler.address,
-                          "is a scheduler that cannot import flexdeploy: install flexdeploy in its "
-                          "environment too (the scheduler unpickles the cases, as the workers do)")
-
-
-def _start_workers(client, base_config: dict) -> float:
-    """Warm every worker (:class:`WarmUp`, which also warms workers that join later).
-    Unless the first worker finds the kernel cache warm, it goes first: with a cold cache
-    it compiles and writes the cache, and the others then load it instead of each
-    compiling the same kernels. Returns the seconds spent."""
-    t0 = time.perf_counter()
-    addrs = sorted(client.nthreads())
-    if addrs and not all(client.run(cache_is_warm, workers=addrs[:1]).values()):
-        # a task (in the worker's thread pool, not its event loop) on the first worker; on
-        # another if that one leaves (a task held to a worker that is gone would wait forever)
-        first = client.submit(warm_up, base_config, workers=addrs[:1], allow_other_workers=True, pure=False)
-        try:
-            first.result()
-        except Exception:  # a model that fails to run fails its cases, with their errors
-            pass
-    client.register_plugin(WarmUp(base_config), name=WarmUp.name)
-    return time.perf_counter() - t0
-
-
-def _freeze_collector() -> None:
-    """On a worker before the cluster closes: the collections at the process exit walk
-    numba's objects for seconds (see flexdeploy.cli.entry); a frozen collector skips them."""
-    import gc
-
-    gc.freeze()
-
-
-# ----------------------------------------------------------------------------- the sweep
+# ----------------------------------------------------------------------------- the directory
 def _check_out(out: Path, spec: SweepSpec) -> bool:
     """Raise unless ``out`` is new, empty, or holds this same sweep; True when resuming."""
     import tomllib
 
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", str(out), "exists and is not a directory")
-    if not out.exists() or not any(out.iterdir()):
+    from .commands._common import check_writable_dir
+
+    check_writable_dir("--out", out)
+    if not out.exists() or not [p for p in out.iterdir() if p.name != ".lock"]:
         return False
     marker = out / "sweep.toml"
     if not marker.is_file():
@@ -299,85 +94,274 @@ def _check_out(out: Path, spec: SweepSpec) -> bool:
     return True
 
 
+class DirLock:
+    """``DIR/.lock``: an exclusive ``flock`` held while a sweep writes into DIR, with the
+    holder's pid in it. The system drops it when the process ends, however it ends."""
+
+    def __init__(self, out: Path):
+        self.path = out / ".lock"
+        self.fd: int | None = None
+
+    def check(self) -> None:
+        """Raise if another sweep holds the lock now (without creating anything)."""
+        if self.path.exists():
+            fd = os.open(self.path, os.O_RDONLY)
+            try:
+                self._try(fd)
+            finally:
+                os.close(fd)
+
+    def take(self) -> None:
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self._try(fd)
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+
+    def _try(self, fd: int) -> None:
+        import fcntl
+
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            raise ConfigError("--out", str(self.path.parent), f"is in use by another sweep (pid {pid})") from None
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # (closing drops the flock; the file stays, empty of meaning)
+            self.fd = None
+
+
+@dataclass
+class Writer:
+    """The sweep's files: created when the first case is submitted, then a row a case."""
+
+    spec: SweepSpec
+    out: Path
+    layout: TableLayout
+    cases: list
+    done: dict[int, dict[str, str]]
+    rewrite: bool  # cases.csv needs rewriting before rows are appended (a torn line, dropped rows)
+    resuming: bool
+    lock: DirLock
+    fd: int | None = None
+    nominal_row: dict | None = None
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(STATUSES, 0))
+    timing: dict[str, float] = field(default_factory=lambda: {"case_s": 0.0, "simulate_s": 0.0, "simulated": 0})
+
+    @property
+    def table(self) -> Path:
+        return self.out / "cases.csv"
+
+    def open(self) -> None:
+        if self.fd is not None:
+            return
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.lock.take()
+        if not self.resuming:
+            atomic_text(self.out / "sweep.toml", self.spec.text)
+            atomic_text(self.out / ".base-config.json", json.dumps(self.spec.base_config, sort_keys=True))
+        if self.rewrite or not self.table.exists():
+            write_table(self.table, self.layout.header, self.done)
+        self.fd = os.open(self.table, os.O_WRONLY | os.O_APPEND)
+
+    def row(self, case: int, row: dict) -> None:
+        if "simulate_s" in row:
+            self.timing["case_s"] += row["wall_s"]
+            self.timing["simulate_s"] += row["simulate_s"]
+            self.timing["simulated"] += 1
+        if case < 0:
+            self.nominal_row = row
+            return
+        row.update(zip(self.spec.keys, self.cases[case]))
+        os.write(self.fd, csv_line([row.get(k, "") for k in self.layout.header]).encode("utf-8"))  # one write a row
+        self.counts[row["status"]] += 1
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+        self.lock.release()
+
+
+# ----------------------------------------------------------------------------- messages
+def _printer(quiet: bool) -> Callable[[str], None]:
+    def say(line: str) -> None:
+        if not quiet:
+            print(f"flexdeploy sweep: {line}", file=sys.stderr, flush=True)
+
+    return say
+
+
+class Progress:
+    """A progress bar on a terminal; otherwise (a cluster job's log) a line every PROGRESS_S."""
+
+    def __init__(self, total: int, writer: Writer, bar: bool, lines: bool, say: Callable[[str], None]):
+        self.total, self.writer, self.say, self.lines = total, writer, say, lines
+        self.t0 = self.last = time.monotonic()
+        self.bar = None
+        self.shown = 0
+        if bar:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="case", file=sys.stderr, dynamic_ncols=True)
+
+    def __call__(self, stats: RunStats) -> None:
+        c = self.writer.counts
+        done = sum(c.values())
+        if self.bar is not None and done != self.shown:
+            self.bar.set_postfix(failed=c["failed"], left=self.total - done, refresh=False)
+            self.bar.update(done - self.shown)
+            self.shown = done
+        now = time.monotonic()
+        if self.lines and now - self.last >= PROGRESS_S:
+            self.last = now
+            rate = done / (now - self.t0) * 60.0
+            left = f", about {(self.total - done) / rate:.1f} min left" if done else ""
+            self.say(f"{done} of {self.total} cases done ({c['failed']} failed, {c['warning']} warning), "
+                     f"{rate:.1f} cases/min{left}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ----------------------------------------------------------------------------- the sweep
+def _positive(option: str, value: Any, integer: bool = False) -> None:
+    kind = int if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kind) or not value > 0 or not math.isfinite(value):
+        raise ConfigError(option, value, f"must be {'an integer >= 1' if integer else 'a number of seconds > 0'}")
+
+
 def sweep(path_or_dict, out: str | Path = "sweep", client=None, workers: int | None = None,
-          scheduler: str | None = None, keep_series: bool = False, progress: bool = False):
+          scheduler: str | None = None, keep_series: bool = False, progress: bool | None = False, *,
+          rerun_failed: bool = False, max_cases: int = MAX_CASES, connect_timeout_s: float = 10.0,
+          wait_workers_s: float = 300.0, stall_timeout_s: float | None = None, quiet: bool = False,
+          resume_command: str | None = None):
     """Run a sweep file (a path or its parsed dict) into ``out``; the table as an xarray
     Dataset (:func:`load_sweep`).
 
     ``client``: a ``distributed.Client`` to use (left open). Otherwise ``scheduler`` (an
     address such as ``tcp://host:8786``) connects to a running cluster, or a LocalCluster of
     ``workers`` single-threaded processes (default: the machine's cores) is started and
-    closed at the end. Bad input raises :class:`ConfigError` before any case runs."""
-    spec = read_sweep(path_or_dict)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise ConfigError("--workers", workers, "must be an integer >= 1")
+    closed at the end. ``progress``: a progress bar (``None``: a bar on a terminal, a line
+    every few seconds otherwise). ``quiet``: no lines on stderr (cluster, recoveries).
+    ``rerun_failed``: run the failed rows of a resumed sweep again. The bounds of the waits
+    on the cluster: ``connect_timeout_s``, ``wait_workers_s`` (for a first worker),
+    ``stall_timeout_s`` (no case completed; default: a few times the longest case, at least
+    a minute). Bad input raises :class:`ConfigError` before anything is written; a sweep
+    that stops early raises :class:`SweepInterrupted` (Ctrl-C) or :class:`SweepStopped`
+    (the cluster failed) after writing the table of the cases done."""
+    spec = read_sweep(path_or_dict, max_cases=max_cases)
+    if workers is not None:
+        _positive("--workers", workers, integer=True)
+    for option, value in (("--connect-timeout", connect_timeout_s), ("--wait-workers", wait_workers_s)):
+        _positive(option, value)
+    if stall_timeout_s is not None:
+        _positive("--stall-timeout", stall_timeout_s)
     out = Path(out)
     resuming = _check_out(out, spec)
-    header, result_columns = table_columns(spec)
+    lock = DirLock(out)
+    lock.check()
+    layout = table_columns(spec)
     cases = spec.cases()
-    path = out / "cases.csv"
-    found, torn = _read_rows(path, header) if resuming else ({}, False)
-    done = {c: r for c, r in found.items() if c < len(cases) and not r["error"].startswith(LOST_WORKER)}
-    out.mkdir(parents=True, exist_ok=True)
-    if not resuming:
-        _atomic_text(out / "sweep.toml", spec.text)
-        _atomic_text(out / ".base-config.json", json.dumps(spec.base_config, sort_keys=True))
-    if not path.exists() or torn or len(done) != len(found):
-        _write_table(path, header, done)
+    found = read_rows(out / "cases.csv", layout.header) if resuming else None
+    done = {c: r for c, r in (found.rows.items() if found else ()) if c < len(cases)
+            and not r["reason"].startswith(LOST_WORKER) and not (rerun_failed and r["status"] == "failed")}
+    rewrite = bool(found) and (found.torn or len(done) != len(found.rows))
+    writer = Writer(spec, out, layout, cases, done, rewrite=rewrite, resuming=resuming, lock=lock)
     todo = [c for c in range(len(cases)) if c not in done]
-    nominal = {"parameters": spec.nominal()}
+    say = _printer(quiet)
+    resume = resume_command or (f"flexdeploy sweep {path_or_dict} --out {out}"
+                                if not isinstance(path_or_dict, dict) else None)
     t0 = time.perf_counter()
+    previous = _previous_nominal(out) if resuming else None
     if not todo:  # nothing left to run: no cluster
-        prev = _previous_nominal(out)
-        if prev is None:
-            row = run_case(-1, spec.base_config, [], result_columns)
-            prev = _no_nan({k: row.get(k) for k in ["status", "error", *result_columns]})
-        nominal["results"] = prev
-        return _finish(spec, out, path, header, result_columns, cases, done, todo, nominal,
-                       n_workers=0, t0=t0, t_cases=time.perf_counter(), cases_s=0.0, warm_s=0.0)
-    own_client, own_cluster = client is None, None
-    if client is None:
-        from distributed import Client, LocalCluster
-
-        if scheduler is not None:
-            try:
-                client = Client(scheduler, timeout="20s")
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise ConfigError("--scheduler", scheduler, f"cannot be reached ({one_line(exc)})") from None
-        else:
-            n = workers or os.cpu_count() or 1
-            own_cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
-            client = Client(own_cluster)
-    counts = {"ok": 0, "failed": 0, "case_s": 0.0, "simulate_s": 0.0, "simulated": 0}
-    try:
-        _check_scheduler(client, "--scheduler" if scheduler is not None else "client")
-        n_workers = len(client.nthreads())
-        warm_s = _start_workers(client, spec.base_config)
-        keep = str((out / "cases").resolve()) if keep_series else None
-        t_cases = time.perf_counter()
-        nominal_future = client.submit(run_case, -1, spec.base_config, [], result_columns, pure=False, retries=2)
-        _run_cases(client, spec, cases, todo, header, result_columns, path, keep, counts, progress)
-        cases_s = time.perf_counter() - t_cases
+        writer.open()
+        if previous is None:
+            previous = run_case(-1, spec.base_config, [], layout.results)
+        writer.nominal_row = previous
         try:
-            nominal_row = nominal_future.result()
-        except Exception as exc:
-            nominal_row = {"status": "failed", "error": f"{LOST_WORKER}: {one_line(exc)}"}
-        nominal["results"] = _no_nan({k: nominal_row.get(k) for k in ["status", "error", *result_columns]})
+            return _finish(writer, resume, n_workers=0, t0=t0, t_cases=time.perf_counter(), cases_s=0.0, warm_s=0.0)
+        finally:
+            writer.close()
+    opts = ClusterOptions(workers=workers, scheduler=scheduler, connect_timeout_s=connect_timeout_s,
+                          wait_workers_s=wait_workers_s, stall_timeout_s=stall_timeout_s)
+    keep = str((out / "cases").resolve()) if keep_series else None
+    title = spec.base_config.get("title")
+    cluster = runner = None
+
+    def submit(case: int):
+        overrides = spec.overrides(cases[case]) if case >= 0 else []
+        fut = cluster.client.submit(run_case, case, spec.base_config, overrides, layout.results, title,
+                                    keep if case >= 0 else None, pure=False, retries=2)
+        writer.open()  # (nothing is written before the first case is submitted)
+        return fut
+
+    bar = sys.stderr.isatty() if progress is None else bool(progress)
+    prog = Progress(len(todo), writer, bar=bar and not quiet, lines=progress is None and not bar and not quiet, say=say)
+    n_workers = warm_s = 0
+    t_cases = time.perf_counter()
+    try:
+        try:
+            cluster = open_cluster(client, opts, say)
+            runner = CaseRunner(cluster, opts, submit, writer.row, say, on_progress=prog)
+            n_workers = len(cluster.client.nthreads())
+            say(f"{cluster.where}: {n_workers} worker{'s' if n_workers != 1 else ''}"
+                + (f", dashboard {cluster.client.dashboard_link}" if _has_dashboard(cluster.client) else ""))
+            warm_s = start_workers(cluster, spec.base_config, opts, say)
+            t_cases = time.perf_counter()
+            runner.run(([-1] if previous is None else []) + todo)
+        except OSError as exc:  # a call to the scheduler failed: it is gone, or does not answer
+            raise fault_of(cluster.client, exc) from None
+        finally:
+            prog.close()
+    except (KeyboardInterrupt, ClusterFault) as exc:
+        with interrupts_ignored():
+            if runner is not None and cluster.local is None:  # (a LocalCluster of its own closes with its tasks)
+                runner.cancel()
+            if cluster is not None:
+                cluster.close(quiet=True)
+            _stop(writer, resume, exc, t0, runner.stats if runner is not None else None)
+    except BaseException:
+        if cluster is not None:
+            cluster.close(quiet=True)
+        writer.close()
+        raise
+    cluster.close()
+    if previous is not None:
+        writer.nominal_row = previous
+    try:
+        return _finish(writer, resume, n_workers=n_workers, t0=t0, t_cases=t_cases,
+                       cases_s=time.perf_counter() - t_cases, warm_s=warm_s, stats=runner.stats)
     finally:
-        if own_cluster is not None:
-            try:
-                client.run(_freeze_collector)
-            except Exception:  # closing goes on regardless
-                pass
-        if own_client:
-            client.close()
-        if own_cluster is not None:
-            own_cluster.close()
-    ran = max(counts["simulated"], 1)
-    timing = {"case_wall_s_mean": counts["case_s"] / ran, "simulate_s_mean": counts["simulate_s"] / ran}
-    return _finish(spec, out, path, header, result_columns, cases, done, todo, nominal,
-                   n_workers=n_workers, t0=t0, t_cases=t_cases, cases_s=cases_s, warm_s=warm_s, timing=timing)
+        writer.close()
+
+
+def _has_dashboard(client) -> bool:
+    try:
+        return bool(client.dashboard_link)
+    except Exception:  # no dashboard (bokeh absent)
+        return False
+
+
+def _stop(writer: Writer, resume: str | None, exc: BaseException, t0: float, stats: RunStats | None) -> None:
+    """After Ctrl-C or a cluster fault: the table of the cases done (if any file was
+    written), then a one-line :class:`SweepInterrupted` or :class:`SweepStopped`."""
+    done = len(writer.done) + sum(writer.counts.values())
+    try:
+        if writer.fd is not None:
+            _finish(writer, resume, n_workers=0, t0=t0, t_cases=t0, cases_s=0.0, warm_s=0.0, stats=stats)
+    finally:
+        writer.close()
+    state = f"{done} of {len(writer.cases)} cases done; run the same command again to resume"
+    if isinstance(exc, KeyboardInterrupt):
+        raise SweepInterrupted(f"interrupted: {state}") from None
+    raise SweepStopped(f"{exc} after {state.replace(' done;', ';')}") from None
 
 
 def _previous_nominal(out: Path) -> dict | None:
@@ -387,35 +371,10 @@ def _previous_nominal(out: Path) -> dict | None:
         return None
 
 
-def _finish(spec, out, path, header, result_columns, cases, done, todo, nominal, *, n_workers, t0, t_cases,
-            cases_s, warm_s, timing=None):
-    """cases.csv in case order, sweep.nc and summary.json; the Dataset."""
-    wall = time.perf_counter() - t0
-    rows, _ = _read_rows(path, header)
-    _write_table(path, header, rows)
-    ds = _dataset(spec, header, result_columns, rows, cases, nominal)
-    tmp = out / f".sweep-{os.getpid()}.tmp.nc"
-    ds.to_netcdf(str(tmp), engine="scipy")
-    os.replace(tmp, out / "sweep.nc")
-    failed = sum(1 for r in rows.values() if r["status"] == "failed")
-    summary = {"cases": len(cases), "ok": len(rows) - failed, "failed": failed, "skipped": len(done),
-               "workers": n_workers, "wall_s": wall,
-               "cases_per_minute": (len(todo) / cases_s * 60.0) if todo and cases_s > 0 else None,
-               "startup_s": t_cases - t0, "warm_up_s": warm_s, "cases_s": cases_s, **(timing or {}),
-               "nominal": nominal}
-    _atomic_text(out / "summary.json", json.dumps(summary, indent=2, default=_json_default) + "\n")
-    ds.attrs["sweep_summary_json"] = json.dumps(summary, default=_json_default)
-    return ds
-
-
-def _json_default(v):
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(type(v).__name__)
-
-
 def _no_nan(x: Any) -> Any:
     """JSON data with NaN as null (strict JSON has no NaN)."""
+    import numpy as np
+
     if isinstance(x, dict):
         return {k: _no_nan(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -425,100 +384,59 @@ def _no_nan(x: Any) -> Any:
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
-def _run_cases(client, spec, cases, todo, header, result_columns, path, keep, counts, progress) -> None:
-    from distributed import as_completed
-
-    futures = {}
-    for c in todo:
-        f = client.submit(run_case, c, spec.base_config, spec.overrides(cases[c]), result_columns,
-                          spec.base_config.get("title"), keep, pure=False, retries=2)
-        futures[f] = c
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(todo), unit="case", file=sys.stderr, dynamic_ncols=True)
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-    try:
-        # (with_results: the results come with the completions, no round trip per case)
-        for fut, row in as_completed(futures, with_results=True, raise_errors=False):
-            c = futures[fut]
-            if fut.status != "finished":  # the task itself died (its worker, on every retry)
-                exc = row[1] if isinstance(row, tuple) and len(row) == 3 else row  # (type, value, traceback)
-                msg = one_line(exc) if isinstance(exc, BaseException) else str(exc)
-                row = {"case": c, "status": "failed", "error": f"{LOST_WORKER}: {msg}"}
-            row.update(zip(spec.keys, cases[c]))
-            os.write(fd, _csv_line([row.get(k, "") for k in header]).encode("utf-8"))  # one write per row
-            counts[row["status"]] += 1
-            if "simulate_s" in row:
-                counts["case_s"] += row["wall_s"]
-                counts["simulate_s"] += row["simulate_s"]
-                counts["simulated"] += 1
-            fut.release()
-            if bar is not None:  # done (the bar's count), failed, left
-                bar.set_postfix(failed=counts["failed"], left=len(todo) - counts["ok"] - counts["failed"],
-                                refresh=False)
-                bar.update(1)
-    finally:
-        os.close(fd)
-        if bar is not None:
-            bar.close()
-
-
-# units by the suffix of a configuration key or result name (the longest suffix first)
-_UNITS = (("_nm_per_rad", "N m/rad"), ("_kg_m2", "kg m^2"), ("_kg_m3", "kg/m^3"), ("_deg_s", "deg/s"),
-          ("_m_s2", "m/s^2"), ("_1_s", "1/s"), ("_m4", "m^4"), ("_m2", "m^2"), ("_kg", "kg"), ("_pa", "Pa"),
-          ("_deg", "deg"), ("_rad", "rad"), ("_nm", "N m"), ("_m", "m"), ("_j", "J"), ("_s", "s"))
-
-
-def unit_of(name: str) -> str:
-    """The unit of a swept key (its last part) or a result column, from its name's suffix."""
-    for suffix, unit in _UNITS:
-        if name.endswith(suffix):
-            return unit
-    return "1"
-
-
-def _dataset(spec: SweepSpec, header, result_columns, rows, cases, nominal):
-    import xarray as xr
-
-    order = sorted(rows)
-    coords: dict[str, Any] = {"case": ("case", np.array(order, dtype=np.int64))}
-    for k, key in enumerate(spec.keys):
-        vals = [cases[c][k] for c in order]
-        arr = np.array(vals, dtype=object if any(isinstance(v, str) for v in vals) else None)
-        coords[key] = ("case", arr.astype(str) if arr.dtype == object else arr,
-                       {"units": unit_of(key.split(".")[-1])})
-    data = {"status": ("case", np.array([rows[c]["status"] for c in order], dtype=str)),
-            "error": ("case", np.array([rows[c]["error"] for c in order], dtype=str))}
-    for name in result_columns:
-        vals = [float(rows[c][name]) if rows[c][name] != "" else math.nan for c in order]
-        data[name] = ("case", np.array(vals, dtype=np.float64), {"units": "1" if name == "steps" else unit_of(name)})
-    ds = xr.Dataset(data, coords=coords)
-    # (prefixed names: scipy's netcdf_file keeps global attributes as its own attributes,
-    # and one named "mode" would replace the file's mode)
-    ds.attrs.update({"sweep_toml": spec.text, "sweep_mode": spec.mode, "sweep_base": spec.base,
-                     "sweep_title": spec.title or "", "sweep_parameters_json": json.dumps(spec.keys),
-                     "sweep_nominal_json": json.dumps(nominal, default=_json_default)})
+def _finish(writer: Writer, resume: str | None, *, n_workers, t0, t_cases, cases_s, warm_s, stats=None):
+    """cases.csv in case order, sweep.nc and summary.json (of the cases done so far); the Dataset."""
+    spec, out, layout = writer.spec, writer.out, writer.layout
+    rows = read_rows(writer.table, layout.header).rows
+    write_table(writer.table, layout.header, rows)
+    nominal_row = writer.nominal_row or {}
+    nominal = {"parameters": spec.nominal(),
+               "results": _no_nan({k: nominal_row.get(k) for k in ["status", "reason", *layout.result_names]})}
+    n = len(writer.cases)
+    ds = dataset(spec, layout, rows, writer.cases, nominal, n)
+    tmp = out / f".sweep-{os.getpid()}.tmp.nc"
+    ds.to_netcdf(str(tmp), engine="scipy")
+    os.replace(tmp, out / "sweep.nc")
+    by_status = {s: sum(1 for r in rows.values() if r["status"] == s) for s in STATUSES}
+    ran = sum(writer.counts.values())
+    simulated = max(writer.timing["simulated"], 1)
+    summary = {"cases": n, **by_status, "skipped": len(writer.done), "complete": len(rows) == n,
+               "workers": n_workers, "wall_s": time.perf_counter() - t0,
+               "cases_per_minute": (ran / cases_s * 60.0) if ran and cases_s > 0 else None,
+               "startup_s": t_cases - t0, "warm_up_s": warm_s, "cases_s": cases_s,
+               "case_wall_s_mean": writer.timing["case_s"] / simulated,
+               "simulate_s_mean": writer.timing["simulate_s"] / simulated,
+               "recoveries": len(stats.recoveries) if stats else 0,
+               "recovery_lines": list(stats.recoveries) if stats else [],
+               "notes": list(spec.notes), "resume_command": resume, "nominal": nominal}
+    atomic_text(out / "summary.json", json.dumps(summary, indent=2, default=json_default) + "\n")
+    ds.attrs["sweep_summary_json"] = json.dumps(summary, default=json_default)
     return ds
 
 
-def load_sweep(directory: str | Path, grid: bool = False):
-    """The table of a sweep directory (``sweep.nc``) as an xarray Dataset along ``case``;
-    ``grid=True`` (a grid sweep only): one dimension per parameter instead."""
-    import xarray as xr
+# ----------------------------------------------------------------------------- a dry run
+@dataclass(frozen=True)
+class SweepPlan:
+    """What a sweep would run (:func:`plan`): its cases, those done already, and one nominal
+    run's time in this process."""
 
-    d = Path(directory)
-    nc = d / "sweep.nc"
-    if not nc.is_file():
-        raise ConfigError("SWEEP_DIR", str(d), "is not a finished sweep directory (no sweep.nc)")
-    ds = xr.load_dataset(nc, engine="scipy")
-    keys = json.loads(ds.attrs["sweep_parameters_json"])
-    if not grid:
-        return ds
-    if ds.attrs.get("sweep_mode") != "grid":
-        raise ConfigError("grid", True, f'needs a grid sweep (this one is mode "{ds.attrs.get("sweep_mode")}")')
-    ds = ds.assign(case_number=("case", ds["case"].values)).drop_vars("case")
-    if len(keys) == 1:
-        return ds.swap_dims({"case": keys[0]})
-    return ds.set_index(case=keys).unstack("case")
+    spec: SweepSpec
+    cases: list
+    todo: list[int]
+    nominal_simulate_s: float
+    nominal_status: str
+
+
+def plan(path_or_dict, out: str | Path = "sweep", rerun_failed: bool = False, max_cases: int = MAX_CASES) -> SweepPlan:
+    """The cases a sweep would run into ``out`` (nothing is written, no cluster starts), and
+    the time of one nominal run here (``simulate``'s wall time, the compile apart)."""
+    spec = read_sweep(path_or_dict, max_cases=max_cases)
+    out = Path(out)
+    resuming = _check_out(out, spec)
+    layout = table_columns(spec)
+    cases = spec.cases()
+    rows = read_rows(out / "cases.csv", layout.header).rows if resuming else {}
+    todo = [c for c in range(len(cases)) if c not in rows or rows[c]["reason"].startswith(LOST_WORKER)
+            or (rerun_failed and rows[c]["status"] == "failed")]
+    row = run_case(-1, spec.base_config, [], layout.results)
+    return SweepPlan(spec, cases, todo, float(row.get("simulate_s", math.nan)), row["status"])
