@@ -7,7 +7,8 @@
   :func:`run` (the quantities ``tests/test_regression.py`` compares) and :data:`COMPARED`;
   ``benchmarks/make_reference.py`` writes their reference file;
 * :func:`use_source_keyed_numba_cache`: a numba cache directory keyed by the kernel
-  sources, for runs from a working tree (see there).
+  sources, for runs from a working tree (see there);
+* :func:`local_cluster`: a Dask LocalCluster and its client, closed with bounded waits.
 
 Not part of the installed package: it lives at the repository root, where ``pytest``
 (``tests/conftest.py``) and the benchmark scripts put it on ``sys.path``.
@@ -15,6 +16,7 @@ Not part of the installed package: it lives at the repository root, where ``pyte
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import os
@@ -220,3 +222,24 @@ def run(model, perturb: bool = False) -> dict:
         "steps": np.array(s["steps"]), "newton_iterations": np.array(s["newton_iterations"]),
         "step_cuts": np.array(s["step_cuts"]),
     }
+
+
+# -- clusters ---------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def local_cluster(n_workers: int, processes: bool = True, close_timeout_s: float = 30.0):
+    """A Dask LocalCluster of ``n_workers`` single-threaded workers and a client of it; both
+    closed at the end with bounded waits, also when the block raises (a failed test leaves
+    no cluster behind, and a cluster that does not close in time does not hold the suite)."""
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=processes, dashboard_address=":0")
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close(timeout=close_timeout_s)
+    finally:
+        cluster.close(timeout=close_timeout_s)

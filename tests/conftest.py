@@ -17,9 +17,9 @@ import testkit  # noqa: E402
 
 testkit.use_source_keyed_numba_cache()
 
-from testkit import aluminium_link, cantilever, chain_model, paper  # noqa: E402
+from testkit import aluminium_link, cantilever, chain_model, local_cluster, paper  # noqa: E402
 
-__all__ = ["aluminium_link", "cantilever", "chain_model", "paper"]
+__all__ = ["aluminium_link", "cantilever", "chain_model", "local_cluster", "paper"]
 
 
 @pytest.fixture

@@ -1,30 +1,29 @@
 """Sweeps on Dask: a case equals the same ``flexdeploy run``, 2-worker LocalClusters, a
 scheduler and worker started here on localhost (and a scheduler that cannot import
-flexdeploy), failed cases among good ones, resume, a worker killed mid-sweep, the same seed
-on 1 and 2 workers, the outputs and the plots of a sweep directory.
+flexdeploy), ok, warning and failed cases, resume and --rerun-failed, a worker killed
+mid-sweep, the same seed on 1 and 2 workers, the outputs and the plots of a sweep
+directory. The faults of the cluster, the recoveries and Ctrl-C are in test_sweep_faults.py.
 
 The cases are the paper benchmark with rigid links and short runs (milliseconds each);
-the LocalClusters are few (their start and warm-up are most of the time)."""
+the LocalClusters are few (their start and warm-up are most of the time), and every one is
+closed with bounded waits, also when a test fails (``testkit.local_cluster``)."""
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import flexdeploy
+from conftest import local_cluster
 from flexdeploy.cli import main
-
-SRC = str(Path(flexdeploy.__file__).resolve().parents[1])
+from sweepkit import Processes, rows, without_wall
 
 GRID = '''title = "spring sizing"
 base = "paper-natural"
@@ -32,10 +31,21 @@ set = ["model.beam_theory=rigid", "solver.t_end_s=3.2"]
 mode = "grid"
 [[parameters]]
 key = "joints.2.spring_stiffness_nm_per_rad"
-values = [0.07, -0.01, 0.0768, 0.09]
+values = [0.07, 0.0768, 0.08, 0.09]
 [[parameters]]
 key = "joints.1.torque_nm"
 values = [-0.04, -0.03]
+'''
+
+# ok, failed (a residual limit no run meets), warning (Newton's steps cut), failed
+STATUS = '''title = "verdicts"
+set = ["model.beam_theory=rigid", "solver.t_end_s=3.2"]
+[[parameters]]
+key = "solver.newton_max_iter"
+values = [20, 1]
+[[parameters]]
+key = "solver.max_energy_residual_ratio"
+values = [0.1, 1e-9]
 '''
 
 MC = '''title = "tolerances"
@@ -56,29 +66,20 @@ high = 62.0
 '''
 
 
-def rows(path: Path) -> list[dict[str, str]]:
-    with open(path) as f:
-        return list(csv.DictReader(f))
-
-
-def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
-    return [{k: v for k, v in r.items() if k != "wall_s"} for r in table]
-
-
 @pytest.fixture(scope="module")
 def grid_printed(tmp_path_factory):
-    """The grid sweep through the CLI on a 2-worker LocalCluster, with --keep-series; a
-    negative spring stiffness (cases 2 and 3) makes an invalid model."""
+    """The grid sweep through the CLI on a 2-worker LocalCluster, with --keep-series: its
+    directory, stdout and stderr."""
     import contextlib
     import io
 
     d = tmp_path_factory.mktemp("grid")
     (d / "grid.toml").write_text(GRID)
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(["sweep", str(d / "grid.toml"), "--out", str(d / "out"), "--workers", "2", "--keep-series"])
-    assert code == 0
-    return d / "out", buf.getvalue()
+    assert code == 0, err.getvalue()
+    return d / "out", out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -88,12 +89,18 @@ def grid_dir(grid_printed):
 
 @pytest.fixture(scope="module")
 def client2():
-    """A 2-worker LocalCluster shared by the API tests."""
-    from distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as client:
+    """A 2-worker LocalCluster shared by the API tests (closed with bounded waits)."""
+    with local_cluster(2) as client:
         yield client
+
+
+@pytest.fixture(scope="module")
+def status_dir(tmp_path_factory, client2):
+    """The verdicts sweep on the shared 2-worker client."""
+    d = tmp_path_factory.mktemp("status")
+    (d / "status.toml").write_text(STATUS)
+    flexdeploy.sweep(d / "status.toml", out=d / "out", client=client2)
+    return d
 
 
 @pytest.fixture(scope="module")
@@ -109,42 +116,64 @@ def mc_tables(tmp_path_factory, client2):
 def test_grid_outputs_columns_order_and_files(grid_dir):
     table = rows(grid_dir / "cases.csv")
     assert list(table[0]) == [
-        "case", "joints.2.spring_stiffness_nm_per_rad", "joints.1.torque_nm", "status", "error", "lock_time_2_s",
+        "case", "joints.2.spring_stiffness_nm_per_rad", "joints.1.torque_nm", "status", "reason", "lock_time_2_s",
         "theta_1_final_deg", "theta_2_final_deg", "max_tip_w_1_m", "max_tip_w_2_m", "max_root_moment_1_nm",
         "max_root_moment_2_nm", "energy_lost_j", "steps", "wall_s"]
     assert [r["case"] for r in table] == [str(i) for i in range(8)]
     assert [(float(r["joints.2.spring_stiffness_nm_per_rad"]), float(r["joints.1.torque_nm"])) for r in table] == \
-        [(k, t) for k in (0.07, -0.01, 0.0768, 0.09) for t in (-0.04, -0.03)]
-    good = [r for r in table if r["status"] == "ok"]
-    assert [r["case"] for r in good] == ["0", "1", "4", "5", "6", "7"] and all(r["error"] == "" for r in good)
-    lock = [float(good[i]["lock_time_2_s"]) for i in (0, 2, 4)]
-    assert lock[0] > lock[1] > lock[2] > 2.0  # a stiffer spring latches joint 2 sooner
+        [(k, t) for k in (0.07, 0.0768, 0.08, 0.09) for t in (-0.04, -0.03)]
+    assert all(r["status"] == "ok" and r["reason"] == "" for r in table)
+    lock = [float(table[i]["lock_time_2_s"]) for i in (0, 2, 4, 6)]
+    assert lock[0] > lock[1] > lock[2] > lock[3] > 2.0  # a stiffer spring latches joint 2 sooner
     assert all(r["max_root_moment_1_nm"] == "" for r in table)  # rigid links: no root moment
     summary = json.loads((grid_dir / "summary.json").read_text())
-    assert {k: summary[k] for k in ("cases", "ok", "failed", "skipped", "workers")} == \
-        {"cases": 8, "ok": 6, "failed": 2, "skipped": 0, "workers": 2}
+    assert {k: summary[k] for k in ("cases", "ok", "warning", "failed", "skipped", "workers", "complete")} == \
+        {"cases": 8, "ok": 8, "warning": 0, "failed": 0, "skipped": 0, "workers": 2, "complete": True}
+    assert summary["recoveries"] == 0 and summary["recovery_lines"] == []
     assert summary["wall_s"] > 0 and summary["cases_per_minute"] > 0
     assert summary["nominal"]["parameters"] == {"joints.2.spring_stiffness_nm_per_rad": 0.0768,
                                                 "joints.1.torque_nm": -0.03825}
     assert (grid_dir / "sweep.toml").read_text() == GRID
-    assert sorted(p.name for p in (grid_dir / "cases").iterdir()) == [f"{i:04d}" for i in (0, 1, 4, 5, 6, 7)]
+    assert sorted(p.name for p in (grid_dir / "cases").iterdir()) == [f"{i:04d}" for i in range(8)]
 
 
-def test_failed_cases_among_good_ones_are_recorded_and_counted(grid_printed):
-    grid_dir, printed = grid_printed
-    table = rows(grid_dir / "cases.csv")
-    for r in table[2:4]:
-        assert r["status"] == "failed"
-        assert r["error"] == "joints[2].spring_stiffness_nm_per_rad = -0.01: must be a finite number >= 0"
-        assert r["lock_time_2_s"] == r["theta_1_final_deg"] == r["steps"] == ""
-    assert "2 failed" in printed and "8 cases, 6 ok, 2 failed" in printed
-    ds = flexdeploy.load_sweep(grid_dir)
-    assert list(ds["status"].values) == ["ok", "ok", "failed", "failed", "ok", "ok", "ok", "ok"]
-    assert np.isnan(ds["lock_time_2_s"].values[2]) and np.isfinite(ds["lock_time_2_s"].values[4])
+def test_the_cli_prints_the_cluster_and_the_counts(grid_printed):
+    _, printed, err = grid_printed
+    assert "8 cases, 8 ok, 0 warning, 0 failed, 0 already done; 2 workers" in printed
+    assert err.splitlines()[0].startswith("flexdeploy sweep: a LocalCluster: 2 workers")
+
+
+def test_ok_warning_and_failed_cases_are_recorded_with_their_reasons(status_dir):
+    table = rows(status_dir / "out" / "cases.csv")
+    assert [r["status"] for r in table] == ["ok", "failed", "warning", "failed"]
+    assert table[0]["reason"] == ""
+    assert table[1]["reason"].startswith("energy balance residual") and "solver.max_energy_residual_ratio = 1e-09" \
+        in table[1]["reason"]
+    assert table[2]["reason"].endswith("step(s) were cut to converge Newton's method")
+    assert table[3]["reason"].startswith("energy balance residual")  # failed (and its steps cut): failed
+    for r in table:  # a finished run keeps its numbers whatever its verdict
+        assert r["lock_time_2_s"] != "" and int(r["steps"]) >= 3201
+    summary = json.loads((status_dir / "out" / "summary.json").read_text())
+    assert (summary["ok"], summary["warning"], summary["failed"]) == (1, 1, 2)
+    ds = flexdeploy.load_sweep(status_dir / "out")
+    assert list(ds["status"].values) == ["ok", "failed", "warning", "failed"]
+
+
+def test_rerun_failed_runs_the_failed_rows_again_and_keeps_the_others(status_dir, client2):
+    out = status_dir / "out"
+    before = rows(out / "cases.csv")
+    flexdeploy.sweep(status_dir / "status.toml", out=out, client=client2)  # nothing to run
+    assert json.loads((out / "summary.json").read_text())["skipped"] == 4
+    flexdeploy.sweep(status_dir / "status.toml", out=out, client=client2, rerun_failed=True)
+    after = rows(out / "cases.csv")
+    assert json.loads((out / "summary.json").read_text())["skipped"] == 2
+    for b, a in zip(before, after):
+        assert a["status"] == b["status"] and a["lock_time_2_s"] == b["lock_time_2_s"]
+        assert (a["wall_s"] == b["wall_s"]) == (b["status"] != "failed")  # only the failed ones ran again
 
 
 def test_sweep_case_equals_the_same_run(grid_dir, tmp_path):
-    case = rows(grid_dir / "cases.csv")[5]  # k2 = 0.0768, tau1 = -0.03
+    case = rows(grid_dir / "cases.csv")[3]  # k2 = 0.0768, tau1 = -0.03
     run_dir = tmp_path / "run"
     assert main(["run", "--out", str(run_dir), "--quiet", "--set", "model.beam_theory=rigid",
                  "--set", "solver.t_end_s=3.2", "--set", "joints.2.spring_stiffness_nm_per_rad=0.0768",
@@ -154,9 +183,9 @@ def test_sweep_case_equals_the_same_run(grid_dir, tmp_path):
     assert float(case["lock_time_2_s"]) == pytest.approx(float(lock["t_s"]), rel=1e-12)
     assert float(case["theta_1_final_deg"]) == pytest.approx(run["theta_1_deg"][-1], rel=1e-10)
     assert int(case["steps"]) == run.summary["steps"]
-    kept = flexdeploy.load(grid_dir / "cases" / "0005")
+    kept = flexdeploy.load(grid_dir / "cases" / "0003")
     np.testing.assert_allclose(kept["theta_1_deg"], run["theta_1_deg"], rtol=1e-12, atol=1e-12)
-    assert (grid_dir / "cases" / "0005" / "config.toml").read_text() == (run_dir / "config.toml").read_text()
+    assert (grid_dir / "cases" / "0003" / "config.toml").read_text() == (run_dir / "config.toml").read_text()
 
 
 def test_grid_dataset_unstacks_to_one_dimension_per_parameter(grid_dir):
@@ -219,14 +248,11 @@ def test_a_different_sweep_into_a_non_empty_dir_exits_2(mc_tables, tmp_path, cap
 
 
 def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
-    from distributed import Client, LocalCluster
-
     f = tmp_path / "slow.toml"  # rigid, small steps: about 0.2 s a case
     f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=3.2", "solver.dt_s=1e-4"]\n'
                  '[[parameters]]\nkey = "joints.1.torque_nm"\nstart = -0.04\nstop = -0.03\nnum = 8\n')
     killed: list[int] = []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
-            Client(cluster) as client:
+    with local_cluster(2) as client:
         pids = client.run(os.getpid)
 
         def killer():
@@ -248,81 +274,9 @@ def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
     assert killed, "no worker was killed while it held a case"
     table = rows(tmp_path / "out" / "cases.csv")
     assert [r["case"] for r in table] == [str(i) for i in range(8)]
-    assert all(r["status"] == "ok" for r in table), [r["error"] for r in table]
+    assert all(r["status"] == "ok" for r in table), [r["reason"] for r in table]
     lock = ds["lock_time_2_s"].values
     assert np.all(np.isfinite(lock)) and np.all(np.diff(lock) != 0)
-
-
-class Processes:
-    """Processes started for a test, terminated at the end (a context manager). Each writes
-    its stderr to ``TMP/NAME.stderr`` with the fault handler on, so that SIGABRT makes it
-    print the stacks of all its threads (:meth:`abort_with_stacks`)."""
-
-    def __init__(self, tmp_path: Path):
-        self.tmp = tmp_path
-        self.env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                        PYTHONFAULTHANDLER="1")
-        self.procs: list[subprocess.Popen] = []
-        self.logs: dict[str, Path] = {}
-
-    def start(self, name: str, *args: str) -> subprocess.Popen:
-        self.logs[name] = self.tmp / f"{name}.stderr"
-        with open(self.logs[name], "wb") as err:
-            self.procs.append(subprocess.Popen([sys.executable, *args], env=self.env, cwd=self.tmp,
-                                               stdout=subprocess.DEVNULL, stderr=err))
-        return self.procs[-1]
-
-    def scheduler(self, *command: str) -> str:
-        """Start ``python COMMAND`` (a dask scheduler's command line) on a free port of
-        127.0.0.1 and return its address."""
-        path = self.tmp / "scheduler.json"
-        self.start("scheduler", *command, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                   "--scheduler-file", str(path))
-        deadline = time.time() + 60
-        while not path.exists() and time.time() < deadline:
-            time.sleep(0.1)
-        return json.loads(path.read_text())["address"]
-
-    def run(self, name: str, *args: str, timeout_s: float = 300) -> int:
-        """``python ARGS`` to its end; its exit code. One that has not ended within
-        ``timeout_s`` fails the test with the stacks of every process here."""
-        p = self.start(name, *args)
-        try:
-            return p.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"{name} did not end within {timeout_s} s\n" + self.abort_with_stacks())
-
-    def sweep(self, *args: str, timeout_s: float = 300) -> int:
-        """``flexdeploy sweep ARGS`` (:meth:`run`)."""
-        return self.run("sweep", "-m", "flexdeploy.cli", "sweep", *args, timeout_s=timeout_s)
-
-    def abort_with_stacks(self) -> str:
-        """SIGABRT every process of these trees, then the tails of their stderr files."""
-        import psutil
-
-        tree = []
-        for p in self.procs:
-            try:
-                tree += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
-            except psutil.NoSuchProcess:
-                pass
-        for q in tree:
-            try:
-                q.send_signal(signal.SIGABRT)
-            except psutil.NoSuchProcess:
-                pass
-        psutil.wait_procs(tree, timeout=10)
-        return "\n".join(f"--- {name} stderr:\n{path.read_text(errors='replace')[-20000:]}"
-                         for name, path in self.logs.items())
-
-    def __enter__(self) -> Processes:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for p in reversed(self.procs):
-            p.terminate()
-        for p in self.procs:
-            p.wait(timeout=30)
 
 
 def test_against_a_scheduler_and_worker_started_on_localhost(tmp_path, mc_tables):
@@ -356,7 +310,7 @@ def test_a_scheduler_that_cannot_import_flexdeploy_exits_2_before_any_case(tmp_p
     err = run.logs["sweep"].read_text().strip().splitlines()
     assert code == 2 and len(err) == 1, err
     assert address in err[0] and "cannot import flexdeploy" in err[0] and "--scheduler" in err[0]
-    assert len(rows(tmp_path / "out" / "cases.csv")) == 0
+    assert not (tmp_path / "out").exists()  # nothing written before a case is submitted
 
 
 def test_plot_on_a_sweep_directory(grid_dir, mc_tables, tmp_path, capsys):
@@ -374,8 +328,6 @@ def test_plot_on_a_sweep_directory(grid_dir, mc_tables, tmp_path, capsys):
 def test_a_case_whose_task_dies_on_every_try_is_failed_then_rerun_on_resume(tmp_path, monkeypatch):
     """The task of case 1 raises outside run_case (as when its worker dies on every retry):
     the row says 'worker lost', the others are ok, and a resumed sweep runs case 1 again."""
-    from distributed import Client, LocalCluster
-
     from flexdeploy import sweep_run
 
     real = sweep_run.run_case
@@ -388,13 +340,12 @@ def test_a_case_whose_task_dies_on_every_try_is_failed_then_rerun_on_resume(tmp_
     f = tmp_path / "s.toml"
     f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=0.05"]\n'
                  '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [-0.04, -0.035, -0.03]\n')
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as cluster, \
-            Client(cluster) as client:
+    with local_cluster(1, processes=False) as client:
         monkeypatch.setattr(sweep_run, "run_case", dying)
         flexdeploy.sweep(f, out=tmp_path / "out", client=client)
         table = rows(tmp_path / "out" / "cases.csv")
         assert [r["status"] for r in table] == ["ok", "failed", "ok"]
-        assert table[1]["error"] == "worker lost: MemoryError: the worker ran out of memory"
+        assert table[1]["reason"] == "worker lost: MemoryError: the worker ran out of memory"
         monkeypatch.setattr(sweep_run, "run_case", real)
         flexdeploy.sweep(f, out=tmp_path / "out", client=client)
     assert [r["status"] for r in rows(tmp_path / "out" / "cases.csv")] == ["ok", "ok", "ok"]
@@ -403,7 +354,8 @@ def test_a_case_whose_task_dies_on_every_try_is_failed_then_rerun_on_resume(tmp_
 
 def test_a_run_that_reports_failure_is_a_failed_row(monkeypatch):
     """simulate's summary may say status = "failed" (a blown-up run returns its result
-    instead of raising): the row is failed with the first reason, its numbers kept."""
+    instead of raising): the row is failed with its reasons (the first line of each), its
+    numbers kept."""
     from flexdeploy import sweep_run
     from flexdeploy.sweep_file import read_sweep
 
@@ -419,8 +371,8 @@ def test_a_run_that_reports_failure_is_a_failed_row(monkeypatch):
                        "parameters": [{"key": "joints.1.torque_nm", "values": [-0.03]}]})
     _, result_columns = sweep_run.table_columns(spec)
     ok = sweep_run.run_case(0, spec.base_config, spec.overrides((-0.03,)), result_columns)
-    assert ok["status"] == "ok" and ok["error"] == ""
+    assert ok["status"] == "ok" and ok["reason"] == ""
     monkeypatch.setattr(sim_module, "simulate", reporting_failure)
     row = sweep_run.run_case(0, spec.base_config, spec.overrides((-0.03,)), result_columns)
-    assert row["status"] == "failed" and row["error"] == "energy residual 3.1 J at t = 0.04 s"
+    assert row["status"] == "failed" and row["reason"] == "energy residual 3.1 J at t = 0.04 s; b"
     assert row["theta_1_final_deg"] == ok["theta_1_final_deg"] and row["steps"] == ok["steps"]

@@ -210,8 +210,8 @@ def open_cluster(client, opts: ClusterOptions, say: Callable[[str], None]) -> Cl
             cluster.close(quiet=True)
             raise
     try:
-        _wait_for_a_worker(cluster, opts, say)
         _check_scheduler(cluster.client, "--scheduler" if opts.scheduler is not None else "client")
+        _wait_for_a_worker(cluster, opts, say)
     except BaseException:
         cluster.close(quiet=True)
         raise

@@ -10,6 +10,8 @@ directory names. Everything is rendered before any file is moved into place.
 from __future__ import annotations
 
 import argparse
+import sys
+import warnings
 from pathlib import Path
 
 from ..model import ConfigError
@@ -52,6 +54,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _plot_sweep(args: argparse.Namespace) -> int:
     """A sweep directory (written by flexdeploy sweep): its own figures (flexdeploy.sweep_plots)."""
     from ..sweep_plots import save_sweep_figures
+    from ..sweep_table import PartialSweepWarning
 
     if len(args.result_dirs) != 1:
         raise ConfigError("RESULT_DIR", " ".join(args.result_dirs), "a sweep directory is plotted on its own "
@@ -63,7 +66,12 @@ def _plot_sweep(args: argparse.Namespace) -> int:
     d = Path(args.result_dirs[0])
     out = Path(args.out) if args.out else d / "figures"
     check_writable_dir("--out", out)
-    for p in save_sweep_figures(d, out, args.format, dpi=args.dpi):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PartialSweepWarning)
+        written = save_sweep_figures(d, out, args.format, dpi=args.dpi)
+    for note in dict.fromkeys(str(w.message) for w in caught if issubclass(w.category, PartialSweepWarning)):
+        print(f"flexdeploy plot: note: {note}", file=sys.stderr)
+    for p in written:
         if not args.quiet:
             print(p)
     return 0

@@ -1,0 +1,124 @@
+"""Helpers of the sweep tests: the tables of a sweep directory, and processes started for a
+test (a scheduler, workers, ``flexdeploy sweep`` as a user runs it), ended at the end with
+every stack shown if one hangs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import flexdeploy
+
+SRC = str(Path(flexdeploy.__file__).resolve().parents[1])
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in table]
+
+
+def wait_for_rows(path: Path, n: int, timeout_s: float = 120) -> int:
+    """Wait until the table at ``path`` has ``n`` rows (a sweep running elsewhere); the rows."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and len(path.read_text().splitlines()) > n:
+            return len(path.read_text().splitlines()) - 1
+        time.sleep(0.05)
+    pytest.fail(f"{path} did not reach {n} rows within {timeout_s} s")
+
+
+class Processes:
+    """Processes started for a test, terminated at the end (a context manager). Each writes
+    its stderr to ``TMP/NAME.stderr`` with the fault handler on, so that SIGABRT makes it
+    print the stacks of all its threads (:meth:`abort_with_stacks`)."""
+
+    def __init__(self, tmp_path: Path):
+        self.tmp = tmp_path
+        self.env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                        PYTHONFAULTHANDLER="1")
+        self.procs: list[subprocess.Popen] = []
+        self.logs: dict[str, Path] = {}
+
+    def start(self, name: str, *args: str, session: bool = False) -> subprocess.Popen:
+        """``python ARGS`` (``session``: in a session of its own, as a terminal's job, so
+        that a signal to its process group reaches it and its children only)."""
+        self.logs[name] = self.tmp / f"{name}.stderr"
+        with open(self.logs[name], "wb") as err:
+            self.procs.append(subprocess.Popen([sys.executable, *args], env=self.env, cwd=self.tmp,
+                                               stdout=subprocess.DEVNULL, stderr=err, start_new_session=session))
+        return self.procs[-1]
+
+    def wait(self, name: str, p: subprocess.Popen, timeout_s: float = 300) -> int:
+        """The exit code of ``p``; one that has not ended within ``timeout_s`` fails the
+        test with the stacks of every process here."""
+        try:
+            return p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{name} did not end within {timeout_s} s\n" + self.abort_with_stacks())
+
+    def scheduler(self, *command: str) -> str:
+        """Start ``python COMMAND`` (a dask scheduler's command line) on a free port of
+        127.0.0.1 and return its address."""
+        path = self.tmp / "scheduler.json"
+        path.unlink(missing_ok=True)  # (one of an earlier scheduler)
+        self.start("scheduler", *command, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                   "--scheduler-file", str(path))
+        deadline = time.time() + 60
+        while not path.exists() and time.time() < deadline:
+            time.sleep(0.1)
+        return json.loads(path.read_text())["address"]
+
+    def run(self, name: str, *args: str, timeout_s: float = 300) -> int:
+        """``python ARGS`` to its end; its exit code. One that has not ended within
+        ``timeout_s`` fails the test with the stacks of every process here."""
+        return self.wait(name, self.start(name, *args), timeout_s)
+
+    def sweep(self, *args: str, timeout_s: float = 300) -> int:
+        """``flexdeploy sweep ARGS`` (:meth:`run`)."""
+        return self.run("sweep", "-m", "flexdeploy.cli", "sweep", *args, timeout_s=timeout_s)
+
+    def abort_with_stacks(self) -> str:
+        """SIGABRT every process of these trees, then the tails of their stderr files."""
+        import psutil
+
+        tree = []
+        for p in self.procs:
+            try:
+                tree += [psutil.Process(p.pid), *psutil.Process(p.pid).children(recursive=True)]
+            except psutil.NoSuchProcess:
+                pass
+        for q in tree:
+            try:
+                q.send_signal(signal.SIGABRT)
+            except psutil.NoSuchProcess:
+                pass
+        psutil.wait_procs(tree, timeout=10)
+        return "\n".join(f"--- {name} stderr:\n{path.read_text(errors='replace')[-20000:]}"
+                         for name, path in self.logs.items())
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGCONT)  # (a process a test stopped)
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=30)
