@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import itertools
+import os
 import tomllib
 
 import numpy as np
@@ -12,6 +13,7 @@ from scipy import stats
 from scipy.stats import qmc
 
 from flexdeploy.cli import main
+from flexdeploy.config import apply_overrides, model_from_dict
 from flexdeploy.model import ConfigError
 from flexdeploy.sweep_file import parse_sweep, read_sweep, toml_literal
 
@@ -237,3 +239,138 @@ def test_the_monte_carlo_example_is_the_documented_study():
         else:
             assert p.std == pytest.approx(share * abs(p.mean), rel=1e-12)
     assert len(spec.cases()) == 500 and spec.base_config["model"]["beam_theory"] == "timoshenko"
+
+
+# -- every value a case takes is checked before anything runs ------------------------------
+def _exit_2(tmp_path, capsys, text: str, *options: str) -> str:
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    code = main(["sweep", str(f), "--out", str(out), "--workers", "1", *options])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+    return err.strip()
+
+
+def test_every_listed_value_is_checked_not_only_the_first(tmp_path, capsys):
+    err = _exit_2(tmp_path, capsys, RIGID + '[[parameters]]\nkey = "links.1.length_m"\nvalues = [1.0, -1.0]\n')
+    assert err == ("flexdeploy: error: bad.toml: parameters (case 1) = 'links.1.length_m = -1.0': make an invalid "
+                   "model: links[1].length_m = -1.0: must be a finite number > 0")
+    err = _exit_2(tmp_path, capsys, RIGID.replace('"model.beam_theory=rigid", ', "")
+                  + '[[parameters]]\nkey = "model.beam_theory"\nvalues = ["rigid", "foo"]\n')
+    assert "parameters (case 1) = \"model.beam_theory = 'foo'\"" in err and 'must be one of "timoshenko"' in err
+    # a value between the lowest and the highest (a grid checks one case for each listed value)
+    err = _exit_2(tmp_path, capsys, RIGID + '[[parameters]]\nkey = "mesh.elements_per_link"\nvalues = [2, 2.5, 3]\n')
+    assert "(case 1)" in err and "mesh.elements_per_link = 2.5" in err
+
+
+def test_a_combination_of_valid_values_that_is_invalid_is_caught():
+    """Each value is valid on the base, but case 1 puts the initial angle above the lock angle."""
+    text = RIGID + '''mode = "zip"
+[[parameters]]
+key = "joints.2.initial_angle_deg"
+values = [-170.0, -5.0]
+[[parameters]]
+key = "joints.2.lock_angle_deg"
+values = [0.0, -10.0]
+'''
+    with pytest.raises(ConfigError, match=r"parameters \(case 1\).*initial_angle_deg = -5.0: must be below lock_angle"):
+        spec_of(text)
+    spec_of(text.replace("-5.0", "-15.0"))  # the same combination, valid
+
+
+def test_every_random_draw_is_checked_at_the_cost_of_the_corners(tmp_path, capsys, monkeypatch):
+    text = RIGID + '''mode = "monte-carlo"
+samples = 400
+seed = 3
+[[parameters]]
+key = "joints.2.spring_stiffness_nm_per_rad"
+distribution = "normal"
+mean = 0.01
+std = 0.004
+'''
+    err = _exit_2(tmp_path, capsys, text)  # a draw below zero, about one in 160
+    assert "must be a finite number >= 0" in err and "truncnorm distribution with low and high" in err
+    case = int(err.split("(case ")[1].split(")")[0])
+    assert spec_cases_below_zero(text.replace("mean = 0.01", "mean = 0.05"), case) is None
+    # 100,000 valid draws of three parameters: 8 corners of their box, not 100,000 models
+    from flexdeploy import sweep_file
+
+    built = []
+    real = sweep_file.model_from_dict
+    monkeypatch.setattr(sweep_file, "model_from_dict", lambda d: built.append(1) or real(d))
+    spec = spec_of(MC.format(mode="monte-carlo").replace("samples = 50", "samples = 100000"))
+    assert len(spec.cases()) == 100_000 and len(built) < 20
+
+
+def spec_cases_below_zero(text: str, case: int):
+    spec = spec_of(text)
+    return spec.cases()[case][0] if spec.cases()[case][0] < 0 else None
+
+
+def test_huge_sweeps_are_refused_with_how_to_raise_the_limit(tmp_path, capsys):
+    mc = RIGID + ('mode = "monte-carlo"\nsamples = 1000000000000\nseed = 1\n[[parameters]]\n'
+                  'key = "joints.1.torque_nm"\ndistribution = "uniform"\nlow = -0.04\nhigh = -0.03\n')
+    err = _exit_2(tmp_path, capsys, mc)
+    assert err == ("flexdeploy: error: bad.toml: samples = 1000000000000: gives 1000000000000 cases, more than the "
+                   "limit of 100000 (--max-cases); pass --max-cases 1000000000000 to run them all")
+    grid = RIGID + "".join(f'[[parameters]]\nkey = "joints.{j}"\nstart = 0.0\nstop = 1.0\nnum = 1000\n'
+                           for j in ("1.torque_nm", "2.torque_nm", "1.pre_rotation_deg"))
+    err = _exit_2(tmp_path, capsys, grid)
+    assert "parameters = '(a grid of 1000 x 1000 x 1000)': gives 1000000000 cases" in err
+    one = RIGID + '[[parameters]]\nkey = "joints.1.torque_nm"\nstart = 0.0\nstop = 1.0\nnum = 1000000000\n'
+    assert "parameters[1].num = 1000000000: gives 1000000000 cases" in _exit_2(tmp_path, capsys, one)
+    assert "more than the limit of 3 (--max-cases)" in _exit_2(
+        tmp_path, capsys, RIGID + '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0, 0.1, 0.2, 0.3]\n',
+        "--max-cases", "3")
+
+
+def test_an_unwritable_out_exits_2_as_run_does(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text(RIGID + '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n')
+    (tmp_path / "file").write_text("x")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "file" / "out"), "--workers", "1"]) == 2
+    assert "--out" in capsys.readouterr().err
+    if os.geteuid() != 0:  # (permissions do not bind root)
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        assert main(["sweep", str(f), "--out", str(ro / "out"), "--workers", "1"]) == 2
+        assert "is not writable" in capsys.readouterr().err
+
+
+def test_a_key_both_in_set_and_swept_is_noted_and_the_parameter_wins():
+    spec = spec_of('set = ["model.beam_theory=rigid", "joints.1.torque_nm=-0.05"]\n'
+                   '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [-0.03]\n')
+    assert spec.notes == ("joints.1.torque_nm is in set and a parameter: the parameter's values are used "
+                          "(set applies first)",)
+    assert model_from_dict(apply_overrides(spec.base_config, spec.overrides(spec.cases()[0]))).joints[0].torque_nm \
+        == -0.03
+
+
+# -- messages that name the right thing -------------------------------------------------
+def test_error_messages_name_the_right_file_and_field(tmp_path, capsys):
+    (tmp_path / "other.toml").write_text(RIGID + '[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n')
+    (tmp_path / "badbase.toml").write_text(open("examples/three_link_zfold.toml").read().replace(
+        'beam_theory = "timoshenko"', 'beam_theory = "rigd"'))
+    cases = {
+        'base = "other.toml"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n':
+            "bad.toml: base = 'other.toml': is a sweep file, not a run configuration",
+        'base = "badbase.toml"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n':
+            "bad.toml: base badbase.toml: model.beam_theory = 'rigd': must be one of",
+        'mode = "grid\n': "bad.toml': is not valid TOML",
+        "": "SWEEP = 'bad.toml': is empty: a sweep file lists at least one [[parameters]] table",
+        'titel = "x"\n[[parameters]]\nkey = "joints.1.torque_nm"\nvalues = [0.0]\n':
+            "bad.toml: titel = 'x': unknown key; did you mean \"title\"?",
+    }
+    for text, says in cases.items():
+        f = tmp_path / "bad.toml"
+        f.write_text(text)
+        assert main(["sweep", str(f), "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and says in err, (says, err)
+        assert "CONFIG" not in err and "set (" not in err
+    (tmp_path / "links5.toml").write_text("links = 5\n")
+    assert main(["run", str(tmp_path / "links5.toml"), "--out", str(tmp_path / "r")]) == 2
+    assert "links = 5: must be an array of tables ([[links]])" in capsys.readouterr().err

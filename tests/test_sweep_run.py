@@ -376,3 +376,38 @@ def test_a_run_that_reports_failure_is_a_failed_row(monkeypatch):
     row = sweep_run.run_case(0, spec.base_config, spec.overrides((-0.03,)), result_columns)
     assert row["status"] == "failed" and row["reason"] == "energy residual 3.1 J at t = 0.04 s; b"
     assert row["theta_1_final_deg"] == ok["theta_1_final_deg"] and row["steps"] == ok["steps"]
+
+
+def test_progress_lines_when_stderr_is_not_a_terminal(mc_tables, client2, tmp_path, capsys, monkeypatch):
+    from flexdeploy import sweep_run
+
+    monkeypatch.setattr(sweep_run, "PROGRESS_S", 0.0)  # a line every tick (every few seconds otherwise)
+    d, _, _ = mc_tables
+    flexdeploy.sweep(d / "mc.toml", out=tmp_path / "out", client=client2, progress=None)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if " cases done " in ln]
+    assert lines and lines[-1].startswith("flexdeploy sweep: ")
+    assert " of 8 cases done (0 failed, 0 warning), " in lines[-1]
+
+
+def test_sweep_figures_draw_without_warnings_legends_below_and_titles_that_count(status_dir, mc_tables, capsys):
+    import warnings
+
+    from flexdeploy.sweep_plots import sweep_figures
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's and matplotlib's (fonts, empty slices) among them
+        grid = sweep_figures(status_dir / "out")
+        mc = sweep_figures(mc_tables[0] / "w2")
+        for fig in [*grid.values(), *mc.values()]:
+            fig.canvas.draw()
+    assert capsys.readouterr().err == ""
+    heat = grid["heatmap_solver_newton_max_iter__solver_max_energy_residual_ratio"]
+    assert heat._suptitle.get_text().startswith("verdicts: solver.newton_max_iter x solver.max_energy_residual_ratio")
+    assert "2 failed" in heat._suptitle.get_text()
+    assert [t.get_text() for t in heat.axes[0].get_xticklabels()] == ["1e-09", "0.1"]
+    for fig in (grid["vs_solver_newton_max_iter"], mc["distributions"]):
+        legend = fig.legends[0].get_window_extent()
+        assert all(legend.y1 <= ax.get_window_extent().y0 for ax in fig.axes if ax.get_visible())  # below the data
+    for ax in mc["distributions"].axes[::2]:  # (each histogram's twin axis follows it)
+        numbers = ax.get_title().replace("median ", "").replace("5-95 % ", "").replace(" to ", ", ").split(", ")
+        assert len({len(n.split(".")[-1]) for n in numbers}) == 1, ax.get_title()  # one number of decimals
