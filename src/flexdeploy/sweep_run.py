@@ -35,7 +35,16 @@ from pathlib import Path
 from typing import Any
 
 from .model import ConfigError
-from .sweep_cluster import ClusterFault, ClusterOptions, fault_of, interrupts_ignored, open_cluster, start_workers
+from .sweep_cluster import (
+    REPLY_S,
+    ClusterFault,
+    ClusterOptions,
+    bounded,
+    fault_of,
+    interrupts_ignored,
+    open_cluster,
+    start_workers,
+)
 from .sweep_file import MAX_CASES, SweepSpec, read_sweep
 from .sweep_runner import CaseRunner, RunStats
 from .sweep_table import (
@@ -310,13 +319,16 @@ def sweep(path_or_dict, out: str | Path = "sweep", client=None, workers: int | N
         try:
             cluster = open_cluster(client, opts, say)
             runner = CaseRunner(cluster, opts, submit, writer.row, say, on_progress=prog)
-            n_workers = len(cluster.client.nthreads())
+            n_workers = len(bounded(cluster.client, REPLY_S, "asking the scheduler for its workers",
+                                    cluster.client.nthreads))
             say(f"{cluster.where}: {n_workers} worker{'s' if n_workers != 1 else ''}"
                 + (f", dashboard {cluster.client.dashboard_link}" if _has_dashboard(cluster.client) else ""))
             warm_s = start_workers(cluster, spec.base_config, opts, say)
             t_cases = time.perf_counter()
             runner.run(([-1] if previous is None else []) + todo)
         except OSError as exc:  # a call to the scheduler failed: it is gone, or does not answer
+            if cluster is None or cluster.client is None:
+                raise
             raise fault_of(cluster.client, exc) from None
         finally:
             prog.close()

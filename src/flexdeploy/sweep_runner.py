@@ -77,7 +77,6 @@ class RunStats:
 
     recoveries: list[str] = field(default_factory=list)
     longest_case_s: float = 0.0
-    completed: int = 0
 
 
 class CaseRunner:
@@ -181,7 +180,6 @@ class CaseRunner:
         case = self.inflight.pop(f).case
         f.release()
         self._last_completion = time.monotonic()
-        self.stats.completed += 1
         self.stats.longest_case_s = max(self.stats.longest_case_s, float(row.get("wall_s", 0.0) or 0.0))
         self.on_row(case, row)
 
