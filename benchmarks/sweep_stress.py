@@ -106,9 +106,11 @@ class Tally:
         self.recoveries = 0
         self.differ: list[str] = []
         self.disturbances: dict[str, int] = {}
+        self.kinds: dict[str, list[float]] = {}
 
-    def add(self, name: str, out: Path, seconds: float, ref) -> None:
+    def add(self, name: str, out: Path, seconds: float, ref, kind: str) -> None:
         self.seconds.append(seconds)
+        self.kinds.setdefault(kind, []).append(seconds)
         s = json.loads((out / "summary.json").read_text())
         self.recoveries += s["recoveries"]
         if _table(out) != ref:
@@ -117,10 +119,11 @@ class Tally:
               f"{'the same table' if _table(out) == ref else 'A DIFFERENT TABLE'}", flush=True)
 
     def report(self, what: str) -> None:
-        print(f"\n{what}: {len(self.seconds)} sweeps, {statistics.median(self.seconds):.1f} s median, "
-              f"{max(self.seconds):.1f} s largest; {self.recoveries} recoveries; 0 hangs; "
+        print(f"\n{what}: {len(self.seconds)} sweeps, 0 hangs, {self.recoveries} recoveries, "
               f"{len(self.differ)} tables differ from the undisturbed one {self.differ or ''}"
               + (f"; disturbances {self.disturbances}" if self.disturbances else ""))
+        for kind, secs in self.kinds.items():
+            print(f"  {kind}: {len(secs)} sweeps, {statistics.median(secs):.1f} s median, {max(secs):.1f} s largest")
 
 
 def repeat(runs: int, hang_s: float, tmp: Path) -> None:
@@ -128,12 +131,14 @@ def repeat(runs: int, hang_s: float, tmp: Path) -> None:
     tally = Tally()
     with testkit.local_cluster(2) as client2:
         for i in range(runs):
-            for name, options in ((f"run {i} 1 worker", {"workers": 1}), (f"run {i} 2 workers", {"client": client2})):
-                out = tmp / name.replace(" ", "_")
+            for kind, options in (("1 worker (its own LocalCluster)", {"workers": 1}),
+                                  ("2 workers (the client kept open)", {"client": client2})):
+                name = f"run {i}, {kind}"
+                out = tmp / f"run_{i}_{len(options)}_{'client' in options}"
                 t0 = time.perf_counter()
                 with Watch(hang_s, name):
                     flexdeploy.sweep(MC, out=out, quiet=True, **options)
-                tally.add(name, out, time.perf_counter() - t0, ref)
+                tally.add(name, out, time.perf_counter() - t0, ref, kind)
     tally.report("repeat")
 
 
@@ -153,7 +158,7 @@ def disturb(runs: int, hang_s: float, every_s: float, tmp: Path) -> None:
             finally:
                 stop.set()
                 thread.join()
-            tally.add(f"disturbed run {i}", out, time.perf_counter() - t0, ref)
+            tally.add(f"disturbed run {i}", out, time.perf_counter() - t0, ref, "2 workers, disturbed")
     tally.report("disturb")
 
 

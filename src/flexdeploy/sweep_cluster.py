@@ -200,7 +200,7 @@ def open_cluster(client, opts: ClusterOptions, say: Callable[[str], None]) -> Cl
             raise ConfigError("--scheduler", opts.scheduler, f"cannot be reached ({one_line(exc)})") from None
         cluster = Cluster(c, own_client=True, where=opts.scheduler)
     else:
-        local, interrupted = _local_cluster(opts.workers or os.cpu_count() or 1)
+        local, interrupted = _local_cluster(opts.workers or os.cpu_count() or 1, opts.wait_workers_s)
         cluster = Cluster(None, own_client=True, local=local, where="a LocalCluster")
         try:
             if interrupted:
@@ -218,14 +218,15 @@ def open_cluster(client, opts: ClusterOptions, say: Callable[[str], None]) -> Cl
     return cluster
 
 
-def _local_cluster(n: int):
+def _local_cluster(n: int, start_timeout_s: float):
     """A LocalCluster of ``n`` single-threaded worker processes, which ignore Ctrl-C (it
     reaches every process of the terminal's group; the sweep closes its workers itself).
 
     The workers are forked from multiprocessing's fork server, started with Ctrl-C ignored
     in this process for the moment of its start: a signal ignored when a Python process
     starts stays ignored in it and in the processes it forks. A worker that the cluster
-    restarts later is spawned, and ignores Ctrl-C from its ``preload`` (:func:`dask_setup`) on."""
+    restarts later is spawned, and ignores Ctrl-C from its ``preload`` (:func:`dask_setup`) on.
+    Each worker has ``start_timeout_s`` to start (Dask's ``death_timeout`` of its nanny)."""
     import logging
     import multiprocessing.forkserver
     import signal
@@ -252,8 +253,8 @@ def _local_cluster(n: int):
             # (silence_logs: the workers' own log lines, of tasks and set-ups cancelled as they
             # close, are left out; a case's errors are in its row)
             local = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                 silence_logs=logging.CRITICAL, preload=[__name__])
-    except RuntimeError as exc:  # a worker process failed to start ("Nanny failed to start")
+                                 silence_logs=logging.CRITICAL, preload=[__name__], death_timeout=start_timeout_s)
+    except (RuntimeError, TimeoutError) as exc:  # a worker process failed to start, or did not in time
         raise ConfigError("--workers", n, f"the LocalCluster's worker processes failed to start ({one_line(exc)}; "
                           'a script that runs a sweep needs  if __name__ == "__main__":  around it; see the errors '
                           "above)") from None
