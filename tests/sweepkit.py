@@ -10,7 +10,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -27,6 +29,42 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 def without_wall(table: list[dict[str, str]]) -> list[dict[str, str]]:
     return [{k: v for k, v in r.items() if k != "wall_s"} for r in table]
+
+
+@contextmanager
+def signal_a_busy_worker(client, table: Path, sig: int, after_rows: int = 2, then: int | None = None,
+                         timeout_s: float = 120):
+    """While the block runs (a sweep on ``client``): once ``table`` has ``after_rows`` rows,
+    send ``sig`` to the process of a worker that holds a case (and ``then`` to it after the
+    block, as SIGCONT after SIGSTOP). Yields the pids signalled (none if no worker held a
+    case within ``timeout_s``)."""
+    pids = client.run(os.getpid)
+    signalled: list[int] = []
+    stop = threading.Event()
+
+    def watch():
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not stop.is_set():
+            if table.exists() and len(table.read_text().splitlines()) > after_rows:
+                busy = [w for w, tasks in client.processing().items() if tasks]
+                if busy:
+                    os.kill(pids[busy[0]], sig)
+                    signalled.append(pids[busy[0]])
+                    return
+            time.sleep(0.01)
+
+    t = threading.Thread(target=watch)
+    t.start()
+    try:
+        yield signalled
+    finally:
+        stop.set()
+        t.join()
+        for pid in signalled if then is not None else ():
+            try:
+                os.kill(pid, then)
+            except ProcessLookupError:  # (the process is gone: a worker restarted)
+                pass
 
 
 def wait_for_rows(path: Path, n: int, timeout_s: float = 120) -> int:

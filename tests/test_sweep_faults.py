@@ -25,7 +25,7 @@ import flexdeploy
 from conftest import local_cluster
 from flexdeploy.cli import main
 from flexdeploy.sweep_table import PartialSweepWarning
-from sweepkit import Processes, rows, wait_for_rows
+from sweepkit import Processes, rows, signal_a_busy_worker, wait_for_rows
 
 # rigid, small steps: about 0.2 s a case
 SLOW = ('set = ["model.beam_theory=rigid", "solver.t_end_s=3.2", "solver.dt_s=1e-4"]\n'
@@ -71,39 +71,20 @@ def test_a_finished_case_whose_completion_never_arrives_is_fetched_and_counted(t
 
 def test_a_frozen_worker_does_not_freeze_the_sweep(tmp_path):
     """One of two workers is stopped (SIGSTOP) while it holds a case: the scheduler still
-    counts the case as processing there. After the stall timeout the sweep removes the
-    silent worker, its case runs on the other, and every row is there."""
+    counts the case as processing there. After the stall timeout the sweep has the silent
+    worker restarted by its nanny, its case runs again, and every row is there."""
     f = tmp_path / "slow.toml"
     f.write_text(SLOW.format(n=8))
-    stopped: list[int] = []
-    with local_cluster(2) as client:
-        pids = client.run(os.getpid)
-
-        def freezer():
-            path = tmp_path / "out" / "cases.csv"
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline and not stopped:
-                if path.exists() and len(path.read_text().splitlines()) >= 3:
-                    busy = [w for w, tasks in client.processing().items() if tasks]
-                    if busy:
-                        os.kill(pids[busy[0]], signal.SIGSTOP)
-                        stopped.append(pids[busy[0]])
-                time.sleep(0.01)
-
-        t = threading.Thread(target=freezer)
-        t.start()
-        try:
-            flexdeploy.sweep(f, out=tmp_path / "out", client=client, stall_timeout_s=3.0)
-        finally:
-            t.join()
-            for pid in stopped:
-                os.kill(pid, signal.SIGCONT)
+    path = tmp_path / "out" / "cases.csv"
+    with local_cluster(2) as client, signal_a_busy_worker(client, path, signal.SIGSTOP, then=signal.SIGCONT) as stopped:
+        flexdeploy.sweep(f, out=tmp_path / "out", client=client, stall_timeout_s=3.0)
     assert stopped, "no worker was stopped while it held a case"
     table = rows(tmp_path / "out" / "cases.csv")
     assert [r["case"] for r in table] == [str(i) for i in range(8)] and all(r["status"] == "ok" for r in table)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["recoveries"] >= 1
-    assert any("has not answered the scheduler" in line and "removed it" in line for line in summary["recovery_lines"])
+    assert any("has not answered the scheduler" in line and "restarted it" in line and "run again" in line
+               for line in summary["recovery_lines"]), summary["recovery_lines"]
 
 
 def test_a_scheduler_killed_mid_sweep_stops_it_in_one_line_and_a_rerun_resumes(tmp_path):

@@ -11,11 +11,8 @@ closed with bounded waits, also when a test fails (``testkit.local_cluster``).""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -23,7 +20,7 @@ import pytest
 import flexdeploy
 from conftest import local_cluster
 from flexdeploy.cli import main
-from sweepkit import Processes, rows, without_wall
+from sweepkit import Processes, rows, signal_a_busy_worker, without_wall
 
 GRID = '''title = "spring sizing"
 base = "paper-natural"
@@ -251,26 +248,9 @@ def test_a_worker_killed_mid_sweep_costs_a_retry_not_the_sweep(tmp_path):
     f = tmp_path / "slow.toml"  # rigid, small steps: about 0.2 s a case
     f.write_text('set = ["model.beam_theory=rigid", "solver.t_end_s=3.2", "solver.dt_s=1e-4"]\n'
                  '[[parameters]]\nkey = "joints.1.torque_nm"\nstart = -0.04\nstop = -0.03\nnum = 8\n')
-    killed: list[int] = []
-    with local_cluster(2) as client:
-        pids = client.run(os.getpid)
-
-        def killer():
-            path = tmp_path / "out" / "cases.csv"
-            deadline = time.time() + 120
-            while time.time() < deadline:
-                if path.exists() and len(path.read_text().splitlines()) >= 3:
-                    busy = [w for w, tasks in client.processing().items() if tasks]
-                    if busy:
-                        os.kill(pids[busy[0]], signal.SIGKILL)
-                        killed.append(pids[busy[0]])
-                        return
-                time.sleep(0.01)
-
-        t = threading.Thread(target=killer)
-        t.start()
+    with local_cluster(2) as client, signal_a_busy_worker(client, tmp_path / "out" / "cases.csv", signal.SIGKILL) \
+            as killed:
         ds = flexdeploy.sweep(f, out=tmp_path / "out", client=client)
-        t.join()
     assert killed, "no worker was killed while it held a case"
     table = rows(tmp_path / "out" / "cases.csv")
     assert [r["case"] for r in table] == [str(i) for i in range(8)]

@@ -9,8 +9,9 @@ are in flight, asks the scheduler where each of them is:
   from its worker;
 * a task the scheduler lost, or holds as erred or released, is submitted again;
 * a worker that has stopped answering the scheduler (a frozen process) while it holds a
-  case is removed from the cluster, as the scheduler's own ``worker-ttl`` would do later,
-  so that its cases run on the other workers.
+  case is restarted by its nanny, or removed from the cluster without one
+  (``Client.restart_workers``), as the scheduler's own ``worker-ttl`` would remove it
+  later; its cases run again.
 
 Each recovery is one line on stderr and is counted; a case recovered MAX_RECOVERIES times
 is a ``failed`` row. A lost scheduler, or no worker left for ``wait_workers_s``, stops the
@@ -60,9 +61,13 @@ def _held_result(key, dask_worker=None):
     return dask_worker.data[key]
 
 
-async def _remove_worker(address: str, dask_scheduler=None) -> str:
-    """On the scheduler: remove a worker that does not answer (its tasks go to the others)."""
-    return await dask_scheduler.remove_worker(address=address, stimulus_id=f"flexdeploy-silent-{time.time()}")
+async def _restart_worker(address: str, timeout_s: float, dask_scheduler=None) -> str:
+    """On the scheduler: restart a worker (``Scheduler.restart_workers``, what
+    ``Client.restart_workers`` calls), without waiting for the new process to join; "OK",
+    or "removed" / "timed out" when it was removed instead."""
+    out = await dask_scheduler.restart_workers([address], timeout=timeout_s, wait_for_workers=False, on_error="return",
+                                               stimulus_id=f"flexdeploy-silent-worker-{time.time()}")
+    return out.get(address, "removed")
 
 
 @dataclass
@@ -211,7 +216,7 @@ class CaseRunner:
             self._wait_for_workers()
             return
         silent = {w for w, age in ages.items() if age > stall / 2}
-        to_remove: dict[str, list[int]] = {}
+        to_restart: dict[str, list[int]] = {}
         for key, info in where.items():
             f = by_key[key]
             if f not in self.inflight:
@@ -222,18 +227,26 @@ class CaseRunner:
             elif info["state"] == "memory":
                 self._fetch(f, [w for w in info["who_has"] if w not in silent])
             elif info["state"] == "processing" and info["processing_on"] in silent:
-                to_remove.setdefault(info["processing_on"], []).append(self.inflight[f].case)
-        for worker, cases in to_remove.items():
-            bounded(self.client, REPLY_S, "removing a silent worker", self.client.run_on_scheduler, _remove_worker,
-                    worker)
-            for entry in self.inflight.values():
-                if entry.case in cases:
-                    entry.recoveries += 1
-            names = ", ".join(str(c) for c in cases)
-            line = (f"worker {worker} has not answered the scheduler for {ages[worker]:.0f} s (frozen?); removed it "
-                    f"from the cluster, and its case{'s' if len(cases) > 1 else ''} {names} run on the other workers")
-            self.stats.recoveries.append(line)
-            self.say(line)
+                to_restart.setdefault(info["processing_on"], []).append(self.inflight[f].case)
+        for worker, cases in to_restart.items():
+            self._restart(worker, ages[worker], cases)
+
+    def _restart(self, worker: str, silent_s: float, cases: list[int]) -> None:
+        """A worker that holds cases and has stopped answering the scheduler: restarted by
+        its nanny (which kills a frozen process), or removed from the cluster if it has no
+        nanny or the nanny does not answer either. Either way the scheduler runs its cases
+        again on a worker that answers."""
+        outcome = bounded(self.client, 2 * REPLY_S, "restarting a silent worker", self.client.run_on_scheduler,
+                          _restart_worker, worker, REPLY_S)
+        for entry in self.inflight.values():
+            if entry.case in cases:
+                entry.recoveries += 1
+        did = "restarted it" if outcome == "OK" else f"removed it from the cluster ({outcome})"
+        names = ", ".join(str(c) for c in cases)
+        line = (f"worker {worker} has not answered the scheduler for {silent_s:.0f} s (frozen?); {did}, and its "
+                f"case{'s' if len(cases) > 1 else ''} {names} run again")
+        self.stats.recoveries.append(line)
+        self.say(line)
 
     def _fetch(self, f, holders: list[str]) -> None:
         """A result the scheduler holds whose completion never reached this client: fetch
