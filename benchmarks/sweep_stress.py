@@ -10,9 +10,10 @@ sweep on a 1-worker LocalCluster of its own, then on that 2-worker client.
 
 ``disturb``: each run is a 24-case rigid sweep (about 0.2 s a case) on a 2-worker
 LocalCluster of the script's, while a thread, every ``--every`` seconds, in turn kills a
-worker process holding a case (SIGKILL; the nanny starts a new one), freezes one for 6 s
+worker process holding a case (SIGKILL; the nanny starts a new one), freezes one for 15 s
 (SIGSTOP, then SIGCONT), and restarts one (``Client.restart_workers``). The stall timeout is
-3 s, so that a freeze is recovered.
+4 s, so that a freeze at the end of a sweep is recovered (a worker counts as frozen after
+10 s without a word to the scheduler).
 
 Every run is watched: one that takes over ``--hang-s`` is a hang (every thread's stack is
 printed and the script exits 3). Every table is compared, ``wall_s`` apart, with the
@@ -154,7 +155,7 @@ def disturb(runs: int, hang_s: float, every_s: float, tmp: Path) -> None:
             thread.start()
             try:
                 with Watch(hang_s, f"disturbed run {i}"):
-                    flexdeploy.sweep(SLOW, out=out, client=client, quiet=True, stall_timeout_s=3.0)
+                    flexdeploy.sweep(SLOW, out=out, client=client, quiet=True, stall_timeout_s=4.0)
             finally:
                 stop.set()
                 thread.join()
@@ -184,7 +185,7 @@ def _disturber(client, stop: threading.Event, every_s: float, out: Path, counts:
                 os.kill(pid, signal.SIGKILL)
             elif action == "freeze":
                 os.kill(pid, signal.SIGSTOP)
-                stop.wait(6.0)
+                stop.wait(15.0)
                 os.kill(pid, signal.SIGCONT)
             else:
                 client.restart_workers([worker], timeout=60)

@@ -32,6 +32,9 @@ REPLY_S = 30.0  # a reply from the scheduler or a worker: far beyond what a busy
 TICK_S = 1.0  # how often the waits look at the clock (stall, progress, the scheduler's connection)
 MIN_STALL_S = 60.0  # the default stall timeout: this, or STALL_CASES times the longest case so far
 STALL_CASES = 4
+# a worker is silent when the scheduler has not heard from it for half the stall timeout, and
+# at least this long (its heartbeats come every 0.5 to 2 s; a busy machine delays them by seconds)
+MIN_SILENT_S = 10.0
 
 
 class ClusterFault(RuntimeError):
@@ -66,6 +69,10 @@ class ClusterOptions:
         if self.stall_timeout_s is not None:
             return self.stall_timeout_s
         return max(MIN_STALL_S, STALL_CASES * longest_case_s)
+
+    def silent_s(self, longest_case_s: float) -> float:
+        """How long a worker may go unheard by the scheduler before it counts as frozen."""
+        return max(MIN_SILENT_S, self.stall_s(longest_case_s) / 2)
 
 
 # ----------------------------------------------------------------------------- the cluster
@@ -390,7 +397,7 @@ def _watched(cluster: Cluster, opts: ClusterOptions, say: Callable[[str], None],
              call: Callable[[], Any]) -> None:
     """Await ``call()`` (a Client call made in the client's event loop, where it is
     awaitable) while every worker answers the scheduler; stop waiting, with a line, when
-    one has not answered for half the stall timeout. Its errors are ignored: a model that
+    one has not answered for half the stall timeout (and at least MIN_SILENT_S). Its errors are ignored: a model that
     fails to run fails its cases, with their errors."""
     client = cluster.client
 
@@ -398,7 +405,7 @@ def _watched(cluster: Cluster, opts: ClusterOptions, say: Callable[[str], None],
         return await call()
 
     pending = asyncio.run_coroutine_threadsafe(in_loop(), client.loop.asyncio_loop)
-    silent_after = opts.stall_s(0.0) / 2
+    silent_after = opts.silent_s(0.0)
     while True:
         try:
             pending.result(timeout=5 * TICK_S)

@@ -194,6 +194,7 @@ class Writer:
     def close(self) -> None:
         if self.fd is not None:
             os.close(self.fd)
+            self.fd = None
         self.lock.release()
 
 

@@ -215,7 +215,7 @@ class CaseRunner:
         if not ages:
             self._wait_for_workers()
             return
-        silent = {w for w, age in ages.items() if age > stall / 2}
+        silent = {w for w, age in ages.items() if age > self.opts.silent_s(self.stats.longest_case_s)}
         to_restart: dict[str, list[int]] = {}
         for key, info in where.items():
             f = by_key[key]
