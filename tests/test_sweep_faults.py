@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import threading
@@ -52,7 +53,7 @@ def test_a_finished_case_whose_completion_never_arrives_is_fetched_and_counted(t
 
         def dropping(key=None, **kw):
             seen.append(key)
-            if len(seen) == 3:  # (the first is the nominal case's)
+            if len(seen) == 3:  # (a case's: the first is the nominal case's)
                 dropped.append(key)
                 return None
             return real(key=key, **kw)
@@ -65,7 +66,8 @@ def test_a_finished_case_whose_completion_never_arrives_is_fetched_and_counted(t
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["recoveries"] == 1 and summary["complete"]
     line = summary["recovery_lines"][0]
-    assert line.startswith("recovered case 1: it had finished on ") and "completion never arrived" in line
+    assert re.match(r"recovered case \d: it had finished on tcp://\S+, but its completion never arrived; fetched its "
+                    r"result from the worker$", line), line
     assert f"flexdeploy sweep: {line}" in capsys.readouterr().err
 
 
