@@ -66,7 +66,7 @@ def test_a_finished_case_whose_completion_never_arrives_is_fetched_and_counted(t
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["recoveries"] == 1 and summary["complete"]
     line = summary["recovery_lines"][0]
-    assert re.match(r"recovered case \d: it had finished on tcp://\S+, but its completion never arrived; fetched its "
+    assert re.match(r"recovered case \d: it had finished on \S+, but its completion never arrived; fetched its "
                     r"result from the worker$", line), line
     assert f"flexdeploy sweep: {line}" in capsys.readouterr().err
 

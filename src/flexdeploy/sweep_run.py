@@ -280,8 +280,7 @@ def sweep(path_or_dict, out: str | Path = "sweep", client=None, workers: int | N
     layout = table_columns(spec)
     cases = spec.cases()
     found = read_rows(out / "cases.csv", layout.header) if resuming else None
-    done = {c: r for c, r in (found.rows.items() if found else ()) if c < len(cases)
-            and not r["reason"].startswith(LOST_WORKER) and not (rerun_failed and r["status"] == "failed")}
+    done = _kept(found.rows if found else {}, len(cases), rerun_failed)
     rewrite = bool(found) and (found.torn or len(done) != len(found.rows))
     writer = Writer(spec, out, layout, cases, done, rewrite=rewrite, resuming=resuming, lock=lock)
     todo = [c for c in range(len(cases)) if c not in done]
@@ -377,6 +376,13 @@ def _stop(writer: Writer, resume: str | None, exc: BaseException, t0: float, sta
     raise SweepStopped(f"{exc} after {state.replace(' done;', ';')}") from None
 
 
+def _kept(rows: dict[int, dict[str, str]], n_cases: int, rerun_failed: bool) -> dict[int, dict[str, str]]:
+    """The rows of a resumed sweep that stay: not those of a lost worker (run again), nor
+    the failed ones with ``rerun_failed``."""
+    return {c: r for c, r in rows.items() if c < n_cases and not r["reason"].startswith(LOST_WORKER)
+            and not (rerun_failed and r["status"] == "failed")}
+
+
 def _previous_nominal(out: Path) -> dict | None:
     try:
         return json.loads((out / "summary.json").read_text("utf-8"))["nominal"]["results"]
@@ -448,8 +454,7 @@ def plan(path_or_dict, out: str | Path = "sweep", rerun_failed: bool = False, ma
     resuming = _check_out(out, spec)
     layout = table_columns(spec)
     cases = spec.cases()
-    rows = read_rows(out / "cases.csv", layout.header).rows if resuming else {}
-    todo = [c for c in range(len(cases)) if c not in rows or rows[c]["reason"].startswith(LOST_WORKER)
-            or (rerun_failed and rows[c]["status"] == "failed")]
+    done = _kept(read_rows(out / "cases.csv", layout.header).rows if resuming else {}, len(cases), rerun_failed)
+    todo = [c for c in range(len(cases)) if c not in done]
     row = run_case(-1, spec.base_config, [], layout.results)
     return SweepPlan(spec, cases, todo, float(row.get("simulate_s", math.nan)), row["status"])
