@@ -108,15 +108,18 @@ class Processes:
 
     def scheduler(self, *command: str) -> str:
         """Start ``python COMMAND`` (a dask scheduler's command line) on a free port of
-        127.0.0.1 and return its address."""
+        127.0.0.1 and return its address (from its scheduler file, once complete)."""
         path = self.tmp / "scheduler.json"
         path.unlink(missing_ok=True)  # (one of an earlier scheduler)
         self.start("scheduler", *command, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                    "--scheduler-file", str(path))
-        deadline = time.time() + 60
-        while not path.exists() and time.time() < deadline:
-            time.sleep(0.1)
-        return json.loads(path.read_text())["address"]
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # (the scheduler writes the file in pieces: read it until it parses)
+            try:
+                return json.loads(path.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.1)
+        pytest.fail("the scheduler did not write its address within 120 s\n" + self.abort_with_stacks())
 
     def run(self, name: str, *args: str, timeout_s: float = 300) -> int:
         """``python ARGS`` to its end; its exit code. One that has not ended within

@@ -193,7 +193,7 @@ def test_ctrl_c_stops_in_one_line_keeps_the_rows_and_a_second_sweep_into_the_dir
     own): a second sweep into its directory exits 2 naming its pid; Ctrl-C (SIGINT to the
     whole group, workers included) ends it with exit 130 and one line; the partial table
     loads and plots, saying it is partial and how to complete it."""
-    (tmp_path / "slow.toml").write_text(SLOW.format(n=30))
+    (tmp_path / "slow.toml").write_text(SLOW.format(n=60))  # (far more than run before the interrupt)
     out = tmp_path / "out"
     with Processes(tmp_path) as run:
         sweep = run.start("sweep", "-m", "flexdeploy.cli", "sweep", "slow.toml", "--out", "out", "--workers", "2",
@@ -207,9 +207,9 @@ def test_ctrl_c_stops_in_one_line_keeps_the_rows_and_a_second_sweep_into_the_dir
     line = one_line(run.logs["sweep"].read_text())
     table = rows(out / "cases.csv")
     assert code == 130, line
-    assert line == f"flexdeploy sweep: interrupted: {len(table)} of 30 cases done; run the same command again to resume"
-    assert 2 <= len(table) < 30 and all(r["status"] == "ok" for r in table)
-    with pytest.warns(PartialSweepWarning, match=rf"is a partial sweep \({len(table)} of 30 cases\); run `flexdeploy"):
+    assert line == f"flexdeploy sweep: interrupted: {len(table)} of 60 cases done; run the same command again to resume"
+    assert 2 <= len(table) < 60 and all(r["status"] == "ok" for r in table)
+    with pytest.warns(PartialSweepWarning, match=rf"is a partial sweep \({len(table)} of 60 cases\); run `flexdeploy"):
         ds = flexdeploy.load_sweep(out)
     assert ds.sizes["case"] == len(table) and ds.attrs["sweep_complete"] == 0
     assert main(["plot", str(out), "--out", str(tmp_path / "fig"), "--dpi", "30", "--quiet"]) == 0

@@ -212,7 +212,7 @@ class Progress:
 
     def __init__(self, total: int, writer: Writer, bar: bool, lines: bool, say: Callable[[str], None]):
         self.total, self.writer, self.say, self.lines = total, writer, say, lines
-        self.t0 = self.last = time.monotonic()
+        self.t0 = self.last = None  # (the clock starts with the cases, after the warm-up)
         self.bar = None
         self.shown = 0
         if bar:
@@ -228,10 +228,12 @@ class Progress:
             self.bar.update(done - self.shown)
             self.shown = done
         now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = self.last = now
         if self.lines and now - self.last >= PROGRESS_S:
             self.last = now
-            rate = done / (now - self.t0) * 60.0
-            left = f", about {(self.total - done) / rate:.1f} min left" if done else ""
+            rate = done / (now - self.t0) * 60.0 if now > self.t0 else 0.0
+            left = f", about {(self.total - done) / rate:.1f} min left" if done and rate else ""
             self.say(f"{done} of {self.total} cases done ({c['failed']} failed, {c['warning']} warning), "
                      f"{rate:.1f} cases/min{left}")
 
