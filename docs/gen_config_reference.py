@@ -18,6 +18,8 @@ from pathlib import Path
 from flexdeploy.config import _MODEL_KEYS
 from flexdeploy.model import (
     BEAM_THEORIES,
+    FRICTION_PRESLIDING_DEG,
+    LATCHES,
     NEWTON_MATRIX,
     REDUCTIONS,
     SCHEMES,
@@ -43,13 +45,14 @@ MEANING = {
         "rayleigh_mass_1_s": "Rayleigh damping of the elastic coordinates, mass part `a` in "
                              "`C = a M + b K` [1/s], >= 0",
         "rayleigh_stiffness_s": "Rayleigh damping, stiffness part `b` [s], >= 0",
-        "friction_rate_deg_s": "joint rate below which the `friction` torque is smoothed, "
-                               "`-tau tanh(omega / omega_reg)` [deg/s], > 0",
         "reduction": f"{_one_of(REDUCTIONS)}: `\"modes\"` replaces each link's elastic DOFs by its "
                      "lowest clamped-free modes (component-mode reduction of the same FE model)",
         "modes_per_link": "number of clamped-free modes kept per link with `reduction = \"modes\"`, >= 1 "
                           "(at most the link's elastic DOFs minus 2: `2 elements_per_link element_order` "
                           "for Timoshenko, `2 elements_per_link` for Euler-Bernoulli)",
+        "geometric_stiffening": "`true`: a link's bending feels the axial force of its own acceleration field "
+                                "and of the links beyond it (the centrifugal tension of a spinning link; "
+                                "theory.md, Geometric stiffening); default `false`, the paper's linear beam",
     },
     "links": {
         "length_m": "length `l` [m], > 0 (required)",
@@ -73,13 +76,39 @@ MEANING = {
         "spring_stiffness_nm_per_rad": "torsion spring `k_s` [N m/rad], >= 0; potential "
                                        "`0.5 k_s (theta0 - theta)^2`",
         "pre_rotation_deg": "spring pre-rotation angle `theta0` [deg]",
-        "torque_nm": "joint torque `tau` [N m]: signed with `constant`; magnitude (>= 0) with `friction`",
-        "torque_model": f"{_one_of(TORQUE_MODELS)}: `+tau` (paper Eq. 10) or "
-                        "`-tau tanh(omega / omega_reg)` (opposes the rate)",
+        "torque_nm": "joint torque `tau` [N m]: signed with `constant`; with `friction` the Coulomb level "
+                     "`F_c` (>= 0)",
+        "torque_model": f"{_one_of(TORQUE_MODELS)}: `+tau` (paper Eq. 10) or Dahl's friction of level `F_c`, "
+                        "opposing the motion (theory.md, Friction)",
+        "friction_presliding_deg": f"Dahl friction's presliding angle `F_c / sigma` [deg], in (0, 10] "
+                                   f"(default {FRICTION_PRESLIDING_DEG:g}: near Coulomb friction); only with "
+                                   "`torque_model = \"friction\"`",
+        "damping_nms_per_rad": "hinge damper `c` [N m s/rad], a torque `-c theta'` at all times, >= 0",
         "initial_angle_deg": "`theta_i(0)` [deg]; below `lock_angle_deg` when that is given",
         "initial_rate_deg_s": "`theta_i'(0)` [deg/s]",
-        "lock_angle_deg": "latch angle [deg]: the joint locks when its angle rises to it; "
-                          "absent: it never locks",
+        "lock_angle_deg": "latch angle [deg]: the joint latches when its angle rises to it; "
+                          "absent: it never latches",
+        "latch": f"{_one_of(LATCHES)} (default `\"plastic\"`: a plastic impact, the joint then locked; "
+                 "`\"compliant\"`: a latch spring engaged for good; theory.md, Hinge laws); only with "
+                 "`lock_angle_deg`",
+        "latch_stiffness_nm_per_rad": "compliant latch spring `k` [N m/rad], > 0 (required with "
+                                      "`latch = \"compliant\"`)",
+        "latch_damping_nms_per_rad": "compliant latch damper `c_L` [N m s/rad], >= 0, default 0; acts while "
+                                     "the latch is in contact",
+        "latch_backlash_deg": "compliant latch play `b` [deg], in [0, 90), default 0: no torque between "
+                              "`lock_angle_deg - b` and `lock_angle_deg`",
+        "drive": "`\"free\"` (default) or `\"prescribed\"`: the joint's angle follows its drive, which "
+                 "supplies the torque it needs (`drive_torque_{i}_nm`); its spring, torque and damper still act; "
+                 "a lock angle ends the drive (drives.md)",
+        "drive_profile": "`\"spin-up\"`: `theta(0) + (Omega/T) (t^2/2 + (T/(2 pi))^2 (cos(2 pi t/T) - 1))` "
+                         "up to `T`, then `theta(0) + Omega (t - T/2)` (Kane's spin-up); with `drive_rate_deg_s` "
+                         "and `drive_ramp_s`; not with a table",
+        "drive_rate_deg_s": "the spin-up's final rate `Omega` [deg/s]",
+        "drive_ramp_s": "the spin-up's ramp time `T` [s], > 0",
+        "drive_times_s": "a table drive's times [s]: strictly increasing from 0, covering `solver.t_end_s`; "
+                         "interpolated with `drive_angles_deg` by a C2 cubic spline (not-a-knot)",
+        "drive_angles_deg": "a table drive's angles [deg], as many as `drive_times_s`, the first "
+                            "`initial_angle_deg`",
     },
     "mesh": {
         "elements_per_link": "finite elements per link, 1 to 10000",

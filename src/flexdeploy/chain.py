@@ -21,8 +21,9 @@ from the kinetic energy of docs/theory.md §Energies without further approximati
 against finite differences of the Lagrangian.
 
 The residual of the equations of motion is ``R(q, qd, qdd) = Q + f_int - f_ext`` with
-``f_int = K e + C_d e_dot`` and ``f_ext`` the springs ``k_s (theta0 - theta)`` and the
-joint torques (``constant``: ``+tau``; ``friction``: ``-tau tanh(theta_dot / omega_reg)``).
+``f_int = K e + C_d e_dot`` and ``f_ext`` the generalized torques of the joints' laws
+(spring, torque, friction, damper, latch: :mod:`flexdeploy.hinges`, whose memory during a
+run, the friction state and the engaged latches, is the chain's ``joint_state``).
 """
 
 from __future__ import annotations
@@ -31,10 +32,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .chain_stiffening import chain_grams, point_grams, stiffening_forms, stiffening_terms
 from .elements import LinkFE, discretize, modal_reduction
 from .model import ConfigError, Model
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d T(beta)/d beta = T S
+_HINGES: dict = {}  # the laws of flexdeploy.hinges as plain Python, made at their first use
+
+
+def _hinge(name: str):
+    """The joint law ``flexdeploy.hinges.<name>`` run by the interpreter (the numpy
+    backend's evaluation of the laws; the compiled kernels inline the same code)."""
+    if name not in _HINGES:
+        from . import hinges
+        from .interpreted import interpreted
+
+        _HINGES[name] = interpreted(getattr(hinges, name))
+    return _HINGES[name]
 
 
 def _rot(beta: float) -> np.ndarray:
@@ -52,6 +66,8 @@ class PointState:
     E: np.ndarray | None = None  # (P, 2, n_q) da/dqd
     D: np.ndarray | None = None  # (P, 2, n_q) da/dq at fixed qd, qdd
     tips: np.ndarray | None = None  # (n, 2) global tip positions of each link
+    root_a: np.ndarray | None = None  # (n, 2) acceleration of each link's root [m/s^2]
+    root_J: np.ndarray | None = None  # (n, 2, n_q) its Jacobian
 
 
 BACKENDS = ("numba", "numpy")
@@ -62,8 +78,8 @@ class Chain:
 
     ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and the output
     quantities with the compiled, sparsity-exploiting kernels of :mod:`flexdeploy.compiled`
-    (and :func:`flexdeploy.simulate.simulate` runs the ordinary steps compiled, with the
-    numpy backend the same steps interpreted);
+    (and :func:`flexdeploy.simulate.simulate` runs the steps compiled, with the numpy
+    backend the same steps interpreted);
     ``"numpy"`` is the reference path written in this module, which the kernels reproduce
     to round-off (``tests/test_regression.py``). The stepper is the same for both: only
     the evaluation differs. The mass matrix at locks is the numpy code for both."""
@@ -148,12 +164,18 @@ class Chain:
                 if a_m or b_k:
                     self.C_damp[sl, sl] = a_m * fe.mass_matrix() + b_k * fe.K
         self.has_damping = bool(np.any(self.C_damp))
-        self.k_s = np.array([j.spring_stiffness_nm_per_rad for j in model.joints])
-        self.theta0 = np.array([j.theta0 for j in model.joints])
-        self.tau = np.array([j.torque_nm for j in model.joints])
-        self.is_friction = np.array([j.torque_model == "friction" for j in model.joints])
-        self._any_friction = bool(np.any(self.is_friction))
-        self.omega_reg = np.radians(model.friction_rate_deg_s)
+        #: geometric stiffening (flexdeploy.chain_stiffening), with the point sums of its matrices
+        self.stiffening = bool(model.geometric_stiffening) and any(fe.n_dof for fe in self.fe)
+        self._point_grams = point_grams(self) if self.stiffening else [None] * n
+        from .columns import flows
+        from .drives import drives_of
+        from .hinges import joint_laws, new_joint_state
+
+        self.laws = joint_laws(model)
+        self.drives = drives_of(model)
+        self.flows = flows(n)
+        #: the joints' memory during a run (mutable; shared with the compiled layout)
+        self.joint_state = new_joint_state(np.array([j.theta_init for j in model.joints]), n)
         self.gravity = np.array(model.gravity_m_s2, dtype=float)
         self.has_gravity = bool(np.any(self.gravity))
         # output rows: w_i(l_i) = W_tip q, root curvature = kappa q (rigid links: 0, NaN)
@@ -175,12 +197,15 @@ class Chain:
 
     # ------------------------------------------------------------------ layout
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(q0, qd0)``: joint angles and rates from the model, elastic DOFs at rest."""
+        """``(q0, qd0)``: joint angles and rates from the model (a driven joint's rate its
+        drive's), elastic DOFs at rest."""
+        from .drives import initial_rate
+
         q = np.zeros(self.n_q)
         v = np.zeros(self.n_q)
         for i, jt in enumerate(self.model.joints):
             q[i] = jt.theta_init
-            v[i] = jt.omega_init
+            v[i] = initial_rate(jt)
         return q, v
 
     # -------------------------------------------------------------- kinematics
@@ -203,6 +228,8 @@ class Chain:
         E = np.empty((P, 2, nq)) if derivatives else None
         D = np.empty((P, 2, nq)) if derivatives else None
         tips = np.empty((n, 2))
+        root_a = np.empty((n, 2))
+        root_J = np.empty((n, 2, nq))
         R = np.zeros(2)
         JR = np.zeros((2, nq))
         AR = np.zeros(2)
@@ -214,6 +241,8 @@ class Chain:
             sl = self.slices[i]
             rg = self._ranges[i]
             e = q[sl]
+            root_a[i] = AR
+            root_J[i] = JR
             Cl = self._Cloc[i]
             Ct = self._Ctip[i]
             c_p = self._dloc[i] + Cl @ e
@@ -248,7 +277,7 @@ class Chain:
                         AR = aa[0]
                     if derivatives:
                         ER, DR = EE[0], DD[0]
-        return PointState(r, J, a, E, D, tips)
+        return PointState(r, J, a, E, D, tips, root_a if want_a else None, root_J)
 
     def _geometric(self, q: np.ndarray, at: np.ndarray) -> np.ndarray:
         """``d(sum_p m_p J_p^T at_p)/dq`` at fixed point accelerations ``at`` (symmetric)."""
@@ -289,10 +318,19 @@ class Chain:
         return np.einsum("pak,pal->kl", Jm, ps.J) + self.M_rot
 
     def inertia_force(self, q, qd, qdd) -> np.ndarray:
-        """Generalized inertia force ``Q = M(q) qdd + (velocity terms) - (gravity)``."""
+        """Generalized inertia force ``Q = M(q) qdd + (velocity terms) - (gravity)``, with
+        geometric stiffening the axial inertia forces' through the foreshortening too."""
         ps = self.points(q, qd, qdd)
         at = ps.a - self.gravity
-        return np.einsum("p,pak,pa->k", self.m_p, ps.J, at) + self.M_rot @ qdd
+        Q = np.einsum("p,pak,pa->k", self.m_p, ps.J, at) + self.M_rot @ qdd
+        if self.stiffening:
+            Q += stiffening_terms(self, q, qd, ps, at).force
+        return Q
+
+    def slope_grams(self):
+        """The links' matrices of geometric stiffness over all coordinates
+        (:func:`flexdeploy.chain_stiffening.chain_grams`)."""
+        return chain_grams(self)
 
     def inertia_tangents(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(Q, M, C_t, K_t)``: the inertia force and its exact derivatives by qdd, qd, q."""
@@ -303,51 +341,115 @@ class Chain:
         M = np.einsum("pak,pal->kl", Jm, ps.J) + self.M_rot
         Ct = np.einsum("pak,pal->kl", Jm, ps.E)
         Kt = np.einsum("pak,pal->kl", Jm, ps.D) + self._geometric(q, at)
+        if self.stiffening:  # (K_G's coefficients' dependence on q and qd left out)
+            st = stiffening_terms(self, q, qd, ps, at, 1.0)
+            Q += st.force
+            M += st.u @ st.v.T
+            Kt += st.matrix
         return Q, M, Ct, Kt
 
     # ------------------------------------------------------- internal/external
-    def joint_torque(self, qd: np.ndarray) -> np.ndarray:
-        """Torque of each joint's ``torque`` model [N m], positive in the joint's sense."""
-        if not self._any_friction:
-            return self.tau.copy()
-        w = qd[: self.n_links]
-        return np.where(self.is_friction, -self.tau * np.tanh(w / self.omega_reg), self.tau)
+    def reset_joint_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """The joints' memory at the start of a run from ``(q, qd)`` (in place: the compiled
+        layout holds the same arrays): no latch engaged, ``q``'s angles as the first step's
+        start, and each friction joint's bristle loaded as the stowed hinge leaves it
+        (:func:`flexdeploy.hinges.initial_friction`)."""
+        from .hinges import initial_friction
 
-    def joint_torque_rate_derivative(self, qd: np.ndarray) -> np.ndarray:
-        w = qd[: self.n_links]
-        th = np.tanh(w / self.omega_reg)
-        return np.where(self.is_friction, -self.tau / self.omega_reg * (1.0 - th * th), 0.0)
-
-    def energy_flows(self, q0, qd0, q1, qd1) -> tuple[float, float]:
-        """``(work, dissipation)`` over a step from ``(q0, qd0)`` to ``(q1, qd1)`` [J]: the
-        work of the joint torques and the energy dissipated by damping, by the trapezoidal
-        rule on the coordinate increments (exact for the average-acceleration scheme on
-        linear forces)."""
         n = self.n_links
-        dq = q1 - q0
-        tau = 0.5 * (self.joint_torque(qd0) + self.joint_torque(qd1))
-        work = float(tau @ dq[:n])
-        if not self.has_damping:
-            return work, 0.0
-        fd = 0.5 * (self.C_damp @ qd0 + self.C_damp @ qd1)
-        return work, float(fd @ dq)
+        js = self.joint_state
+        js.theta_start[:] = q[:n]
+        js.friction[:] = initial_friction(self.laws, q[:n], qd[:n])
+        js.engaged[:] = False
+        js.contact[:] = 0
+        js.driven[:] = [j.prescribed for j in self.model.joints]
 
-    def spring_torque(self, q: np.ndarray) -> np.ndarray:
-        return self.k_s * (self.theta0 - q[: self.n_links])
+    def joint_torques(self, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Q, dQ/dtheta, dQ/domega)`` of every joint's laws at ``(q, qd)``
+        (:func:`flexdeploy.hinges.joint_torque`, run by the interpreter) [N m]."""
+        f = _hinge("joint_torque")
+        out = np.array([f(self.laws, self.joint_state, j, q[j], qd[j]) for j in range(self.n_links)])
+        return out[:, 0], out[:, 1], out[:, 2]
+
+    def joint_potentials(self, q) -> tuple[float, float]:
+        """``(spring energy, latch energy)`` of all joints at ``q`` [J]."""
+        f = _hinge("joint_potential")
+        e = np.array([f(self.laws, self.joint_state, j, q[j]) for j in range(self.n_links)]).reshape(-1, 2)
+        return float(np.sum(e[:, 0])), float(np.sum(e[:, 1]))
+
+    def latch_torques(self, q, qd, joints) -> np.ndarray:
+        """The latch torque of each joint in ``joints`` (0-based) at ``(q, qd)`` [N m]."""
+        f = _hinge("latch_torque")
+        return np.array([f(self.laws, self.joint_state, j, q[j], qd[j])[0] for j in joints])
+
+    def energy_flows(self, q0, qd0, q1, qd1, flows: np.ndarray) -> None:
+        """Add to ``flows`` (:func:`flexdeploy.columns.flows`) the work of the joint torques
+        and the energy dissipated by damping over a step from ``(q0, qd0)`` to ``(q1, qd1)``
+        [J], by the trapezoidal rule on the coordinate increments (exact for the
+        average-acceleration scheme on linear forces): the same sums as the compiled
+        :func:`flexdeploy.compiled.evaluation.energy_flows`."""
+        fl = self.flows
+        f = _hinge("joint_flows")
+        for j in range(self.n_links):
+            work, hinge, latch = f(self.laws, self.joint_state, j, q0[j], qd0[j], q1[j], qd1[j])
+            flows[fl.work_torque] += work
+            flows[fl.hinge_damped] += hinge
+            flows[fl.latch + j] += latch
+        if self.has_damping:
+            fd = 0.5 * (self.C_damp @ qd0 + self.C_damp @ qd1)
+            flows[fl.damped] += float(fd @ (q1 - q0))
+
+    def prescribe(self, t: float, q, qd, qdd, aux) -> None:
+        """The driven joints' coordinates at their drives' motion at ``t``
+        (:func:`flexdeploy.drives.prescribe_joints`, run by the interpreter)."""
+        from . import drives
+        from .interpreted import interpreted
+
+        if "prescribe_joints" not in _HINGES:
+            _HINGES["prescribe_joints"] = interpreted(drives.prescribe_joints)
+        _HINGES["prescribe_joints"](self.drives, self.joint_state.driven, t, q, qd, qdd, aux)
+
+    def step_loads(self, q_old, q, qd, qdd, flows: np.ndarray, accumulate: bool) -> None:
+        """Each driven joint's drive torque at ``(q, qd, qdd)`` (the residual of its equation)
+        and each link's coefficients of geometric stiffness into ``flows``, and with
+        ``accumulate`` the drives' and the stiffening's work since ``q_old`` (trapezoidal):
+        :func:`flexdeploy.compiled.evaluation.step_loads`."""
+        from . import drives
+        from .elements import stiffening
+        from .interpreted import interpreted
+
+        driven = self.joint_state.driven
+        if np.any(driven):
+            if "record_drive_torques" not in _HINGES:
+                _HINGES["record_drive_torques"] = interpreted(drives.record_drive_torques)
+            _HINGES["record_drive_torques"](self.flows, driven, self.residual(q, qd, qdd), q_old, q, flows, accumulate)
+        if self.stiffening:
+            if "record_stiffening_work" not in _HINGES:
+                _HINGES["record_stiffening_work"] = interpreted(stiffening.record_stiffening_work)
+            ps = self.points(q, qd, qdd)
+            kg = stiffening_terms(self, q, qd, ps, ps.a - self.gravity).kg
+            _HINGES["record_stiffening_work"](self.flows, kg, stiffening_forms(self, q_old), stiffening_forms(self, q),
+                                              flows, accumulate)
+
+    def step_accepted(self, q: np.ndarray) -> None:
+        """After an accepted step ending at ``q``: the joints' memory advanced
+        (:func:`flexdeploy.hinges.advance_joint_state`)."""
+        _hinge("advance_joint_state")(self.laws, self.joint_state, q)
 
     def internal_force(self, q, qd) -> np.ndarray:
         """``f_int - f_ext`` (everything but inertia and gravity) [N, N m]."""
         f = self.K @ q + self.C_damp @ qd
-        f[: self.n_links] -= self.spring_torque(q) + self.joint_torque(qd)
+        f[: self.n_links] -= self.joint_torques(q, qd)[0]
         return f
 
     def internal_tangents(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
         """``(d f/dq, d f/dqd)`` of :meth:`internal_force`."""
-        Kq = self.K.copy()
         n = self.n_links
-        Kq[np.arange(n), np.arange(n)] += self.k_s
+        _, dq, dw = self.joint_torques(q, qd)
+        Kq = self.K.copy()
+        Kq[np.arange(n), np.arange(n)] -= dq
         Cq = self.C_damp.copy()
-        Cq[np.arange(n), np.arange(n)] -= self.joint_torque_rate_derivative(qd)
+        Cq[np.arange(n), np.arange(n)] -= dw
         return Kq, Cq
 
     def residual(self, q, qd, qdd) -> np.ndarray:
@@ -371,9 +473,14 @@ class Chain:
             if self._scratch is None:
                 self._scratch = new_scratch(self._layout)
             q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in (q, qd, qdd))
+            sc = self._scratch
             if want_mass:
-                assemble(self._layout, self._scratch, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, None)
-            assemble(self._layout, self._scratch, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, None)
+                assemble(self._layout, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, None)
+                if self.stiffening:  # the coupling the compiled solve adds by Woodbury's identity
+                    M += sc.sU @ sc.sV.T
+            assemble(self._layout, sc, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, None)
+            if self.stiffening:
+                A += sc.sU @ sc.sV.T
             return R, A, (M if want_mass else None)
         return self._residual_and_tangent_numpy(q, qd, qdd, c_q, c_qd, c_qdd)
 
@@ -403,6 +510,11 @@ class Chain:
         X = (c_q * ps.D + c_qd * ps.E).reshape(-1, nq)
         Kq, Cq = self.internal_tangents(q, qd)
         A = Jm.T @ X + c_qdd * M + c_q * (self._geometric(q, at) + Kq) + c_qd * Cq
+        if self.stiffening:
+            st = stiffening_terms(self, q, qd, ps, at, 1.0)
+            R += st.force
+            M += st.u @ st.v.T
+            A += c_q * st.matrix + c_qdd * (st.u @ st.v.T)
         return R, A, M
 
     # ---------------------------------------------------------------- outputs
@@ -414,10 +526,6 @@ class Chain:
 
     def strain_energy(self, q) -> float:
         return 0.5 * float(q @ self.K @ q)
-
-    def spring_energy(self, q) -> float:
-        d = self.theta0 - q[: self.n_links]
-        return 0.5 * float(self.k_s @ d**2)
 
     def gravity_energy(self, q) -> float:
         if not self.has_gravity:
@@ -436,6 +544,27 @@ class Chain:
         """``w_i(l_i)`` of each link in its own frame [m] (0 for rigid links); with ``qd``
         in place of ``q``, its rate."""
         return self._W_tip @ q
+
+    def bending_moments(self, Q: np.ndarray) -> list[np.ndarray | None]:
+        """The bending moment of each link at its stations (``LinkFE.moment_x``) for each row
+        of ``Q`` (m, n_q): per link an (m, stations) array [N m], None for a rigid link."""
+        Q = np.atleast_2d(np.asarray(Q))
+        return [None if not fe.n_dof else Q[:, sl] @ fe.moment_rows.T for fe, sl in zip(self.fe, self.slices)]
+
+    def moment_columns(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(tip moment, largest |moment| along the link)`` of each link for each row of
+        ``Q``: two (m, n) arrays [N m], NaN for rigid links; row by row (a row's numbers do
+        not depend on which rows are taken with it)."""
+        Q = np.atleast_2d(np.asarray(Q))
+        tip = np.full((Q.shape[0], self.n_links), np.nan)
+        peak = np.full((Q.shape[0], self.n_links), np.nan)
+        for i, (fe, sl) in enumerate(zip(self.fe, self.slices)):
+            if fe.n_dof:
+                for r, q in enumerate(Q):
+                    M = fe.moment_rows @ q[sl]
+                    tip[r, i] = M[-1]
+                    peak[r, i] = np.max(np.abs(M))
+        return tip, peak
 
     def root_moment(self, q) -> np.ndarray:
         """Bending moment at each link's root, ``EI psi'(0)`` (EB: ``EI w''(0)``) [N m];

@@ -1,26 +1,37 @@
 """What the step algorithm asks of the model, behind one interface with two implementations.
 
-The Newton step (:mod:`.newton`) and the loop of ordinary steps (:mod:`.loop`) are written
+The Newton step (:mod:`.newton`) and the stepping of a run (:mod:`.loop`) are written
 once, in the subset of Python that numba compiles. Everything they need from the model goes
-through the five functions of this module, whose first argument is the *system*::
+through the eight functions of this module, whose first argument is the *system*::
 
-    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd) -> bool
+    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd) -> bool
         residual and Newton matrix at the iterate (the residual of the free coordinates
         into ws.Rf), the matrix of the free coordinates factored; False if singular
+        (c_q = c_v = 0, c_qdd = 1: the mass matrix, for consistent accelerations)
     newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
         the residual only, into ws.Rf (the factors are kept)
     newton_solve(system, arrow, ws, lr, dx)
         dx <- (the factored matrix)^-1 dx
-    energy_flows(system, q, qd, qn, qdn) -> (work, dissipation)
-        work of the joint torques and energy dissipated by damping over a step from
-        (q, qd) to (qn, qdn), trapezoidal on the coordinate increments [J]
+    energy_flows(system, q, qd, qn, qdn, flows)
+        flows += the work of the joint torques and the energy dissipated by damping over a
+        step from (q, qd) to (qn, qdn), trapezoidal on the coordinate increments [J]
+        (the order of flexdeploy.columns.flows)
+    step_accepted(system, q)
+        after an accepted step ending at q: the joints' memory advanced (friction state)
+    prescribe(system, t, q, qd, qdd, aux)
+        the driven joints' coordinates set to their drives' motion at t
+    step_loads(system, ws, q_old, q, qd, qdd, flows, accumulate)
+        each driven joint's drive torque at (q, qd, qdd) into flows (the residual of its
+        equation) and the links' coefficients of geometric stiffness, and with accumulate
+        the drives' work and the stiffening's over the step from q_old
     track_tips(system, q, max_tip)
         max_tip <- max(max_tip, |tip deflection of each link|) [m]
 
 ``perm``: the free coordinates (in arrowhead order on the compiled backend), ``arrow``, ``lr``:
 their block structure and low-rank arrays (None on the numpy backend), ``ws``: the
-:class:`.newton.NewtonWorkspace`, ``c_v``, ``c_qdd``: the Newton matrix's weights of
-``dR/dqd`` and ``dR/dqdd`` (that of ``dR/dq`` is 1).
+:class:`.newton.NewtonWorkspace`, ``c_q``, ``c_v``, ``c_qdd``: the Newton matrix's weights of
+``dR/dq``, ``dR/dqd`` and ``dR/dqdd`` (``newton_residual`` needs only the last two: the
+residual does not depend on them, but the assembly takes them).
 
 Two implementations:
 
@@ -44,10 +55,14 @@ import scipy.linalg
 from numba import njit
 
 from ..chain import Chain
+from ..drives import prescribe_joints, record_drive_torques
+from ..elements.stiffening import record_stiffening_work
+from ..hinges import advance_joint_state, joint_flows
 from .arrowhead import gather_arrow
 from .assembly import assemble, runtime
+from .dense_lu import lu_factor, lu_solve
 from .free_system import apply_free_inplace, factor_arrow, factor_dense
-from .link_terms import tip_w
+from .link_terms import stiffening_forms, tip_w
 from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
 
@@ -66,7 +81,7 @@ def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
 # inlined at its one call site (in newton.newton_step, and so into loop.advance): no library
 # of its own for advance to link and optimize again (first compilation 31 s against 34-36 s)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
+def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix factored into
     ``ws.factors``; False if it is singular (``lr``: the low-rank arrays or None, see
     :func:`.free_system.factor_free`).
@@ -83,7 +98,7 @@ def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
     R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
     left = ws.leftover
     a_zero = sc.a_zero
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
+    assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     if lr is not None:
@@ -99,18 +114,40 @@ def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
         lr_on = sc.lr_on
         on = lr_on[0]
         lr_on[0] = False
-        assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(True), None)
+        assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
         lr_on[0] = on
-        return factor_dense(A, perm, fac)
-    return st == 0
+        ok = factor_dense(A, perm, fac)
+    else:
+        ok = st == 0
+    if ok and lay.stiffening:
+        ok = _woodbury_factor(Af, arrow, fac, lr, sc, perm, ws.dx)
+    return ok
 
 
 @njit(cache=True, inline="always")
-def _joint_torque(joint, j, w):
-    """Joint ``j``'s torque at rate ``w`` (``Chain.joint_torque``)."""
-    if joint[3, j] != 0.0:
-        return -joint[2, j] * np.tanh(w / joint[4, j])
-    return joint[2, j]
+def _woodbury_factor(Af, arrow, fac, lr, sc, perm, x):
+    """The geometric stiffening's coupling ``sU sV^T`` (:func:`.link_terms._stiffening`),
+    outside the factored matrix's pattern, added by the Woodbury identity:
+    ``(A + U V^T)^-1 = A^-1 - Y C^-1 V^T A^-1`` with ``Y = A^-1 U`` (``sc.wY``, one solve per
+    column) and ``C = I + V^T Y`` (``sc.wC``, factored), both on the free coordinates
+    ``perm`` (``x``: a work vector of their size). False if ``C`` is singular."""
+    U, V, Y, Vp, C, piv = sc.sU, sc.sV, sc.wY, sc.wV, sc.wC, sc.wpiv
+    m = U.shape[1]
+    nf = perm.size
+    for c in range(m):
+        for a in range(nf):
+            x[a] = U[perm[a], c]
+            Vp[a, c] = V[perm[a], c]
+        apply_free_inplace(Af, arrow, fac, x, lr)
+        for a in range(nf):
+            Y[a, c] = x[a]
+    for c in range(m):
+        for d in range(m):
+            s = 1.0 if c == d else 0.0
+            for a in range(nf):
+                s += Vp[a, c] * Y[a, d]
+            C[c, d] = s
+    return lu_factor(C, piv)
 
 
 @njit(cache=True, inline="always")
@@ -121,26 +158,79 @@ def newton_residual(lay, perm, ws, q, qd, qdd, c_v, c_qdd):
 
 @njit(cache=True, inline="always")
 def newton_solve(lay, arrow, ws, lr, dx):
-    """Overwrite ``dx`` with the solution of the factored matrix's system."""
+    """Overwrite ``dx`` with the solution of the factored matrix's system (with geometric
+    stiffening, its Woodbury correction: :func:`_woodbury_factor`)."""
     apply_free_inplace(ws.Af, arrow, ws.factors, dx, lr)
+    if lay.stiffening:
+        sc = ws.scratch
+        Y, Vp, t = sc.wY, sc.wV, sc.wt
+        m = t.size
+        for c in range(m):
+            s = 0.0
+            for a in range(dx.size):
+                s += Vp[a, c] * dx[a]
+            t[c] = s
+        lu_solve(sc.wC, sc.wpiv, t)
+        for a in range(dx.size):
+            s = 0.0
+            for c in range(m):
+                s += Y[a, c] * t[c]
+            dx[a] -= s
 
 
 @njit(cache=True, inline="always")
-def energy_flows(lay, q, qd, qn, qdn):
-    """``(work, dissipation)`` of the step from ``(q, qd)`` to ``(qn, qdn)`` [J]
-    (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
-    joint, K_ptr, K_idx, C_val = lay.joint, lay.K_ptr, lay.K_idx, lay.C_val
-    work = 0.0
-    for j in range(joint.shape[1]):
-        work += 0.5 * (_joint_torque(joint, j, qd[j]) + _joint_torque(joint, j, qdn[j])) * (qn[j] - q[j])
-    dis = 0.0
-    if joint[5, 0] != 0.0:  # damping
+def energy_flows(lay, q, qd, qn, qdn, flows):
+    """Add the work of the joint torques and the energy dissipated by damping over the step
+    from ``(q, qd)`` to ``(qn, qdn)`` to ``flows`` [J] (:meth:`~flexdeploy.chain.Chain.energy_flows`)."""
+    laws, js, K_ptr, K_idx, C_val, fl = lay.joints, lay.joint_state, lay.K_ptr, lay.K_idx, lay.C_val, lay.flows
+    n = js.theta_start.size
+    for j in range(n):
+        work, hinge, latch = joint_flows(laws, js, j, q[j], qd[j], qn[j], qdn[j])
+        flows[fl.work_torque] += work
+        flows[fl.hinge_damped] += hinge
+        flows[fl.latch + j] += latch
+    if lay.rayleigh:
+        dis = 0.0
         for r in range(q.size):
             f = 0.0
             for m in range(K_ptr[r], K_ptr[r + 1]):
                 f += C_val[m] * (qd[K_idx[m]] + qdn[K_idx[m]])
             dis += 0.5 * f * (qn[r] - q[r])
-    return work, dis
+        flows[fl.damped] += dis
+
+
+@njit(cache=True, inline="always")
+def step_accepted(lay, q):
+    """After an accepted step ending at ``q``: the joints' memory advanced."""
+    advance_joint_state(lay.joints, lay.joint_state, q)
+
+
+@njit(cache=True, inline="always")
+def prescribe(lay, t, q, qd, qdd, aux):
+    """The driven joints' coordinates at their drives' motion at ``t``."""
+    prescribe_joints(lay.drives, lay.joint_state.driven, t, q, qd, qdd, aux)
+
+
+@njit(cache=True, inline="always")
+def step_loads(lay, ws, q_old, q, qd, qdd, flows, accumulate):
+    """At an accepted state ``(q, qd, qdd)``: each driven joint's drive torque, the residual
+    of its equation (the torque its drive adds to the joint's laws to make it follow), and
+    each link's coefficients of geometric stiffness into the flow vector's entries for them;
+    with ``accumulate`` the drives' work and the stiffening's over the step from ``q_old``
+    (trapezoidal) into its work entries (``Layout.flows``). Nothing without a driven joint
+    or geometric stiffening."""
+    driven = lay.joint_state.driven
+    any_driven = np.any(driven)
+    if not any_driven and not lay.stiffening:
+        return
+    sc = ws.scratch
+    assemble(lay, sc, q, qd, qdd, 1.0, 0.0, 0.0, ws.R, ws.A, runtime(False), None)
+    if any_driven:
+        record_drive_torques(lay.flows, driven, ws.R, q_old, q, flows, accumulate)
+    if lay.stiffening:
+        stiffening_forms(lay, q_old, sc.phi_old)
+        stiffening_forms(lay, q, sc.phi_new)
+        record_stiffening_work(lay.flows, sc.kg, sc.phi_old, sc.phi_new, flows, accumulate)
 
 
 @njit(cache=True, inline="always")
@@ -153,10 +243,10 @@ def track_tips(lay, q, max_tip):
 # -- numpy (the system: a Chain) -------------------------------------------------------------
 
 
-def _numpy_newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_v, c_qdd):
+def _numpy_newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix LU-factored into
     ``ws.factors`` (:class:`DenseFactors`); False if it is singular."""
-    R, A, _ = system.residual_and_tangent(q, qd, qdd, 1.0, c_v, c_qdd, want_mass=False)
+    R, A, _ = system.residual_and_tangent(q, qd, qdd, c_q, c_v, c_qdd, want_mass=False)
     ws.Rf[:] = R[perm]
     lu, piv = scipy.linalg.lu_factor(A[np.ix_(perm, perm)], check_finite=False)
     ws.factors.lu, ws.factors.piv = lu, piv
@@ -171,6 +261,16 @@ def _numpy_newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd):
 def _numpy_newton_solve(system, arrow, ws, lr, dx):
     """Overwrite ``dx`` with the solution of the factored matrix's system."""
     dx[:] = scipy.linalg.lu_solve((ws.factors.lu, ws.factors.piv), dx, check_finite=False)
+
+
+def _numpy_prescribe(system, t, q, qd, qdd, aux):
+    """The driven joints' coordinates at their drives' motion at ``t``."""
+    system.prescribe(t, q, qd, qdd, aux)
+
+
+def _numpy_step_loads(system, ws, q_old, q, qd, qdd, flows, accumulate):
+    """The drive torques and the stiffening's coefficients, and their work (:func:`step_loads`)."""
+    system.step_loads(q_old, q, qd, qdd, flows, accumulate)
 
 
 def _numpy_track_tips(system, q, max_tip):
@@ -190,4 +290,5 @@ class DenseFactors:
 #: module's functions for the numpy backend.
 NUMPY_EVALUATION = {"newton_matrix": _numpy_newton_matrix, "newton_residual": _numpy_newton_residual,
                     "newton_solve": _numpy_newton_solve, "energy_flows": Chain.energy_flows,
-                    "track_tips": _numpy_track_tips}
+                    "step_accepted": Chain.step_accepted, "track_tips": _numpy_track_tips,
+                    "prescribe": _numpy_prescribe, "step_loads": _numpy_step_loads}

@@ -1,4 +1,4 @@
-"""The constant data of a chain for the compiled kernels, built once per chain in Python:
+"""The data of a chain for the compiled kernels, built once per chain in Python:
 
 * :class:`Layout` (:func:`build_layout`): the kinematics and mass points, the stiffness and
   damping (CSR and by diagonals), the per-link inertia invariants and the Newton matrix's
@@ -9,6 +9,8 @@
   low-rank form (:func:`lowrank_structure`) and the gathers (:func:`arrow_leftover`) need of it.
 
 Nothing here is compiled; the records are typed NamedTuples that the kernels read by field.
+Everything in a :class:`Layout` is constant but the joints' memory during a run
+(``joint_state``: the friction state and the engaged latches, the chain's own arrays).
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..columns import Flows
+from ..drives import Drives
+from ..hinges import JointLaws, JointState
 from .lowrank import LowRank
 
 
@@ -31,6 +36,31 @@ class Arrow(NamedTuple):
     blk_hb: np.ndarray
     blk_nb: np.ndarray
     n_int: int
+
+
+class MomentStations(NamedTuple):
+    """The bending-moment stations of every link (``LinkFE.moment_x``): link ``i``'s are
+    ``lo[i] .. hi[i] - 1``, each ``M = vals[s] . q[cols[s]]`` (cols -1 padded); a rigid link
+    has none (``lo == hi``)."""
+
+    cols: np.ndarray  # (S, w) int
+    vals: np.ndarray  # (S, w)
+    lo: np.ndarray  # (n,) int
+    hi: np.ndarray  # (n,) int
+
+
+def moment_stations(chain) -> MomentStations:
+    """The :class:`MomentStations` of ``chain``'s links."""
+    cols, vals, lo, hi = [], [], [], []
+    for fe, sl in zip(chain.fe, chain.slices):
+        lo.append(len(cols))
+        for row in (fe.moment_rows if fe.n_dof else np.zeros((0, 0))):
+            nz = np.flatnonzero(row)
+            cols.append(list(nz + sl.start))
+            vals.append(list(row[nz]))
+        hi.append(len(cols))
+    return MomentStations(cols=_pad(cols, -1, np.int64), vals=_pad(vals, 0.0, float),
+                          lo=np.array(lo, dtype=np.int64), hi=np.array(hi, dtype=np.int64))
 
 
 class Layout(NamedTuple):
@@ -53,7 +83,11 @@ class Layout(NamedTuple):
     K_idx: np.ndarray  # shared with E_ptr, E_idx: the union of the four matrices)
     K_val: np.ndarray
     C_val: np.ndarray
-    joint: np.ndarray  # (6, n): k_s, theta0, tau, is_friction, omega_reg, [0, 0]: 1 if there is damping
+    joints: JointLaws  # the joints' laws (flexdeploy.hinges)
+    joint_state: JointState  # their memory during a run: the chain's joint_state (the one mutable field)
+    rayleigh: bool  # the links have Rayleigh damping (C != 0)
+    drives: Drives  # the joints' drives (flexdeploy.drives)
+    flows: Flows  # the entries of the stepping's flow vector (flexdeploy.columns)
     grav: np.ndarray  # (2,) gravity
     mtot: np.ndarray  # (n,) sum m of each link
     MCx: np.ndarray  # (n, nq) sum m C of each link, x
@@ -71,6 +105,11 @@ class Layout(NamedTuple):
     Z_idx: np.ndarray  # (the rest of A stays zero; A must start zeroed, see assemble)
     D_off: np.ndarray  # (nd,) int: M_E, G_E, K, C by diagonals (DIA):
     D_val: np.ndarray  # (4, nd, nq): D_val[s, d, r] = X_s[r, r + D_off[d]]; empty where it does not pay
+    moments: MomentStations  # the links' bending-moment stations (outputs)
+    stiffening: bool  # geometric stiffening (model.geometric_stiffening)
+    S_mass: np.ndarray  # its matrices G_mass, G_moment, G_1 on the pattern of E_ptr, E_idx
+    S_moment: np.ndarray  # (flexdeploy.elements.stiffening; zero without stiffening)
+    S_one: np.ndarray
 
 
 class Scratch(NamedTuple):
@@ -110,6 +149,19 @@ class Scratch(NamedTuple):
     has_int: np.ndarray  # (n,) bool: the link has interior DOFs
     Uc: np.ndarray  # (n, nf, 3) the frame-frame factor of each link
     rc_link: np.ndarray  # (nr,) int: the link each rotary inertia turns with (_rotary_links)
+    # geometric stiffening (link_terms._stiffening; without it every array below has no entries)
+    kg: np.ndarray  # (n, 3) each link's coefficients of its geometric stiffness
+    phi_old: np.ndarray  # (n, 3) its quadratic forms at a step's start (link_terms.stiffening_forms)
+    phi_new: np.ndarray  # (n, 3) and end
+    P_acc: np.ndarray  # (n, 2, nq) each link's sum m J_p
+    P_out: np.ndarray  # (2, nq) their sum beyond a link
+    sU: np.ndarray  # (nq, 2n) the Newton matrix's stiffening coupling sU sV^T
+    sV: np.ndarray  # (nq, 2n)
+    wY: np.ndarray  # (nq, 2n) its Woodbury factors (evaluation.newton_matrix): A^-1 sU (free, in order)
+    wV: np.ndarray  # (nq, 2n) sV of the free coordinates in order
+    wC: np.ndarray  # (2n, 2n) the capacitance I + wV^T wY, LU-factored
+    wpiv: np.ndarray  # (2n,) int: its pivots
+    wt: np.ndarray  # (2n,)
 
 
 def new_scratch(lay) -> Scratch:
@@ -124,7 +176,18 @@ def new_scratch(lay) -> Scratch:
                    XRl=z((2, nf)), ya=z(n), yb=z(n), betas=z(n), v_own=z(nq), w_own=z(nq), g_own=z(nq),
                    F_own=z((n, 2)), s2_own=z(n), v1v=z(nq), f_int=z(nq), fC=z(nq), a_zero=z(1, dtype=np.bool_),
                    Pc=z((n, nf1, 3)), Qc=z((n, nf1, 3)), lr_on=z(1, dtype=np.bool_), ownb=ownb, has_int=has_int,
-                   Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay))
+                   Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay), **_stiffening_scratch(lay))
+
+
+def _stiffening_scratch(lay) -> dict:
+    """The geometric stiffening's arrays of :class:`Scratch` (no entries without it)."""
+    n, nq = lay.B.shape
+    if not lay.stiffening:
+        n = nq = 0
+    z = np.zeros
+    return dict(kg=z((n, 3)), phi_old=z((n, 3)), phi_new=z((n, 3)), P_acc=z((n, 2, nq)), P_out=z((2, nq)),
+                sU=z((nq, 2 * n)), sV=z((nq, 2 * n)), wY=z((nq, 2 * n)), wV=z((nq, 2 * n)), wC=z((2 * n, 2 * n)),
+                wpiv=z(2 * n, dtype=np.int64), wt=z(2 * n))
 
 
 def _rotary_links(lay) -> np.ndarray:
@@ -201,9 +264,13 @@ def build_layout(chain) -> Layout:
         rc.append(list(nz))
         rv.append(list(row[nz]))
     mtot, MCx, MCy, EM, EG, E_link, Cd, CSd, md, Id = _own_blocks(chain)
-    # one CSR pattern for K, C, M_E and G_E (the union; each is zero where it has no entry):
+    # one CSR pattern for K, C, M_E, G_E and the stiffening's matrices (the union; each is
+    # zero where it has no entry):
     # one pass over it gives all their products (the assembly, the output rows)
     pat = (chain.K != 0) | (chain.C_damp != 0) | (EM != 0) | (EG != 0)
+    grams = chain.slope_grams() if chain.stiffening else None
+    for G in grams or ():
+        pat |= G != 0
     if pat[:n].any() or pat[:, :n].any():
         raise AssertionError("internal: K, C or the link inertia couple a joint angle")
     ptr = np.concatenate([[0], np.cumsum(pat.sum(axis=1))]).astype(np.int64)
@@ -213,13 +280,6 @@ def build_layout(chain) -> Layout:
     def values(X):
         return np.ascontiguousarray(X[rows, idx], dtype=float)
 
-    joint = np.zeros((6, n))
-    joint[0] = chain.k_s
-    joint[1] = chain.theta0
-    joint[2] = chain.tau
-    joint[3] = chain.is_friction
-    joint[4] = chain.omega_reg
-    joint[5, 0] = 1.0 if chain.has_damping else 0.0
     Z_ptr, Z_idx = _matrix_pattern(chain, fcols, rc, pat)
     D_off, D_val = _diagonals(pat, (EM, EG, chain.K, chain.C_damp))
     return Layout(
@@ -228,10 +288,20 @@ def build_layout(chain) -> Layout:
         sl_lo=np.array([sl.start for sl in chain.slices], dtype=np.int64),
         sl_hi=np.array([sl.stop for sl in chain.slices], dtype=np.int64),
         rc=_pad(rc, -1, np.int64), rv=_pad(rv, 0.0, float), rJ=np.ascontiguousarray(chain.rot_J, dtype=float),
-        K_ptr=ptr, K_idx=idx, K_val=values(chain.K), C_val=values(chain.C_damp), joint=joint,
+        K_ptr=ptr, K_idx=idx, K_val=values(chain.K), C_val=values(chain.C_damp), joints=chain.laws,
+        joint_state=chain.joint_state, rayleigh=bool(chain.has_damping), drives=chain.drives, flows=chain.flows,
         grav=np.ascontiguousarray(chain.gravity, dtype=float), mtot=mtot, MCx=MCx, MCy=MCy,
         E_ptr=ptr, E_idx=idx, E_M=values(EM), E_G=values(EG), E_link=E_link, Cd=Cd, CSd=CSd, md=md, Id=Id,
-        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val)
+        Z_ptr=Z_ptr, Z_idx=Z_idx, D_off=D_off, D_val=D_val, moments=moment_stations(chain),
+        stiffening=chain.stiffening, **_stiffening_values(grams, values, idx.size))
+
+
+def _stiffening_values(grams, values, nnz: int) -> dict:
+    """``Layout.S_mass``, ``S_moment``, ``S_one``: the chain's matrices of geometric
+    stiffness (``grams``, None without it: zeros) on the own-block pattern."""
+    if grams is None:
+        return {"S_mass": np.zeros(nnz), "S_moment": np.zeros(nnz), "S_one": np.zeros(nnz)}
+    return {"S_mass": values(grams.mass), "S_moment": values(grams.moment), "S_one": values(grams.one)}
 
 
 class Points(NamedTuple):
