@@ -115,7 +115,8 @@ def test_grid_outputs_columns_order_and_files(grid_dir):
     assert list(table[0]) == [
         "case", "joints.2.spring_stiffness_nm_per_rad", "joints.1.torque_nm", "status", "reason", "lock_time_2_s",
         "theta_1_final_deg", "theta_2_final_deg", "max_tip_w_1_m", "max_tip_w_2_m", "max_root_moment_1_nm",
-        "max_root_moment_2_nm", "energy_lost_j", "steps", "wall_s"]
+        "max_root_moment_2_nm", "max_moment_1_nm", "max_moment_2_nm", "max_latch_torque_2_nm", "energy_lost_j",
+        "energy_latch_dissipated_j", "steps", "wall_s"]
     assert [r["case"] for r in table] == [str(i) for i in range(8)]
     assert [(float(r["joints.2.spring_stiffness_nm_per_rad"]), float(r["joints.1.torque_nm"])) for r in table] == \
         [(k, t) for k in (0.07, 0.0768, 0.08, 0.09) for t in (-0.04, -0.03)]
@@ -123,6 +124,8 @@ def test_grid_outputs_columns_order_and_files(grid_dir):
     lock = [float(table[i]["lock_time_2_s"]) for i in (0, 2, 4, 6)]
     assert lock[0] > lock[1] > lock[2] > lock[3] > 2.0  # a stiffer spring latches joint 2 sooner
     assert all(r["max_root_moment_1_nm"] == "" for r in table)  # rigid links: no root moment
+    assert all(r["max_moment_1_nm"] == "" and r["max_latch_torque_2_nm"] == "" for r in table)  # nor a compliant latch
+    assert all(float(r["energy_latch_dissipated_j"]) == 0.0 for r in table)
     summary = json.loads((grid_dir / "summary.json").read_text())
     assert {k: summary[k] for k in ("cases", "ok", "warning", "failed", "skipped", "workers", "complete")} == \
         {"cases": 8, "ok": 8, "warning": 0, "failed": 0, "skipped": 0, "workers": 2, "complete": True}
@@ -391,3 +394,29 @@ def test_sweep_figures_draw_without_warnings_legends_below_and_titles_that_count
     for ax in mc["distributions"].axes[::2]:  # (each histogram's twin axis follows it)
         numbers = ax.get_title().replace("median ", "").replace("5-95 % ", "").replace(" to ", ", ").split(", ")
         assert len({len(n.split(".")[-1]) for n in numbers}) == 1, ax.get_title()  # one number of decimals
+
+
+def test_the_design_loads_of_a_case_are_its_summary_s():
+    """A flexible case with a compliant latch and a driven joint: the row's peak moments,
+    latch torque, drive torque and latch dissipation are those of the run's summary."""
+    from flexdeploy import simulate, sweep_run
+    from flexdeploy.config import model_from_dict
+    from flexdeploy.sweep_file import read_sweep
+
+    sets = ["mesh.elements_per_link=2", "solver.dt_s=1e-3", "solver.t_end_s=3.6", 'joints.1.drive="prescribed"',
+            'joints.1.drive_profile="spin-up"', "joints.1.drive_rate_deg_s=22.918311805232928",
+            "joints.1.drive_ramp_s=2", 'joints.2.latch="compliant"', "joints.2.latch_stiffness_nm_per_rad=50",
+            "joints.2.latch_damping_nms_per_rad=0.6"]
+    spec = read_sweep({"set": sets, "parameters": [{"key": "joints.2.torque_nm", "values": [-0.0225]}]})
+    _, result_columns = sweep_run.table_columns(spec)
+    row = sweep_run.run_case(0, spec.base_config, spec.overrides((-0.0225,)), result_columns)
+    run = simulate(model_from_dict(spec.base_config))
+    (latch,), (drive,) = run.summary["latches"], run.summary["drives"]
+    assert latch["t_engage_s"] is not None
+    assert float(row["max_latch_torque_2_nm"]) == pytest.approx(abs(latch["peak_torque_nm"]), rel=1e-12)
+    assert float(row["energy_latch_dissipated_j"]) == pytest.approx(latch["energy_dissipated_j"], rel=1e-12)
+    assert latch["energy_dissipated_j"] > 0
+    assert float(row["max_drive_torque_1_nm"]) == pytest.approx(abs(drive["peak_torque_nm"]), rel=1e-12)
+    for i in (1, 2):
+        peak = run.summary["max_moment"][f"link_{i}"]["peak_nm"]
+        assert float(row[f"max_moment_{i}_nm"]) == pytest.approx(abs(peak), rel=1e-12) and peak != 0

@@ -30,7 +30,11 @@ _LABELS = (
     (r"theta_(\d+)_final_deg", "final angle, joint {0} [deg]"),
     (r"max_tip_w_(\d+)_m", "peak |tip w|, link {0} [mm]"),
     (r"max_root_moment_(\d+)_nm", "peak |root moment|, link {0} [N m]"),
+    (r"max_moment_(\d+)_nm", "peak |moment| along link {0} [N m]"),
+    (r"max_latch_torque_(\d+)_nm", "peak |latch torque|, joint {0} [N m]"),
+    (r"max_drive_torque_(\d+)_nm", "peak |drive torque|, joint {0} [N m]"),
     (r"energy_lost_j", "energy lost in latches [{unit}]"),
+    (r"energy_latch_dissipated_j", "energy of the latch dampers [J]"),
 )
 
 

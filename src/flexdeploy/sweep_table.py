@@ -68,6 +68,33 @@ def _peak_root_moment(i: int, result) -> float:
     return float(np.max(m)) if m.size and np.isfinite(m).any() else math.nan
 
 
+def _peak_moment(i: int, result) -> float:
+    """The largest ``|M(x)|`` along link ``i`` over the run (``summary.json`` ``max_moment``)."""
+    peak = (result.summary.get("max_moment") or {}).get(f"link_{i}")
+    return abs(float(peak["peak_nm"])) if peak else math.nan
+
+
+def _latch(j: int, result) -> dict | None:
+    return next((e for e in result.summary.get("latches", []) if int(e["joint"]) == j), None)
+
+
+def _peak_latch_torque(j: int, result) -> float:
+    """The largest ``|latch torque|`` of joint ``j``'s compliant latch (none for a plastic one)."""
+    latch = _latch(j, result)
+    return abs(float(latch["peak_torque_nm"])) if latch and latch.get("peak_torque_nm") is not None else math.nan
+
+
+def _latch_dissipation(result) -> float:
+    """The energy the compliant latches' dampers dissipated (``energy_latch_dissipated_j``)."""
+    return float(sum(float(e["energy_dissipated_j"]) for e in result.summary.get("latches", [])
+                     if e.get("latch") == "compliant"))
+
+
+def _peak_drive_torque(j: int, result) -> float:
+    drive = next((d for d in result.summary.get("drives", []) if int(d["joint"]) == j), None)
+    return abs(float(drive["peak_torque_nm"])) if drive else math.nan
+
+
 def _energy_lost(result) -> float:
     return float(sum(float(e.get("energy_lost_j", 0.0)) for e in result.events))
 
@@ -80,11 +107,16 @@ def result_columns(model, lock_joints: list[int]) -> list[ResultColumn]:
     """The result columns for ``model``, in table order (``lock_joints``: the joints whose
     lock time is a column)."""
     links = range(1, len(model.links) + 1)
+    driven = [j for j in links if model.joints[j - 1].prescribed]
     return [*(ResultColumn(f"lock_time_{j}_s", partial(_lock_time, j)) for j in lock_joints),
             *(ResultColumn(f"theta_{i}_final_deg", partial(_final_angle, i)) for i in links),
             *(ResultColumn(f"max_tip_w_{i}_m", partial(_peak_tip_deflection, i)) for i in links),
             *(ResultColumn(f"max_root_moment_{i}_nm", partial(_peak_root_moment, i)) for i in links),
+            *(ResultColumn(f"max_moment_{i}_nm", partial(_peak_moment, i)) for i in links),
+            *(ResultColumn(f"max_latch_torque_{j}_nm", partial(_peak_latch_torque, j)) for j in lock_joints),
+            *(ResultColumn(f"max_drive_torque_{j}_nm", partial(_peak_drive_torque, j)) for j in driven),
             ResultColumn("energy_lost_j", _energy_lost),
+            ResultColumn("energy_latch_dissipated_j", _latch_dissipation),
             ResultColumn("steps", _steps)]
 
 
@@ -102,8 +134,9 @@ class TableLayout(NamedTuple):
 def table_columns(spec) -> TableLayout:
     """The table of a sweep: ``case``, the parameter keys, ``status``, ``reason``, then the
     result columns (lock times of the joints with a lock angle in the base model or swept,
-    final angles, peak tip deflection and root moment per link, ``energy_lost_j``,
-    ``steps``) and ``wall_s``."""
+    final angles, peak tip deflection, root moment and moment along each link, the peak
+    latch torque of those joints, the peak drive torque of the driven joints of the base
+    model, ``energy_lost_j``, ``energy_latch_dissipated_j``, ``steps``) and ``wall_s``."""
     model = model_from_dict(spec.base_config)
     swept_locks = {int(k.split(".")[1]) for k in spec.keys
                    if k.startswith("joints.") and k.endswith(".lock_angle_deg") and k.split(".")[1] != "*"}
