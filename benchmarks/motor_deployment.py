@@ -4,8 +4,8 @@
     python benchmarks/motor_deployment.py --figure F.png   # and the figure of docs/drives.md
 
 Joint 1 follows a smooth profile (0 to 90 deg over 3 s, then held), joint 2 unfolds on its
-spring and engages a compliant latch. For the example's mesh and step, half and a quarter of the
-step, and twice the elements: the peak drive torque before the engagement and after it (the latch
+spring and engages a compliant latch. For the example's mesh and step, twice and half the step,
+and twice the elements: the peak drive torque before the engagement and after it (the latch
 shock as the motor feels it), when, the peak latch torque, and the same run on rigid links
 (no structure between the latch and the motor).
 """
@@ -23,10 +23,10 @@ from flexdeploy.config import load_model
 
 HERE = Path(__file__).resolve().parent
 EXAMPLE = HERE.parent / "examples" / "motor_deployment.toml"
-VARIANTS = {
-    "example (8 el, dt 6.25e-5)": [],
-    "half step (dt 3.125e-5)": ["solver.dt_s=3.125e-5", "output.every=32"],
-    "quarter step (dt 1.5625e-5)": ["solver.dt_s=1.5625e-5", "output.every=64"],
+VARIANTS = {  # (the output every 0.25 ms in each: the peaks are taken over the recorded rows)
+    "example (8 el, dt 3.125e-5)": [],
+    "dt 6.25e-5": ["solver.dt_s=6.25e-5", "output.every=4"],
+    "dt 1.5625e-5": ["solver.dt_s=1.5625e-5", "output.every=16"],
     "16 elements": ["mesh.elements_per_link=16"],
     "rigid links": ['model.beam_theory="rigid"'],
 }
@@ -69,7 +69,7 @@ def figure(runs: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    flex, rigid = runs["example (8 el, dt 6.25e-5)"], runs["rigid links"]
+    flex, rigid = runs["example (8 el, dt 3.125e-5)"], runs["rigid links"]
     t_e = next(e["t_s"] for e in flex.events if e["kind"] == "engage")
     fig, axes = plt.subplots(2, 1, figsize=(7, 6), layout="constrained")
     for ax, window in zip(axes, (None, (t_e - 0.05, t_e + 0.6))):

@@ -25,7 +25,26 @@ def test_example_runs_clean_and_locks_in_the_documented_order(name):
     assert r["phase"][-1] == len(EXPECTED_ORDER[name]) + 1
 
 
+# the examples of mechanisms: the events they show (spin_up.toml: tests/test_stiffening.py)
+EXPECTED_EVENTS = {"compliant_latch.toml": [("engage", 2)], "motor_deployment.toml": [("engage", 2)],
+                   "spin_up.toml": []}
+
+
+@pytest.mark.parametrize("name", ["compliant_latch.toml", "motor_deployment.toml"])
+def test_mechanism_example_runs_clean_and_shows_its_loads(name):
+    """At the example's own settings: verdict ok, no warning (the step resolves the latch),
+    the latch engages once and carries a load; the driven joint's torque is reported."""
+    model, title = load_model(EXAMPLES / name)
+    r = simulate(model)
+    assert r.summary["status"] == "ok", r.summary["status_reasons"]
+    assert r.summary["warnings"] == []
+    assert [(e["kind"], e["joint"]) for e in r.events] == EXPECTED_EVENTS[name]
+    (latch,) = r.summary["latches"]
+    assert abs(latch["peak_torque_nm"]) > 1.0 and latch["energy_dissipated_j"] > 0
+    assert len(r.summary.get("drives", [])) == (1 if name == "motor_deployment.toml" else 0)
+
+
 def test_every_example_is_listed():
     # (sweep files, with [[parameters]], are tested in test_sweep_file.py)
     configs = [p.name for p in EXAMPLES.glob("*.toml") if "parameters" not in tomllib.loads(p.read_text())]
-    assert sorted(configs) == sorted(EXPECTED_ORDER)
+    assert sorted(configs) == sorted([*EXPECTED_ORDER, *EXPECTED_EVENTS])

@@ -15,11 +15,11 @@ from scipy.linalg import eigh
 
 from conftest import paper
 from flexdeploy import load_model, simulate
-from flexdeploy.modes import modes
 from flexdeploy.chain import Chain
 from flexdeploy.elements import discretize
 from flexdeploy.elements.stiffening import foreshortening
 from flexdeploy.model import Link, Mesh
+from flexdeploy.modes import modes
 
 ROOT = Path(__file__).resolve().parents[1]
 SPIN_UP = ROOT / "examples" / "spin_up.toml"

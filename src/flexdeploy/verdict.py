@@ -64,8 +64,8 @@ SPIN_HINT_RATIO = 0.5  # a link turning faster than this fraction of its first b
 def _spin_hint(model: Model, i: int, rows: np.ndarray, names: list[str]) -> str:
     """Why link ``i`` may have deflected without bound: it turned at more than
     ``SPIN_HINT_RATIO`` of its first clamped-free bending frequency without geometric
-    stiffening, so that the centrifugal softening (``omega^2``, docs/theory.md §Geometric
-    stiffening) took a large part of its bending stiffness ('' otherwise)."""
+    stiffening, so that the centrifugal softening (``omega^2``; see
+    docs/theory.md §Geometric stiffening) took a large part of its bending stiffness ('' otherwise)."""
     if model.geometric_stiffening or model.beam_theory == "rigid":
         return ""
     from .elements import discretize
