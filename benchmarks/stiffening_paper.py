@@ -1,5 +1,5 @@
-"""The paper's benchmark with and without geometric stiffening (docs/theory.md §Geometric
-stiffening: the default's criterion).
+"""The paper's benchmark with and without geometric stiffening (the default's criterion, see
+docs/theory.md §Geometric stiffening).
 
     python benchmarks/stiffening_paper.py [--set SECTION.KEY=VALUE ...]
 

@@ -1,7 +1,10 @@
 """pytest set-up: the shared helpers of ``testkit.py`` (repository root) on ``sys.path``,
 re-exported here for the tests (``from conftest import chain_model``), and numba's cache
 keyed by the kernel sources (``testkit.use_source_keyed_numba_cache``: the tests never run
-compiled code older than the sources), set before anything imports numba."""
+compiled code older than the sources), set before anything imports numba, and the kernels
+compiled (or loaded) once at the session's start, before any test's time limit runs
+(pytest-timeout bounds each test to find hangs; a first compile takes minutes on a busy
+machine)."""
 
 from __future__ import annotations
 
@@ -20,6 +23,13 @@ testkit.use_source_keyed_numba_cache()
 from testkit import aluminium_link, cantilever, chain_model, local_cluster, paper  # noqa: E402
 
 __all__ = ["aluminium_link", "cantilever", "chain_model", "local_cluster", "paper"]
+
+
+def pytest_sessionstart(session):
+    """The compiled kernels of an ordinary run, compiled or loaded from the cache."""
+    from flexdeploy import simulate
+
+    simulate(paper("mesh.elements_per_link=1", "solver.t_end_s=2e-3"))
 
 
 @pytest.fixture

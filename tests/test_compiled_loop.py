@@ -200,6 +200,7 @@ def test_blas_runs_single_threaded_inside_simulate(monkeypatch):
     assert len(SIM._THREADPOOLS) == 1  # one controller, made once
 
 
+@pytest.mark.timeout(1800)  # (the low-rank arrowhead's own build of the step kernel)
 @pytest.mark.parametrize("lowrank", [True, False])
 def test_long_chain_compiled_step_matches_the_numpy_reference(lowrank, monkeypatch):
     """An 8-link chain (border of 22 coordinates: the low-rank arrowhead inside the compiled

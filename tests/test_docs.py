@@ -70,7 +70,7 @@ def _project_texts():
 def test_theory_sections_cited_by_the_code_exist():
     """``docs/theory.md §<heading>`` (or ``theory.md §<heading>``) names a heading of
     theory.md; the longest heading that the citation starts with must exist."""
-    headings = re.findall(r"^## (.+)$", (DOCS / "theory.md").read_text(), flags=re.M)
+    headings = re.findall(r"^###? (.+)$", (DOCS / "theory.md").read_text(), flags=re.M)
     cited = 0
     for path, text in _project_texts():
         if path == Path(__file__):

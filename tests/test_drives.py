@@ -81,8 +81,8 @@ def test_rigid_chain_driven_at_joint_1_matches_the_independent_solution():
 
 def test_flexible_motor_deployment_ledger_and_drive_impulse():
     """The motor-driven deployment (flexible links): the ledger closes through the latch;
-    the plastic latch stops the hinge hardware only (docs/theory.md §Latch loads in mesh and
-    step), so the drive takes no impulse there, unlike on the rigid chain; the latch shock
+    the plastic latch stops the hinge hardware only (see
+    docs/theory.md §Latch loads in mesh and step), so the drive takes no impulse there, unlike on the rigid chain; the latch shock
     reaches the drive through the structure instead: after the latch the drive holds the
     vibrating structure at its rate with a torque far above the rigid chain's zero."""
     r = simulate(paper(*SPIN, *MOTOR, "solver.t_end_s=3.6"))

@@ -148,3 +148,41 @@ def test_numpy_backend_takes_the_same_steps_with_the_new_terms():
     assert np.max(np.abs(fast.q - ref.q)) <= 1e-8 * np.max(np.abs(ref.q))
     for col in ("latch_torque_2_nm", "energy_latch_dissipated_j", "energy_hinge_damped_j", "work_torque_j"):
         assert np.allclose(fast[col], ref[col], rtol=1e-6, atol=1e-9 * np.max(np.abs(ref[col]))), col
+
+
+HINGE_HALF = "links.1.tip_rotary_inertia_kg_m2=9.256e-4"  # the hinge's half that rides on link 1
+
+
+def test_friction_lock_times_agree_across_steps_and_schemes():
+    """Dahl friction on both joints of the flexible benchmark (the hinge's half on link 1):
+    the lock time at dt 5e-4 and 2.5e-4, Newmark and generalized-alpha, four runs within
+    1 ms (docs/theory.md §Friction convergence: the six at dt 5e-4 and below lie within
+    0.84 ms), and each within 15 ms of the rigid chain's exact Coulomb lock."""
+    times = []
+    for scheme in ("newmark", "generalized-alpha"):
+        for dt in (5e-4, 2.5e-4):
+            r = simulate(paper(HINGE_HALF, 'joints.*.torque_model="friction"', f'solver.scheme="{scheme}"',
+                               f"solver.dt_s={dt}", "solver.stop_at_lock=true", "solver.t_end_s=3.5"))
+            times.append(r.events[0]["t_s"])
+    assert max(times) - min(times) < 1e-3, times
+    assert all(abs(t - 2.9163) < 15e-3 for t in times)
+
+
+def test_latch_loads_converge_in_mesh():
+    """The compliant latch at 50 N m/rad, 10 % of critical on its latched mode, the hinge's
+    half on link 1, dt 6.25e-5: over the second after the engagement, the peak latch
+    torque, the moments at the latched hinge (link 2's root, link 1's tip) and the largest
+    moment along each link agree within 1 % on 8 and 16 elements (they are within 0.5 %:
+    docs/theory.md §Latch loads in mesh and step)."""
+    peaks = []
+    for n_el in (8, 16):
+        r = simulate(paper(HINGE_HALF, f"mesh.elements_per_link={n_el}", 'joints.2.latch="compliant"',
+                           "joints.2.latch_stiffness_nm_per_rad=50", "joints.2.latch_damping_nms_per_rad=2.6275",
+                           "solver.dt_s=6.25e-5", "solver.t_end_s=3.95"))
+        (ev,) = r.events
+        after = (r.t >= ev["t_s"]) & (r.t <= ev["t_s"] + 1.0)
+        assert r.t[-1] > ev["t_s"] + 1.0
+        peaks.append(np.array([np.max(np.abs(r[c][after])) for c in (
+            "latch_torque_2_nm", "root_moment_2_nm", "tip_moment_1_nm", "max_moment_1_nm", "max_moment_2_nm")]))
+    assert np.all(peaks[0] > 5.0)
+    np.testing.assert_allclose(peaks[1], peaks[0], rtol=1e-2)

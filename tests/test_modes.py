@@ -91,5 +91,8 @@ def test_at_time_uses_the_saved_state_and_the_latched_joints(tmp_path, capsys):
     assert csv[0] == "mode,frequency_hz,period_s,spring_share" and len(csv) == 1 + 5  # joint 1 + 2 x 2 elastic
     res = load(tmp_path / "res")
     row = int(np.searchsorted(res.t, 1.0, side="right") - 1)
-    direct = modes(res.model, res.q[row], (), 6).frequencies_hz
+    # (about the saved state with its rates: a moving structure's modes feel its motion)
+    direct = modes(res.model, res.q[row], (), 6, rates=res.qd[row]).frequencies_hz
     assert np.allclose(before, direct, rtol=1e-12)
+    at_rest = modes(res.model, res.q[row], (), 6).frequencies_hz
+    assert not np.allclose(before, at_rest, rtol=1e-3)

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import testkit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,6 +38,7 @@ def _env(**extra) -> dict:
     return env
 
 
+@pytest.mark.timeout(1800)  # (a whole second build of the kernels, in a process of its own)
 def test_plain_numba_gives_the_default_builds_results_bit_for_bit():
     out = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT))], env=_env(FLEXDEPLOY_PLAIN_NUMBA="1"),
                          check=True, capture_output=True, text=True).stdout

@@ -151,6 +151,21 @@ def test_spin_up_with_stiffening_matches_the_stored_converged_run():
     assert r["work_stiffening_j"][-1] != 0.0
 
 
+@pytest.mark.parametrize("overrides", [('model.reduction="modes"', "model.modes_per_link=4"),
+                                       ('model.beam_theory="timoshenko"', "mesh.element_order=2")],
+                         ids=["mode-reduced", "timoshenko"])
+def test_spin_up_of_the_other_link_models_matches_the_stored_run(overrides):
+    """The same spin-up on 4 clamped-free modes (the stiffening projected on them) and on
+    quadratic Timoshenko elements (the slope of ``w``, not the section's rotation, in the
+    foreshortening; this beam is slender, so shear changes little): within 1 % of the
+    stored Euler-Bernoulli run's peak over the whole 30 s."""
+    ref = _reference()
+    r = simulate(spin_up(*overrides))
+    assert r.summary["status"] == "ok"
+    w = np.interp(ref["t_s"], r.t, r["tip_w_1_m"])
+    assert np.max(np.abs(w - ref["tip_w_1_m"])) < 0.01 * np.max(np.abs(ref["tip_w_1_m"]))
+
+
 def test_without_stiffening_the_6_rad_s_spin_up_diverges_and_fails_naming_it():
     r = simulate(spin_up("joints.1.drive_rate_deg_s=343.77467707849394", "model.geometric_stiffening=false"))
     assert r.summary["status"] == "failed"

@@ -36,7 +36,7 @@ values = [-0.04, -0.03]
 
 # ok, failed (a residual limit no run meets), warning (Newton's steps cut), failed
 STATUS = '''title = "verdicts"
-set = ["model.beam_theory=rigid", "solver.t_end_s=3.2"]
+set = ["model.beam_theory=rigid", "solver.t_end_s=3.2", "solver.dt_s=2e-3"]
 [[parameters]]
 key = "solver.newton_max_iter"
 values = [20, 1]
@@ -152,7 +152,7 @@ def test_ok_warning_and_failed_cases_are_recorded_with_their_reasons(status_dir)
     assert table[2]["reason"].endswith("step(s) were cut to converge Newton's method")
     assert table[3]["reason"].startswith("energy balance residual")  # failed (and its steps cut): failed
     for r in table:  # a finished run keeps its numbers whatever its verdict
-        assert r["lock_time_2_s"] != "" and int(r["steps"]) >= 3201
+        assert r["lock_time_2_s"] != "" and int(r["steps"]) >= 1601
     summary = json.loads((status_dir / "out" / "summary.json").read_text())
     assert (summary["ok"], summary["warning"], summary["failed"]) == (1, 1, 2)
     ds = flexdeploy.load_sweep(status_dir / "out")

@@ -32,28 +32,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .chain_outputs import ChainOutputs, _rot
 from .chain_stiffening import chain_grams, point_grams, stiffening_forms, stiffening_terms
 from .elements import LinkFE, discretize, modal_reduction
 from .model import ConfigError, Model
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d T(beta)/d beta = T S
-_HINGES: dict = {}  # the laws of flexdeploy.hinges as plain Python, made at their first use
+_HINGES: dict = {}  # the compiled laws as plain Python, made at their first use
 
 
-def _hinge(name: str):
-    """The joint law ``flexdeploy.hinges.<name>`` run by the interpreter (the numpy
-    backend's evaluation of the laws; the compiled kernels inline the same code)."""
-    if name not in _HINGES:
-        from . import hinges
+def _hinge(name: str, module: str = "hinges"):
+    """The law ``flexdeploy.<module>.<name>`` (hinges, drives, elements.stiffening) run by
+    the interpreter (the numpy backend's evaluation; the compiled kernels inline the same
+    code)."""
+    if (module, name) not in _HINGES:
+        from importlib import import_module
+
         from .interpreted import interpreted
 
-        _HINGES[name] = interpreted(getattr(hinges, name))
-    return _HINGES[name]
+        _HINGES[module, name] = interpreted(getattr(import_module(f"flexdeploy.{module}"), name))
+    return _HINGES[module, name]
 
 
-def _rot(beta: float) -> np.ndarray:
-    c, s = np.cos(beta), np.sin(beta)
-    return np.array([[c, -s], [s, c]])
 
 
 @dataclass
@@ -73,7 +73,7 @@ class PointState:
 BACKENDS = ("numba", "numpy")
 
 
-class Chain:
+class Chain(ChainOutputs):
     """The discretized chain of a :class:`~flexdeploy.model.Model` (no time stepping here).
 
     ``backend``: ``"numba"`` (default) evaluates :meth:`residual_and_tangent` and the output
@@ -401,35 +401,23 @@ class Chain:
 
     def prescribe(self, t: float, q, qd, qdd, aux) -> None:
         """The driven joints' coordinates at their drives' motion at ``t``
-        (:func:`flexdeploy.drives.prescribe_joints`, run by the interpreter)."""
-        from . import drives
-        from .interpreted import interpreted
-
-        if "prescribe_joints" not in _HINGES:
-            _HINGES["prescribe_joints"] = interpreted(drives.prescribe_joints)
-        _HINGES["prescribe_joints"](self.drives, self.joint_state.driven, t, q, qd, qdd, aux)
+        (:func:`flexdeploy.drives.prescribe_joints`)."""
+        _hinge("prescribe_joints", "drives")(self.drives, self.joint_state.driven, t, q, qd, qdd, aux)
 
     def step_loads(self, q_old, q, qd, qdd, flows: np.ndarray, accumulate: bool) -> None:
         """Each driven joint's drive torque at ``(q, qd, qdd)`` (the residual of its equation)
         and each link's coefficients of geometric stiffness into ``flows``, and with
         ``accumulate`` the drives' and the stiffening's work since ``q_old`` (trapezoidal):
         :func:`flexdeploy.compiled.evaluation.step_loads`."""
-        from . import drives
-        from .elements import stiffening
-        from .interpreted import interpreted
-
         driven = self.joint_state.driven
         if np.any(driven):
-            if "record_drive_torques" not in _HINGES:
-                _HINGES["record_drive_torques"] = interpreted(drives.record_drive_torques)
-            _HINGES["record_drive_torques"](self.flows, driven, self.residual(q, qd, qdd), q_old, q, flows, accumulate)
+            _hinge("record_drive_torques", "drives")(self.flows, driven, self.residual(q, qd, qdd), q_old, q, flows,
+                                                     accumulate)
         if self.stiffening:
-            if "record_stiffening_work" not in _HINGES:
-                _HINGES["record_stiffening_work"] = interpreted(stiffening.record_stiffening_work)
             ps = self.points(q, qd, qdd)
             kg = stiffening_terms(self, q, qd, ps, ps.a - self.gravity).kg
-            _HINGES["record_stiffening_work"](self.flows, kg, stiffening_forms(self, q_old), stiffening_forms(self, q),
-                                              flows, accumulate)
+            _hinge("record_stiffening_work", "elements.stiffening")(
+                self.flows, kg, stiffening_forms(self, q_old), stiffening_forms(self, q), flows, accumulate)
 
     def step_accepted(self, q: np.ndarray) -> None:
         """After an accepted step ending at ``q``: the joints' memory advanced
@@ -544,79 +532,3 @@ class Chain:
         """``w_i(l_i)`` of each link in its own frame [m] (0 for rigid links); with ``qd``
         in place of ``q``, its rate."""
         return self._W_tip @ q
-
-    def bending_moments(self, Q: np.ndarray) -> list[np.ndarray | None]:
-        """The bending moment of each link at its stations (``LinkFE.moment_x``) for each row
-        of ``Q`` (m, n_q): per link an (m, stations) array [N m], None for a rigid link."""
-        Q = np.atleast_2d(np.asarray(Q))
-        return [None if not fe.n_dof else Q[:, sl] @ fe.moment_rows.T for fe, sl in zip(self.fe, self.slices)]
-
-    def moment_columns(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(tip moment, largest |moment| along the link)`` of each link for each row of
-        ``Q``: two (m, n) arrays [N m], NaN for rigid links; row by row (a row's numbers do
-        not depend on which rows are taken with it)."""
-        Q = np.atleast_2d(np.asarray(Q))
-        tip = np.full((Q.shape[0], self.n_links), np.nan)
-        peak = np.full((Q.shape[0], self.n_links), np.nan)
-        for i, (fe, sl) in enumerate(zip(self.fe, self.slices)):
-            if fe.n_dof:
-                for r, q in enumerate(Q):
-                    M = fe.moment_rows @ q[sl]
-                    tip[r, i] = M[-1]
-                    peak[r, i] = np.max(np.abs(M))
-        return tip, peak
-
-    def root_moment(self, q) -> np.ndarray:
-        """Bending moment at each link's root, ``EI psi'(0)`` (EB: ``EI w''(0)``) [N m];
-        positive when it bends the link towards +y of its frame. NaN for rigid links."""
-        return np.where(self._rigid, np.nan, self._kappa_EI @ q)
-
-    def point_outputs(self, q, qd) -> tuple[float, float, float, np.ndarray, float]:
-        """``(kinetic energy [J], gravity potential [J], angular momentum about joint 1
-        [N m s], tip positions (n, 2) [m], strain energy [J])``: what the output row of
-        every step needs, in one call."""
-        if self.backend == "numba":
-            from .compiled.outputs import point_outputs
-
-            ke, pot, hm, tips, strain = point_outputs(
-                self._layout, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qd, dtype=float))
-            return float(ke), (float(pot) if self.has_gravity else 0.0), float(hm), tips, float(strain)
-        ps = self.points(q)
-        v = ps.J @ qd
-        rot = self.rot_rows @ qd
-        ke = 0.5 * float(self.m_p @ np.sum(v * v, axis=1) + self.rot_J @ rot**2)
-        pot = -float(self.m_p @ (ps.r @ self.gravity)) if self.has_gravity else 0.0
-        hm = float(self.m_p @ (ps.r[:, 0] * v[:, 1] - ps.r[:, 1] * v[:, 0]) + self.rot_J @ rot)
-        return ke, pot, hm, ps.tips, self.strain_energy(q)
-
-    def point_outputs_many(self, Q: np.ndarray, QD: np.ndarray):
-        """:meth:`point_outputs` of each row of ``Q``, ``QD`` (m, n_q): arrays ``(ke, pot, hm)``
-        of shape (m,), tips (m, n, 2) and strain (m,)."""
-        if self.backend == "numba":
-            from .compiled.outputs import point_outputs_many
-
-            ke, pot, hm, tips, strain = point_outputs_many(
-                self._layout, np.ascontiguousarray(Q, dtype=float), np.ascontiguousarray(QD, dtype=float))
-            return ke, (pot if self.has_gravity else np.zeros_like(pot)), hm, tips, strain
-        out = [self.point_outputs(q, qd) for q, qd in zip(Q, QD)]
-        ke, pot, hm, tips, strain = (np.array(v, dtype=float) for v in zip(*out))
-        return ke, pot, hm, tips.reshape(len(out), self.n_links, 2), strain
-
-    def tip_positions(self, q) -> np.ndarray:
-        """Global tip position of each link [m], shape (n, 2)."""
-        return self.points(q).tips
-
-    def shape(self, q, n_per_link: int = 30) -> list[np.ndarray]:
-        """Global centreline of each link, for drawing: list of (k, 2) arrays [m]."""
-        beta = self.B @ q
-        R = np.zeros(2)
-        out = []
-        for i, fe in enumerate(self.fe):
-            x = np.linspace(0.0, fe.length, n_per_link)
-            Nw, _ = fe.fields_at(x)
-            w = Nw @ q[self.slices[i]] if fe.n_dof else np.zeros_like(x)
-            T = _rot(beta[i])
-            pts = R + np.stack([x, w], axis=1) @ T.T
-            out.append(pts)
-            R = pts[-1]
-        return out

@@ -23,6 +23,7 @@ import copy
 import difflib
 import itertools
 import math
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -271,14 +272,24 @@ def _base_config(source: str, base: Any, directory: Path) -> dict:
 
 
 def _with_fixed(source: str, base_name: str, base_raw: dict, fixed: list[str]) -> dict:
-    """The base with the fixed overrides, each checked in turn (an error names its item)."""
+    """The base with the fixed overrides: each applied in turn, then the model checked with
+    all of them (keys that only make sense together, such as a drive and its profile, are
+    set one by one). An error names the item that set the field, or ``set``."""
     config = base_raw
     for i, item in enumerate(fixed, start=1):
         try:
             config = apply_overrides(config, [item])
-            model_from_dict(config)
         except ConfigError as exc:
             raise _err(source, f"set[{i}]", item, f"{exc} (on base {base_name})") from None
+    try:
+        model_from_dict(config)
+    except ConfigError as exc:
+        field = re.sub(r"\[(\d+)\]", r".\1", str(exc.field))
+        i = next((i for i, item in reversed(list(enumerate(fixed, start=1)))
+                  if item.partition("=")[0].strip() in (field, re.sub(r"\.\d+\.", ".*.", field))), None)
+        if i is None:
+            raise _err(source, "set", fixed, f"{exc} (on base {base_name})") from None
+        raise _err(source, f"set[{i}]", fixed[i - 1], f"{exc} (on base {base_name})") from None
     return config
 
 
