@@ -82,9 +82,10 @@ def test_rigid_chain_driven_at_joint_1_matches_the_independent_solution():
 def test_flexible_motor_deployment_ledger_and_drive_impulse():
     """The motor-driven deployment (flexible links): the ledger closes through the latch;
     the plastic latch stops the hinge hardware only (see
-    docs/theory.md §Latch loads in mesh and step), so the drive takes no impulse there, unlike on the rigid chain; the latch shock
-    reaches the drive through the structure instead: after the latch the drive holds the
-    vibrating structure at its rate with a torque far above the rigid chain's zero."""
+    docs/theory.md §Latch loads in mesh and step), so the drive takes no impulse there,
+    unlike on the rigid chain; the latch shock reaches the drive through the structure
+    instead: after the latch the drive holds the vibrating structure at its rate with a
+    torque far above the rigid chain's zero."""
     r = simulate(paper(*SPIN, *MOTOR, "solver.t_end_s=3.6"))
     (ev,) = r.events
     assert abs(ev["drive_impulse_1_nms"]) < 1e-9 and abs(ev["drive_work_j"]) < 1e-9
