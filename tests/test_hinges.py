@@ -161,7 +161,8 @@ def test_friction_lock_times_agree_across_steps_and_schemes():
     times = []
     for scheme in ("newmark", "generalized-alpha"):
         for dt in (5e-4, 2.5e-4):
-            r = simulate(paper(HINGE_HALF, 'joints.*.torque_model="friction"', f'solver.scheme="{scheme}"',
+            r = simulate(paper(HINGE_HALF, 'joints.*.torque_model="friction"', "joints.1.torque_nm=3.825e-2",
+                               "joints.2.torque_nm=0.0225", f'solver.scheme="{scheme}"',
                                f"solver.dt_s={dt}", "solver.stop_at_lock=true", "solver.t_end_s=3.5"))
             times.append(r.events[0]["t_s"])
     assert max(times) - min(times) < 1e-3, times

@@ -80,7 +80,7 @@ def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
 
 # inlined at its one call site (in newton.newton_step, and so into loop.advance): no library
 # of its own for advance to link and optimize again (first compilation 31 s against 34-36 s)
-@njit(cache=True, inline="always", **NO_REFCOUNT)
+@njit(cache=True, **NO_REFCOUNT)
 def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix factored into
     ``ws.factors``; False if it is singular (``lr``: the low-rank arrays or None, see
@@ -156,7 +156,7 @@ def newton_residual(lay, perm, ws, q, qd, qdd, c_v, c_qdd):
     _free_residual(lay, ws.scratch, perm, q, qd, qdd, c_v, c_qdd, ws.R, ws.A, ws.Rf)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def newton_solve(lay, arrow, ws, lr, dx):
     """Overwrite ``dx`` with the solution of the factored matrix's system (with geometric
     stiffening, its Woodbury correction: :func:`_woodbury_factor`)."""

@@ -350,7 +350,7 @@ def _to_next_root(i, B, L, tc, tcy, q, qd, qdd, cb, sb, w, al, cols, JR, ER, DR,
         DR[1, col] = sb * v0 + cb * v1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def _stiffening_rows(i, lay, sc, cols, JR, cb, sb, mt, Mc0, Mc1, c_qdd):
     """The rows of link ``i`` that the Newton matrix's stiffening coupling needs (the pass
     from the root, with ``tangent``): ``sc.P_acc[i] = sum m J_p = d(sum m a_p)/dqdd`` of its
@@ -376,7 +376,7 @@ def _stiffening_rows(i, lay, sc, cols, JR, cb, sb, mt, Mc0, Mc1, c_qdd):
         P[i, 1, k] = sb * MCx[i, k] + cb * MCy[i, k]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def _stiffening(lay, sc, q, c_q, c_qdd, betas, F_own, R, A, tangent):
     """Add the geometric stiffness's forces ``K_G e`` of every link to ``R`` and, with
     ``tangent``, ``c_q K_G`` to its own-own block of ``A``, with ``K_G = kg_0 G_mass + kg_1

@@ -148,7 +148,7 @@ def _fresh(ws):
     ws.pause_steps[0] = 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
     """``qdd`` (and ``aux``) at time ``t`` from ``M_ff qdd_f = -R(q, qd, qdd)_f`` with
     ``qdd`` zero on the locked coordinates and the drives' on the driven ones (R is affine
@@ -177,7 +177,7 @@ def consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, **NO_REFCOUNT)
 def _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, h, guess, careful, p):
     """One Newton step of length ``h`` from ``(q, qd, qdd, aux)`` at ``t`` into ``wk.qn,
     qdn, qddn, auxn`` (:func:`.newton.newton_step` with the run's constants ``p``, the driven
