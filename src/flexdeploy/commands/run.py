@@ -62,7 +62,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         if not cache_is_warm():
             print("flexdeploy: compiling the numerical kernels (first run after installing only; "
-                  "about 30 s) ...", file=sys.stderr, flush=True)
+                  "about 2 minutes) ...", file=sys.stderr, flush=True)
     try:
         # a state that overflows is diagnosed by the simulation itself (SimulationError):
         # numpy's floating-point warnings on the way would only add lines to the message

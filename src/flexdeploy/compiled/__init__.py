@@ -53,7 +53,7 @@ def cache_is_warm(kernel=None) -> bool:
     directory numba itself uses for it (``NUMBA_CACHE_DIR`` if set, else ``__pycache__``
     beside the module if writable, else the user-wide cache: numba's cache locator, as the
     dispatcher's own ``FunctionCache`` finds it); False means the next run compiles the
-    kernels (about 30 s, once per installation)."""
+    kernels (about 2 minutes, once per installation)."""
     import glob
     import os
 
