@@ -45,13 +45,13 @@ from numba import njit  # noqa: E402
 
 from flexdeploy import load_model, simulate  # noqa: E402
 from flexdeploy.chain import Chain  # noqa: E402
-from flexdeploy.compiled import arrowhead, assembly, free_system, layout, loop, lowrank, ordering  # noqa: E402
+from flexdeploy.compiled import arrowhead, assembly, free_system, layout, lowrank, ordering, stepper  # noqa: E402
 
 
 @njit
-def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent):
+def _loop_assemble(n, lay, sc, q, qd, qdd, R, A, tangent, lowrank):
     for _ in range(n):
-        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, None)
+        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, tangent, False, lowrank, None)
 
 
 @njit
@@ -65,22 +65,24 @@ def _loop_gather(n, A, Af, perm, arrow, lr, lay, sc):
 
 @njit
 def _loop_factor(n, Af0, Z0, Af, A, perm, arrow, fac, lr, factor):
+    kind = free_system.NO_FACTORS
     for _ in range(n):
         Af[:, :] = Af0
         if lr is not None:
             lr.Xr[:, :] = Z0  # the low-rank factorization overwrites Xr with A_II^-1 Xr
         if factor:
-            free_system.factor_free(Af, A, perm, arrow, fac, lr)
+            kind = free_system.factor_free(Af, A, perm, arrow, fac, lr)
+    return kind
 
 
 @njit
-def _loop_apply(n, Af, arrow, fac, lr, x):
+def _loop_apply(n, Af, arrow, fac, lr, kind, x):
     # a fresh right-hand side each time: repeated solves in place shrink x into denormals
     # (c_qdd M dominates the matrix), which made this figure 3-5x too high at 32 links
     x0 = x.copy()
     for _ in range(n):
         x[:] = x0
-        free_system.apply_free_inplace(Af, arrow, fac, x, lr)
+        free_system.apply_free_inplace(Af, arrow, fac, x, lr, kind)
 
 
 def components(model, calls: int) -> None:
@@ -96,7 +98,6 @@ def components(model, calls: int) -> None:
     # as the compiled step: the low-rank arrowhead where ordering.use_lowrank
     lr = ordering.lowrank_structure(lay, perm, arrow)
     fac = free_system.new_factors(nf, arrow.n_int)
-    sc.lr_on[0] = lr is not None
     form = "low-rank" if lr is not None else "dense-coupled"
     print(f"{nq} DOFs, {arrow.n_int} interior, border {nq - arrow.n_int} ({form} arrowhead); {calls} calls each,"
           " compiled loop")
@@ -104,22 +105,23 @@ def components(model, calls: int) -> None:
     def timed(name, f, *args):
         f(1, *args)
         t0 = time.perf_counter()
-        f(calls, *args)
+        out = f(calls, *args)
         print(f"  {name:34s} {1e6 * (time.perf_counter() - t0) / calls:9.2f} us")
+        return out
 
-    timed("residual only", _loop_assemble, lay, sc, q, qd, qdd, R, A, False)
-    timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True)
+    timed("residual only", _loop_assemble, lay, sc, q, qd, qdd, R, A, False, lr is not None)
+    timed("residual and Newton matrix", _loop_assemble, lay, sc, q, qd, qdd, R, A, True, lr is not None)
     timed("gather the free matrix", _loop_gather, A, Af, perm, arrow, lr, lay, sc)
     # the whole gathered matrix: the copy below restores every entry
     Af0 = Af.copy() if lr is not None else A[np.ix_(perm, perm)].copy()
     Z0 = lr.Xr.copy() if lr is not None else np.zeros((0, 0))
     timed("copy of the matrix", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, lr, False)
-    timed("copy + arrowhead factorization", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, lr, True)
-    timed("solve with stored factors", _loop_apply, Af, arrow, fac, lr, np.ones(nf))
+    kind = timed("copy + arrowhead factorization", _loop_factor, Af0, Z0, Af, A, perm, arrow, fac, lr, True)
+    timed("solve with stored factors", _loop_apply, Af, arrow, fac, lr, kind, np.ones(nf))
 
 
 def predictor_errors() -> None:
-    from flexdeploy.compiled.loop import Stepper, event_targets
+    from flexdeploy.compiled.stepper import Stepper, event_targets
     from flexdeploy.integrate import StepState
     from flexdeploy.simulate import step_params
 
@@ -241,7 +243,7 @@ def allocations() -> None:
 def split(model) -> None:
     """Wall time per step against the time inside the compiled loop (``advance``)."""
 
-    inner = loop.advance
+    inner = stepper.advance
     spent = [0.0]
 
     def timed_advance(*args):
@@ -251,7 +253,7 @@ def split(model) -> None:
         return out
 
     simulate(model)
-    loop.advance = timed_advance
+    stepper.advance = timed_advance
     try:
         for _ in range(5):
             spent[0] = 0.0
@@ -262,7 +264,7 @@ def split(model) -> None:
             print(f"  {s} steps: {1e6 * wall / s:7.2f} us/step, inside advance {1e6 * spent[0] / s:7.2f}, "
                   f"outside {1e6 * (wall - spent[0]) / s:6.2f} ({1e3 * (wall - spent[0]):.1f} ms)")
     finally:
-        loop.advance = inner
+        stepper.advance = inner
 
 
 def main() -> None:

@@ -28,10 +28,10 @@ def _full_newton(model):
     """``model`` on the numpy backend with the step's own code, but a fresh Newton matrix
     at every iteration (no chord steps, no pauses): full Newton, the reference of the
     matrix policy."""
-    from flexdeploy.compiled import evaluation, loop
+    from flexdeploy.compiled import evaluation, loop, stepper
 
     full = loop.interpreted(loop.advance, {**evaluation.NUMPY_EVALUATION, "THETA_CHORD": -1.0, "B_PAUSE": 0})
-    with mock.patch.object(loop, "advance_numpy", full):
+    with mock.patch.object(stepper, "advance_numpy", full):
         return simulate(model, backend="numpy")
 
 
@@ -121,9 +121,9 @@ def test_assembly_from_inertia_invariants_is_the_point_sum():
         pts = layout.build_points(ch)
         for c in ((1.0, 2e3, 4e6), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             q, qd, qdd = q + 0.1, 1.1 * qd, qdd[::-1].copy()
-            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, pts)
-            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, None)
-            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, None)
+            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_pts, A_pts, True, False, False, pts)
+            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_inv, A_inv, True, False, False, None)
+            assembly.assemble(ch._layout, sc, q, qd, qdd, *c, R_res, A_inv.copy(), False, False, False, None)
             inertia = np.max(np.abs(ch.inertia_force(q, qd, qdd)))
             assert np.max(np.abs(R_inv - R_pts)) <= 1e-14 * inertia, name
             assert np.array_equal(R_res, R_inv), name
@@ -155,9 +155,9 @@ def test_newton_matrix_pattern_holds_every_entry_written():
         q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
         sc = layout.new_scratch(ch._layout)
         R, A = np.empty(nq), np.zeros((nq, nq))
-        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
+        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False, False, None)
         first = A.copy()
-        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
+        assembly.assemble(ch._layout, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False, False, None)
         assert np.array_equal(A, first), name
         assert not np.any(first[~inside]), name
         assert np.count_nonzero(first[inside]) > 0.5 * inside.sum(), name  # the pattern is not padded out
@@ -373,7 +373,7 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
     """Where the compiled step skips the assembly's reset (``evaluation.newton_matrix``):
     gathering with ``clear`` and zeroing ``arrow_leftover`` leaves ``A`` all zero, with every
     coordinate free and with a joint locked (whose pattern entries the gather does not
-    read), and the next assembly into it (scratch flag ``a_zero`` set: no reset) is bit for
+    read), and the next assembly into it (with ``a_zero``: no reset) is bit for
     bit a fresh one. (The dense-coupled arrowhead; the low-rank one:
     ``test_lowrank_arrowhead_is_the_newton_matrix``.)"""
     from conftest import chain_model
@@ -397,11 +397,10 @@ def test_gather_with_clear_leaves_the_newton_matrix_zero(monkeypatch):
         A, R, Af = np.zeros((nq, nq)), np.empty(nq), np.zeros((perm.size, perm.size))
         for _ in range(2):
             q, qd, qdd = (rng.normal(0, 0.3, nq) for _ in range(3))
-            sc.a_zero[0] = True  # A is all zero: the assembly skips its reset
-            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
-            assert not sc.a_zero[0]
+            # A is all zero: the assembly skips its reset
+            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, True, False, None)
             fresh = np.zeros((nq, nq))
-            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, None)
+            assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, fresh, True, False, False, None)
             assert np.array_equal(A, fresh)
             want = np.zeros_like(Af)
             arrowhead.gather_arrow(fresh, perm, arrow, want)
@@ -443,7 +442,7 @@ def _lowrank_full(Af, arrow, lr):
 @pytest.mark.parametrize("theory", ["timoshenko", "euler-bernoulli"])
 def test_lowrank_arrowhead_is_the_newton_matrix(theory):
     """The low-rank arrowhead (``ordering.use_lowrank``: 8 links, a border of 22): assembled
-    with the scratch's ``lr_on`` (the interior DOFs' couplings with the frame columns not
+    with ``lowrank`` (the interior DOFs' couplings with the frame columns not
     written, their rank-3 factors kept instead) and gathered by ``gather_lowrank``, the band
     blocks, the border block and the factors ``Xr YrT^T``, ``Yl Xl^T`` and (the links'
     frame-frame blocks) ``Ul YrT^T`` are the dense assembly's free matrix to round-off,
@@ -476,12 +475,12 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         q = ch.initial_state()[0] + rng.normal(0, 1e-2, nq)
         qd, qdd = rng.normal(0, 0.3, nq), rng.normal(0, 0.3, nq)
         R_ref, A_ref = np.empty(nq), np.zeros((nq, nq))
-        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, None)
+        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, 4e6, R_ref, A_ref, True, False, False,
+                          None)
         want = A_ref[np.ix_(perm, perm)]
         sc = layout.new_scratch(lay)
-        sc.lr_on[0] = True
         R, A, Af = np.empty(nq), np.zeros((nq, nq)), np.zeros((perm.size, perm.size))
-        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, None)
+        assembly.assemble(lay, sc, q, qd, qdd, 1.0, 2e3, 4e6, R, A, True, False, True, None)
         assert np.array_equal(R, R_ref)
         lowrank.gather_lowrank(A, perm, arrow, Af, lr, lay, sc, True)
         A[left[:, 0], left[:, 1]] = 0.0
@@ -492,10 +491,11 @@ def test_lowrank_arrowhead_is_the_newton_matrix(theory):
         assert np.array_equal(got != 0, (want != 0) | (got != 0)) and np.all(want[got == 0] == 0)
         wk = loop.new_workspace(lay, perm, arrow)
         ws = wk.newton
-        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, 2e3, 4e6)
-        assert ws.factors.mode[0] == 2  # the low-rank factors
+        assert wk.lowrank is not None  # the low-rank factors
+        kind = evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, 2e3, 4e6)
+        assert kind == free_system.ARROW
         x = -ws.Rf.copy()
-        free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
+        free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank, kind)
         sol = np.linalg.solve(want, -R_ref[perm])
         assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -568,11 +568,12 @@ def test_lowrank_solve_on_mixed_models(kind):
             q = ch.initial_state()[0] + rng.normal(0, 0.1, nq)
             qd, qdd = rng.normal(0, 1.0, nq), rng.normal(0, 1.0, nq)
             R, A = np.empty(nq), np.zeros((nq, nq))
-            assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, None)
-            assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, c_v, c_qdd)
-            assert ws.factors.mode[0] == 2
+            assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, c_v, c_qdd, R, A, True, False, False,
+                              None)
+            kind = evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, c_v, c_qdd)
+            assert kind == free_system.ARROW and wk.lowrank is not None
             x = -ws.Rf.copy()
-            free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank)
+            free_system.apply_free_inplace(ws.Af, arrow, ws.factors, x, wk.lowrank, kind)
             sol = np.linalg.solve(A[np.ix_(perm, perm)], -R[perm])
             assert np.max(np.abs(x - sol)) <= 1e-9 * np.max(np.abs(sol))
 
@@ -642,7 +643,7 @@ def test_newton_matrix_dense_fallback_factors_the_matrix_itself(name):
 
     def fresh(c_qdd):
         R, A = np.empty(nq), np.zeros((nq, nq))
-        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, None)
+        assembly.assemble(lay, layout.new_scratch(lay), q, qd, qdd, 1.0, 2e3, c_qdd, R, A, True, False, False, None)
         return R, A
 
     p0 = perm[0]
@@ -657,10 +658,11 @@ def test_newton_matrix_dense_fallback_factors_the_matrix_itself(name):
     ws = wk.newton
     assert (wk.lowrank is not None) == (name == "chain8_lowrank")
     for _ in range(2):  # the second time from what the first left in A
-        assert evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, 2e3, c_qdd)
+        kind = evaluation.newton_matrix(lay, perm, arrow, ws, wk.lowrank, q, qd, qdd, 1.0, 2e3, c_qdd)
         fac = ws.factors
-        assert fac.mode[0] == 1  # the dense fallback
+        assert kind == free_system.DENSE  # the dense fallback
+        assert not np.any(ws.A)  # and A cleared after it, as after the arrowhead's gather
         x = -ws.Rf.copy()
-        free_system.apply_free_inplace(ws.Af, arrow, fac, x, wk.lowrank)
+        free_system.apply_free_inplace(ws.Af, arrow, fac, x, wk.lowrank, kind)
         want = np.linalg.solve(A_ref[np.ix_(perm, perm)], -R_ref[perm])
         assert np.max(np.abs(x - want)) <= 1e-8 * np.max(np.abs(want))

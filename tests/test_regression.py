@@ -83,7 +83,7 @@ def test_one_step_of_both_backends_is_the_same(name):
     """One grid step from a perturbed state, a joint locked, by the stepper of each backend
     (the same Newton step, compiled and interpreted with the numpy evaluation): the same
     state to the Newton tolerance's round-off; the locked joint keeps its angle at rest."""
-    from flexdeploy.compiled.loop import Stepper, event_targets
+    from flexdeploy.compiled.stepper import Stepper, event_targets
     from flexdeploy.integrate import StepState
     from flexdeploy.simulate import step_params
 
@@ -102,8 +102,8 @@ def test_one_step_of_both_backends_is_the_same(name):
         st = Stepper(ch, step_params(model))
         runs.append(st.run(s0, 1, 1, free, event_targets([], [], []), np.zeros(st.out_w.shape[1]), restart=True))
     f, r = runs
-    assert f.code == r.code == Stepper.OK and f.tally.steps[0] == r.tally.steps[0] == 1
-    assert abs(int(f.tally.iterations[0]) - int(r.tally.iterations[0])) <= 1
+    assert f.code == r.code == Stepper.OK and f.counts.steps == r.counts.steps == 1
+    assert abs(f.counts.iterations - r.counts.iterations) <= 1
     assert np.max(np.abs(f.state.q - r.state.q)) <= 1e-12 * np.max(np.abs(r.state.q))
     assert f.state.q[1] == q[1] and f.state.qd[1] == 0.0
     for a, b in ((f.state.qd, r.state.qd), (f.state.qdd, r.state.qdd), (f.state.aux, r.state.aux)):
@@ -138,8 +138,8 @@ def test_arrowhead_solve_and_its_dense_fallback():
     arrow = layout.Arrow(blk_lo=lo, blk_hi=hi, blk_hb=hb, blk_nb=bnb, n_int=n_int)
     fac = free_system.new_factors(nf, n_int)
     Af = A.copy()
-    assert free_system.factor_free(Af, A, perm, arrow, fac, None) and fac.mode[0] == 1
-    x = free_system.apply_free(Af, arrow, fac, rhs, None)
+    assert free_system.factor_free(Af, A, perm, arrow, fac, None) == free_system.DENSE
+    x = free_system.apply_free(Af, arrow, fac, rhs, None, free_system.DENSE)
     assert np.allclose(x, np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
 
 

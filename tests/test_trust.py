@@ -140,12 +140,12 @@ def test_streamed_results_animate_and_give_modes_at_a_time(tmp_path, capsys):
 # ------------------------------------------- numbers independent of watching
 def test_progress_bar_and_chunks_change_no_number(tmp_path, monkeypatch):
     """Progress bar or not, and the compiled loop's call boundaries: the same files."""
-    from flexdeploy.compiled import loop
+    from flexdeploy.compiled import stepper
 
     model = fd.load_model(overrides=["solver.t_end_s=3.2"])[0]
     runs = {"quiet": fd.simulate(model), "bar": fd.simulate(model, progress=True)}
-    monkeypatch.setattr(loop, "ROWS_PER_CALL", 37)
-    monkeypatch.setattr(loop.Stepper.__init__, "__defaults__", (37,))
+    monkeypatch.setattr(stepper, "ROWS_PER_CALL", 37)
+    monkeypatch.setattr(stepper.Stepper.__init__, "__defaults__", (37,))
     runs["small buffers"] = fd.simulate(model)
     files = {}
     for name, r in runs.items():

@@ -543,10 +543,11 @@ class Chain(ChainOutputs):
             q, qd, qdd = (np.ascontiguousarray(v, dtype=float) for v in (q, qd, qdd))
             sc = self._scratch
             if want_mass:
-                assemble(self._layout, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, None)
+                assemble(self._layout, sc, q, qd, qdd, 0.0, 0.0, 1.0, R, M, True, False, False, None)
                 if self.stiffening:  # the coupling the compiled solve adds by Woodbury's identity
                     M += sc.sU @ sc.sV.T
-            assemble(self._layout, sc, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, None)
+            assemble(self._layout, sc, q, qd, qdd, float(c_q), float(c_qd), float(c_qdd), R, A, True, False, False,
+                     None)
             if self.stiffening:
                 A += sc.sU @ sc.sV.T
             return R, A, (M if want_mass else None)

@@ -2,7 +2,7 @@
 
 ``simulate(model) -> Result``. The steps lie on the grid ``t_k = k dt`` (the last one is
 shortened to end at ``t_end_s``); a lock splits the step it falls in. The stepper
-(:class:`flexdeploy.compiled.loop.Stepper`) takes every step, halving one whose Newton
+(:class:`flexdeploy.compiled.stepper.Stepper`) takes every step, halving one whose Newton
 iteration fails up to ``solver.max_step_cuts`` times, and returns here only at an event (a
 lock located in time), a failure (a :class:`SimulationError` that says where and why), a full
 output buffer or the end of a block of steps. Here the event is applied
@@ -22,7 +22,8 @@ import numpy as np
 from . import __version__
 from .chain import BACKENDS, Chain
 from .columns import flows
-from .compiled.loop import EventTargets, Stepper, event_targets
+from .compiled.stepper import EventTargets, Stepper, event_targets
+from .failures import SimulationError, singular_mass_message, stepping_failure
 from .hinges import STOP, contact_targets
 from .integrate import GeneralizedAlpha, StepState
 from .loads import base_summary, drive_summary, latch_summary, loop_summary, moment_summary
@@ -30,11 +31,7 @@ from .locking import lock_event
 from .model import Model
 from .recorder import Recorder
 from .results import Result, run_id
-from .verdict import massless_tip_section, verdict
-
-
-class SimulationError(RuntimeError):
-    """The time integration could not continue; the message says where and why."""
+from .verdict import latch_resolution_warnings, massless_tip_section, verdict
 
 
 @dataclass
@@ -51,17 +48,17 @@ class _Tally:
     phase: int = 1
     max_tip: dict = field(default_factory=dict)  # (phase, link) -> max |w_tip|
 
-    def add(self, run_tally, n_links: int) -> None:
-        """Add a call's :class:`flexdeploy.compiled.loop.LoopTally` (its flows are totals
-        from the run's start)."""
-        self.flows = run_tally.flows.copy()
-        self.newton_iterations += int(run_tally.iterations[0])
-        self.factorizations += int(run_tally.factorizations[0])
-        self.steps += int(run_tally.steps[0])
-        self.step_cuts += int(run_tally.step_cuts[0])
-        self.location_trials += int(run_tally.location_trials[0])
+    def add(self, run, n_links: int) -> None:
+        """Add what a call of the stepper (:class:`flexdeploy.compiled.stepper.LoopRun`) counted
+        and accumulated (its flows are totals from the run's start)."""
+        self.flows = run.tally.flows.copy()
+        self.newton_iterations += run.counts.iterations
+        self.factorizations += run.counts.factorizations
+        self.steps += run.counts.steps
+        self.step_cuts += run.counts.step_cuts
+        self.location_trials += run.counts.location_trials
         for i in range(n_links):
-            self.track_tip(i, float(run_tally.max_tip[i]))
+            self.track_tip(i, float(run.tally.max_tip[i]))
 
     def track_tip(self, link: int, w: float) -> None:
         key = (self.phase, link)
@@ -79,32 +76,6 @@ def step_params(model: Model):
                       x_rtol=float(sv.newton_rtol), x_atol=float(sv.newton_atol), max_iter=int(sv.newton_max_iter),
                       reuse=sv.newton_matrix == "reuse", max_cuts=int(sv.max_step_cuts),
                       lock_tol=float(sv.lock_tol_rad), every=int(model.output.every))
-
-
-def _failure_message(t: float, failure, model: Model) -> str:
-    sv = model.solver
-    if failure.reason == "max_iter":
-        cause = (f"Newton's method used all solver.newton_max_iter = {sv.newton_max_iter} iterations without "
-                 f"meeting its tolerance (last increment {failure.increment_norm:.3e}); raise "
-                 "solver.newton_max_iter (10-20 is usual)")
-        if sv.newton_max_iter >= 10:
-            cause += " or reduce solver.dt_s"
-    else:
-        cause = {
-            "diverged": "Newton's method diverged (its increments grew): reduce solver.dt_s; the motion is too "
-                        "fast for the step, or the configuration is singular",
-            "nonfinite": "the state became non-finite (inf/NaN): check the inputs for extreme values, or reduce "
-                         "solver.dt_s",
-            "singular": "the Newton matrix is singular: a link or joint without mass or stiffness?",
-        }.get(failure.reason, failure.reason)
-    return (f"time integration failed at t = {t:.6f} s after {failure.cuts} step cuts "
-            f"(last step {failure.h:.3e} s, solver.dt_s = {sv.dt_s:g}): {cause}; "
-            f"residual {failure.residual_norm:.3e} after {failure.iterations} iterations.")
-
-
-def _singular_mass_message(t: float) -> str:
-    return (f"the mass matrix is singular at t = {t:.6f} s: the inputs are valid one by one but numerically "
-            "extreme together (masses or stiffnesses many orders of magnitude apart?)")
 
 
 _THREADPOOLS = {}  # threadpoolctl controllers, by whether scipy.linalg was imported when made
@@ -196,9 +167,9 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
     # the initial accelerations made consistent (and with them the drive torques): a call of no steps
     start = stepper.run(state, 1, 0, free, event_targets([], [], []), tally.flows, True)
     if start.code == stepper.SINGULAR_MASS:
-        raise SimulationError(_singular_mass_message(state.t))
+        raise SimulationError(singular_mass_message(state.t))
     state = start.state
-    tally.add(start.tally, n)
+    tally.add(start, n)
     record(state)
     for i, w in enumerate(chain.tip_deflection(state.q)):
         tally.track_tip(i, float(w))
@@ -233,14 +204,14 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                 rec.record_batch(run.rows.t, run.rows.q, run.rows.qd, run.rows.flows, tally.phase, tally.lost)
             else:
                 rec.commit(run.rows.t, run.rows.flows, tally.phase, tally.lost)
-            tally.add(run.tally, n)
+            tally.add(run, n)
             if bar is not None:
                 bar.update(run.k_next - k)
             state, k = run.state, run.k_next
             if run.code in (stepper.STEP_FAILED, stepper.LOCATE_FAILED):
-                raise SimulationError(_stepping_failure(run, model, what))
+                raise SimulationError(stepping_failure(run, model, what))
             if run.code == stepper.SINGULAR_MASS:
-                raise SimulationError(_singular_mass_message(state.t))
+                raise SimulationError(singular_mass_message(state.t))
             if run.code == stepper.EVENT and what[run.target][0] == "contact":
                 change = what[run.target][1]
                 chain.joint_state.contact[change.joint] = change.to
@@ -263,7 +234,7 @@ def _simulate(model: Model, progress: bool, backend: str, compile_s) -> Result:
                         driven[j] = False
                         free = np.union1d(free, [j])
                         restart = True
-                    warnings_at_events += _latch_resolution(model, chain, state.q, free, j)
+                    warnings_at_events += latch_resolution_warnings(model, n, state.q, free, j)
                 else:  # the rates jumped: consistent accelerations
                     tally.lost += lost
                     driven[j] = False  # a drive ends at its latch
@@ -327,47 +298,6 @@ def _law_jump_restarts(model: Model, j: int) -> bool:
     be the jump over that inertia, on which generalized-alpha blows up; the model's warning
     names that case): there the run goes on from the same accelerations."""
     return not massless_tip_section(model, j)
-
-
-def _stepping_failure(run, model: Model, what: list) -> str:
-    """The message of a run that could not go on (:class:`flexdeploy.compiled.loop.LoopRun`;
-    ``what``: what its event targets are)."""
-    from .compiled.loop import LOCATE_FAILED
-
-    f = run.failure
-    if run.code == LOCATE_FAILED:
-        kind, x = what[run.target]
-        j = (x if kind == "latch" else x.joint) + 1
-        if f.reason == "converged":
-            return (f"lock of joint {j} near t = {run.state.t:.6f} s not located to solver.lock_tol_rad = "
-                    f"{model.solver.lock_tol_rad:g} rad")
-        return (f"Newton failed while locating the lock of joint {j} (trial step {f.h:.3e} s from t = "
-                f"{run.state.t:.6f} s): {f.reason}")
-    return _failure_message(run.state.t, f, model)
-
-
-def _latch_resolution(model: Model, chain: Chain, q: np.ndarray, free: np.ndarray, j: int) -> list[str]:
-    """Warnings when ``solver.dt_s`` does not resolve joint ``j``'s latch, engaged at ``q``:
-    the mode it holds (more than a tenth of its period), or its damper's time constant on
-    the tip section it acts on (``J / c_L``, ``J`` that section's rotary inertia: more than a
-    tenth of it), each naming the step that would (docs/theory.md §Hinge laws)."""
-    from .modes import latched_mode
-
-    out = []
-    dt = model.solver.dt_s
-    f_hz, share = latched_mode(model, q, [i + 1 for i in range(chain.n_links) if i not in free], j + 1)
-    if f_hz > 0 and dt > 0.1 / f_hz:
-        out.append(f"the latch of joint {j + 1} holds a mode of {f_hz:.4g} Hz (its spring {100 * share:.3g} % of "
-                   f"the mode's stiffness energy), period {1 / f_hz:.3g} s: solver.dt_s = {dt:g} does not resolve it; "
-                   f"solver.dt_s = {0.1 / f_hz:.2g} (a tenth of the period) would")
-    c = model.joints[j].latch_damping_nms_per_rad or 0.0
-    inertia = model.links[j - 1].tip_rotary_inertia_kg_m2 if j > 0 else 0.0
-    if c > 0 and inertia > 0 and dt > 0.1 * inertia / c:
-        out.append(f"the latch damper of joint {j + 1} acts on link {j}'s tip section with the time constant "
-                   f"J / c = {inertia / c:.3g} s (its rotary inertia over the damping): solver.dt_s = {dt:g} does not "
-                   f"resolve it, and the peak latch torque, set at the contact, depends on the step; "
-                   f"solver.dt_s = {0.1 * inertia / c:.2g} would")
-    return out
 
 
 def _max_tip_table(tally: _Tally) -> dict:

@@ -124,3 +124,27 @@ def verdict(model: Model, max_residual: float, max_tip: dict, step_cuts: int, ro
     if failed:
         return Verdict("failed", failed, warnings)
     return Verdict("warning" if warnings else "ok", warnings, warnings)
+
+
+def latch_resolution_warnings(model: Model, n_links: int, q: np.ndarray, free: np.ndarray, j: int) -> list[str]:
+    """Warnings when ``solver.dt_s`` does not resolve joint ``j``'s latch, engaged at ``q``:
+    the mode it holds (more than a tenth of its period), or its damper's time constant on
+    the tip section it acts on (``J / c_L``, ``J`` that section's rotary inertia: more than a
+    tenth of it), each naming the step that would (docs/theory.md §Hinge laws)."""
+    from .modes import latched_mode
+
+    out = []
+    dt = model.solver.dt_s
+    f_hz, share = latched_mode(model, q, [i + 1 for i in range(n_links) if i not in free], j + 1)
+    if f_hz > 0 and dt > 0.1 / f_hz:
+        out.append(f"the latch of joint {j + 1} holds a mode of {f_hz:.4g} Hz (its spring {100 * share:.3g} % of "
+                   f"the mode's stiffness energy), period {1 / f_hz:.3g} s: solver.dt_s = {dt:g} does not resolve it; "
+                   f"solver.dt_s = {0.1 / f_hz:.2g} (a tenth of the period) would")
+    c = model.joints[j].latch_damping_nms_per_rad or 0.0
+    inertia = model.links[j - 1].tip_rotary_inertia_kg_m2 if j > 0 else 0.0
+    if c > 0 and inertia > 0 and dt > 0.1 * inertia / c:
+        out.append(f"the latch damper of joint {j + 1} acts on link {j}'s tip section with the time constant "
+                   f"J / c = {inertia / c:.3g} s (its rotary inertia over the damping): solver.dt_s = {dt:g} does not "
+                   f"resolve it, and the peak latch torque, set at the contact, depends on the step; "
+                   f"solver.dt_s = {0.1 * inertia / c:.2g} would")
+    return out

@@ -33,8 +33,8 @@ owned by the caller; functions compiled without reference counting
 (:data:`numba_internals.NO_REFCOUNT`) allocate nothing. Padded index rows (``-1`` = unused,
 always at the end of a row) are skipped with ``continue``, never left with ``break``: a
 ``break`` in a loop of a numba-inlined helper keeps an NRT incref/decref pair per array
-argument in every call (35 ns against 1 ns per call, ``python benchmarks/profile_step.py
---refcount``).
+argument in every call (measured by ``python benchmarks/profile_step.py --refcount``;
+docs/performance.md, "Measurements behind the code").
 
 numba checks a cached function against its own source file only, and a caller's cached code
 embeds its callees' from other files here: after an edit of one file of this package (a

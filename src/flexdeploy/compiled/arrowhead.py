@@ -158,8 +158,7 @@ def gather_arrow(A, perm, arrow, Af, clear=False):
     ``clear``: zero each entry of ``A`` as it is read. The pattern holds every entry the
     assembly writes (``Layout.Z_ptr``, ``Z_idx``), so with those of :func:`arrow_leftover` zeroed as well
     ``A`` is all zero after it, and the next assembly can skip its reset: the
-    reset costs a pass over ``A`` (1.4 us at 98 DOFs, 120 us at 800), clearing what is
-    read anyway next to nothing."""
+    reset costs a pass over ``A``'s pattern, clearing what is read anyway next to nothing."""
     blk_lo, blk_hi, blk_hb, blk_nb = arrow.blk_lo, arrow.blk_hi, arrow.blk_hb, arrow.blk_nb
     n_int = arrow.n_int
     for b in range(blk_lo.size):

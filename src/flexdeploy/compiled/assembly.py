@@ -34,19 +34,29 @@ def runtime(flag):
     """``flag`` as a run-time boolean. numba compiles a function once for each *literal*
     value of a flag argument (a constant ``True`` at the call); passed through here, the
     assembly is compiled once for every use, and for the booleans a call from Python passes
-    (measured: 15.9 s of compilation for two literal versions of the assembly and its
-    callees)."""
+    (each literal version is a compilation of the assembly and its callees of its own)."""
     return bool(flag)
 
 
+@njit(cache=True, inline="always")
+def clear_pattern(lay, A):
+    """Zero the entries of ``A`` the assembly adds to (``Layout.Z_ptr``, ``Z_idx``); the
+    others are zero from its allocation and never written (a dense reset is n_q^2: 5 MB at
+    32 links)."""
+    Z_ptr, Z_idx = lay.Z_ptr, lay.Z_idx
+    for r in range(Z_ptr.size - 1):
+        for k in range(Z_ptr[r], Z_ptr[r + 1]):
+            A[r, Z_idx[k]] = 0.0
+
+
 @njit(cache=True, **NO_REFCOUNT)
-def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
+def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, a_zero, lowrank, points):
     """``R`` and, with ``tangent``, ``A``, from per-link inertia invariants (``R`` and the
     pattern of ``A``, ``Layout.Z_ptr``, ``Z_idx``, are reset: ``A`` must be zero elsewhere, as from
-    ``np.zeros``; without ``tangent`` ``A`` is not touched; the reset is skipped when the
-    scratch's flag ``a_zero[0]`` says the caller left ``A`` all zero, as
-    ``evaluation.newton_matrix`` does after :func:`gather_arrow` with ``clear``; the
-    assembly sets it back to 0). ``points``: None, or the mass points
+    ``np.zeros``; without ``tangent`` ``A`` is not touched; ``a_zero``: the caller left ``A``
+    all zero, the reset is skipped, as ``evaluation.newton_matrix`` does, which clears ``A``
+    after each use). ``lowrank``: in the low-rank arrowhead form (below; only with
+    ``tangent``). ``points``: None, or the mass points
     (:class:`.layout.Points`) to evaluate the same per-link sums point by point instead
     (:func:`_link_sums_points`), the direct form the invariants are checked against
     (tests/test_compiled_loop.py); with None, numba compiles none of that code.
@@ -77,7 +87,7 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     B, L, tc, tcy, fc, sl_lo, sl_hi = lay.B, lay.L, lay.tc, lay.tcy, lay.fc, lay.sl_lo, lay.sl_hi
     K_val, C_val, grav, mtot, MCx = lay.K_val, lay.C_val, lay.grav, lay.mtot, lay.MCx
     MCy, E_ptr, E_idx, E_M, E_G, E_link = lay.MCy, lay.E_ptr, lay.E_idx, lay.E_M, lay.E_G, lay.E_link
-    Z_ptr, Z_idx, D_off, D_val = lay.Z_ptr, lay.Z_idx, lay.D_off, lay.D_val
+    D_off, D_val = lay.D_off, lay.D_val
     n, nq = B.shape
     nf = fc.shape[1]
     # M_E e, G_E e, M_E e', G_E e', M_E e'', G_E e'' (zero in the rows of the joint angles);
@@ -85,27 +95,22 @@ def assemble(lay, sc, q, qd, qdd, c_q, c_qd, c_qdd, R, A, tangent, points):
     yM, yG, yMd, yGd, yMdd, yGdd, JR, ER = sc.yM, sc.yG, sc.yMd, sc.yGd, sc.yMdd, sc.yGdd, sc.JR, sc.ER
     DR, AR, cols, JRl, XRl, ya, yb, betas = sc.DR, sc.AR, sc.cols, sc.JRl, sc.XRl, sc.ya, sc.yb, sc.betas
     v_own, w_own, g_own, F_own, s2_own, v1v = sc.v_own, sc.w_own, sc.g_own, sc.F_own, sc.s2_own, sc.v1v
-    f_int, fC, a_zero, Pc, Qc, lr_on, ownb = sc.f_int, sc.fC, sc.a_zero, sc.Pc, sc.Qc, sc.lr_on, sc.ownb
+    f_int, fC, Pc, Qc, ownb = sc.f_int, sc.fC, sc.Pc, sc.Qc, sc.ownb
     has_int, Uc, rc_link, kg = sc.has_int, sc.Uc, sc.rc_link, sc.kg
     stiff = lay.stiffening  # geometric stiffening: the coefficients kg of each link (_stiffening)
-    # the low-rank arrowhead (lr_on, set by loop.new_workspace): the couplings of
+    # the low-rank arrowhead (lowrank: a workspace with its arrays): the couplings of
     # the interior own DOFs with the frame columns are not written to A but kept as the
     # factors of their rank-3 form (Pc, Qc and the vectors MCx, MCy, w_own, v_own; see
     # gather_lowrank); the own DOFs in the border (ownb) are written as usual. For a link
     # with an interior block (has_int) the frame-frame block, rank 3 on the same Qc, is kept
     # as its other factor Uc too and added in that block's Schur update (lowrank_factor)
-    lowrank = tangent and lr_on[0]
+    lowrank = tangent and lowrank
     R[:] = 0.0
     JR[:, :] = 0.0
     AR[:] = 0.0
-    if tangent and not a_zero[0]:
-        # reset only the entries the assembly adds to (``Layout.Z_ptr``, ``Z_idx``); the others of
-        # A are zero from its allocation and never written (a dense reset is n_q^2: 5 MB at 32 links)
-        for r in range(nq):
-            for k in range(Z_ptr[r], Z_ptr[r + 1]):
-                A[r, Z_idx[k]] = 0.0
+    if tangent and not a_zero:
+        clear_pattern(lay, A)
     if tangent:
-        a_zero[0] = False  # A holds this assembly now
         ER[:, :] = 0.0
         DR[:, :] = 0.0
     if lay.base_cols[0] >= 0:

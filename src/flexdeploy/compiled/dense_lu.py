@@ -3,9 +3,9 @@
 the free Newton system.
 
 The elimination updates each row below the pivot as a slice (``S[r, k + 1:]``), a loop
-without index arithmetic that LLVM vectorizes: a 94 x 94 border (32 links) factors in
-74 us against 144 us indexing ``S[r, c]``, and LAPACK's ``getrf`` (through numba's private
-entry point) in 49 us, about 1.5 % of that chain's step: not worth a private API.
+without index arithmetic that LLVM vectorizes: about twice as fast as indexing ``S[r, c]``;
+LAPACK's ``getrf`` (through numba's private entry point) would save under 2 % of a 32-link
+chain's step, not worth a private API (docs/performance.md, "Measurements behind the code").
 """
 
 from __future__ import annotations

@@ -18,8 +18,8 @@ def _diag_axpy(y, v, x, o):
     (which numba wraps around, and which keeps LLVM from vectorizing it)."""
     n = y.size
     r0 = max(0, -o)
-    r1 = max(r0, min(n, n - o))  # (an empty range, not an early return: in a numba-inlined
-    # helper that keeps reference counts on its arrays, 0.7 us per output row)
+    r1 = max(r0, min(n, n - o))  # (an empty range, not an early return: that keeps
+    # reference counts on the arrays of a numba-inlined helper, in every call)
     yv = y[r0:r1]
     vv = v[r0:r1]
     xv = x[r0 + o:r1 + o]
@@ -31,8 +31,9 @@ def _diag_axpy(y, v, x, o):
 def _band_products(D_off, D_val, q, qd, qdd, yM, yG, yMd, yGd, yMdd, yGdd, yK, yC, tangent, damped):
     """``M_E q, G_E q, G_E q', M_E q'', K q`` (and with ``tangent`` ``M_E q', G_E q''``, with
     ``damped`` ``C q'``) from the diagonal storage (``Layout.D_off``, ``D_val``), each a loop over one
-    diagonal at a time that LLVM vectorizes: 1.5 us for the five of the paper case against
-    2.5 us row by row on the CSR (whose accumulators chain one addition per entry). Each
+    diagonal at a time that LLVM vectorizes, faster than row by row on the CSR (whose
+    accumulators chain one addition per entry; docs/performance.md, "Measurements behind
+    the code"). Each
     ``y[r]`` sums its terms in ascending column order, as the CSR rows do, and the padding
     adds exact zeros: the same numbers to the last bit for finite states (a non-finite
     entry of ``q`` spreads over its whole diagonal band here, 0 inf = NaN; the step

@@ -4,14 +4,15 @@ The Newton step (:mod:`.newton`) and the stepping of a run (:mod:`.loop`) are wr
 once, in the subset of Python that numba compiles. Everything they need from the model goes
 through the nine functions of this module, whose first argument is the *system*::
 
-    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd) -> bool
+    newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd) -> kind
         residual and Newton matrix at the iterate (the residual of the free coordinates
-        into ws.Rf), the matrix of the free coordinates factored; False if singular
-        (c_q = c_v = 0, c_qdd = 1: the mass matrix, for consistent accelerations)
+        into ws.Rf), the matrix of the free coordinates factored; what the factors hold
+        (free_system.ARROW, DENSE; NO_FACTORS if singular) (c_q = c_v = 0, c_qdd = 1: the
+        mass matrix, for consistent accelerations)
     newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
         the residual only, into ws.Rf (the factors are kept)
-    newton_solve(system, arrow, ws, lr, dx)
-        dx <- (the factored matrix)^-1 dx
+    newton_solve(system, arrow, ws, lr, dx, kind)
+        dx <- (the factored matrix)^-1 dx (kind: what newton_matrix returned)
     energy_flows(system, q, qd, qn, qdn, flows)
         flows += the work of the joint torques and the energy dissipated by damping over a
         step from (q, qd) to (qn, qdn), trapezoidal on the coordinate increments [J]
@@ -60,9 +61,9 @@ from ..drives import prescribe_joints, record_drive_torques
 from ..elements.stiffening import record_stiffening_work
 from ..hinges import advance_joint_state, joint_flows, loop_dissipation
 from .arrowhead import gather_arrow
-from .assembly import assemble, runtime
+from .assembly import assemble, clear_pattern, runtime
 from .dense_lu import lu_factor, lu_solve
-from .free_system import apply_free_inplace, factor_arrow, factor_dense
+from .free_system import ARROW, DENSE, NO_FACTORS, apply_free_inplace, factor_arrow, factor_dense
 from .link_terms import stiffening_forms, tip_w
 from .lowrank import gather_lowrank
 from .numba_internals import NO_REFCOUNT
@@ -75,32 +76,28 @@ from .outputs import _point_outputs_into
 def _free_residual(lay, sc, perm, q, qd, qdd, c_v, c_qdd, R, A, Rf):
     """The residual at the current iterate, of the free coordinates ``perm`` in that order
     into ``Rf``; the factors are kept (``A`` is not touched)."""
-    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), None)
+    assemble(lay, sc, q, qd, qdd, 1.0, c_v, c_qdd, R, A, runtime(False), runtime(False), runtime(False), None)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
 
 
 # inlined at its one call site (in newton.newton_step, and so into loop.advance): no library
-# of its own for advance to link and optimize again (first compilation 31 s against 34-36 s)
+# of its own for advance to link and optimize again (a shorter first compilation)
 @njit(cache=True, **NO_REFCOUNT)
 def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix factored into
-    ``ws.factors``; False if it is singular (``lr``: the low-rank arrays or None, see
+    ``ws.factors``; returns what they hold (``free_system.ARROW``, ``DENSE``, or
+    ``NO_FACTORS``: singular; ``lr``: the low-rank arrays or None, see
     :func:`.free_system.factor_free`).
 
-    The matrix is gathered out of ``ws.A`` with ``clear`` (and the pattern entries it does
-    not read, ``ws.leftover``, zeroed): ``A`` is then all zero, which the scratch's flag
-    ``a_zero`` records, and the next assembly skips its reset. (The entries the gather does
-    not read are those of locked coordinates, which nothing reads while this workspace
-    lives; zeroing them keeps ``A`` exactly zero, so that no reader needs to know which
-    entries are stale.) If the arrowhead elimination meets a small pivot, ``A`` is
-    assembled again for the dense fallback: onto zeros if it was cleared, with its reset if
-    not (the flag says which; ``test_newton_matrix_dense_fallback_factors_the_matrix_itself``),
-    and left assembled (flag 0)."""
+    ``ws.A`` is all zero between calls, so the assembly skips its reset: the matrix is
+    gathered out of it with ``clear``, and the pattern entries the gather does not read
+    (``ws.leftover``: those of locked coordinates) are zeroed. If the arrowhead elimination
+    meets a small pivot, ``A`` is assembled again for the dense fallback, which reads every
+    entry, and cleared after it (``test_newton_matrix_dense_fallback_factors_the_matrix_itself``)."""
     R, A, Rf, Af, fac, sc = ws.R, ws.A, ws.Rf, ws.Af, ws.factors, ws.scratch
     left = ws.leftover
-    a_zero = sc.a_zero
-    assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
+    assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), runtime(True), runtime(lr is not None), None)
     for a in range(perm.size):
         Rf[a] = R[perm[a]]
     if lr is not None:
@@ -109,30 +106,27 @@ def newton_matrix(lay, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
         gather_arrow(A, perm, arrow, Af, True)
     for e in range(left.shape[0]):
         A[left[e, 0], left[e, 1]] = 0.0
-    a_zero[0] = True
     st = factor_arrow(Af, arrow, fac, lr)
     if st == 1:
         # the dense LU needs every entry: assembled without the low-rank form
-        lr_on = sc.lr_on
-        on = lr_on[0]
-        lr_on[0] = False
-        assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), None)
-        lr_on[0] = on
-        ok = factor_dense(A, perm, fac)
+        assemble(lay, sc, q, qd, qdd, c_q, c_v, c_qdd, R, A, runtime(True), runtime(True), runtime(False), None)
+        kind = DENSE if factor_dense(A, perm, fac) else NO_FACTORS
+        clear_pattern(lay, A)
     else:
-        ok = st == 0
-    if ok and lay.stiffening:
-        ok = _woodbury_factor(Af, arrow, fac, lr, sc, perm, ws.dx)
-    return ok
+        kind = ARROW if st == 0 else NO_FACTORS
+    if kind != NO_FACTORS and lay.stiffening and not _woodbury_factor(Af, arrow, fac, lr, sc, perm, ws.dx, kind):
+        kind = NO_FACTORS
+    return kind
 
 
 @njit(cache=True, inline="always")
-def _woodbury_factor(Af, arrow, fac, lr, sc, perm, x):
+def _woodbury_factor(Af, arrow, fac, lr, sc, perm, x, kind):
     """The geometric stiffening's coupling ``sU sV^T`` (:func:`.link_terms._stiffening`),
     outside the factored matrix's pattern, added by the Woodbury identity:
     ``(A + U V^T)^-1 = A^-1 - Y C^-1 V^T A^-1`` with ``Y = A^-1 U`` (``sc.wY``, one solve per
     column) and ``C = I + V^T Y`` (``sc.wC``, factored), both on the free coordinates
-    ``perm`` (``x``: a work vector of their size). False if ``C`` is singular."""
+    ``perm`` (``x``: a work vector of their size; ``kind``: what ``fac`` holds). False if
+    ``C`` is singular."""
     U, V, Y, Vp, C, piv = sc.sU, sc.sV, sc.wY, sc.wV, sc.wC, sc.wpiv
     m = U.shape[1]
     nf = perm.size
@@ -140,7 +134,7 @@ def _woodbury_factor(Af, arrow, fac, lr, sc, perm, x):
         for a in range(nf):
             x[a] = U[perm[a], c]
             Vp[a, c] = V[perm[a], c]
-        apply_free_inplace(Af, arrow, fac, x, lr)
+        apply_free_inplace(Af, arrow, fac, x, lr, kind)
         for a in range(nf):
             Y[a, c] = x[a]
     for c in range(m):
@@ -159,10 +153,11 @@ def newton_residual(lay, perm, ws, q, qd, qdd, c_v, c_qdd):
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def newton_solve(lay, arrow, ws, lr, dx):
-    """Overwrite ``dx`` with the solution of the factored matrix's system (with geometric
-    stiffening, its Woodbury correction: :func:`_woodbury_factor`)."""
-    apply_free_inplace(ws.Af, arrow, ws.factors, dx, lr)
+def newton_solve(lay, arrow, ws, lr, dx, kind):
+    """Overwrite ``dx`` with the solution of the factored matrix's system (``kind``: what
+    :func:`newton_matrix` returned; with geometric stiffening, its Woodbury correction:
+    :func:`_woodbury_factor`)."""
+    apply_free_inplace(ws.Af, arrow, ws.factors, dx, lr, kind)
     if lay.stiffening:
         sc = ws.scratch
         Y, Vp, t = sc.wY, sc.wV, sc.wt
@@ -240,7 +235,7 @@ def step_loads(lay, ws, q_old, q, qd, qdd, flows, accumulate):
     if not any_driven and not lay.stiffening:
         return
     sc = ws.scratch
-    assemble(lay, sc, q, qd, qdd, 1.0, 0.0, 0.0, ws.R, ws.A, runtime(False), None)
+    assemble(lay, sc, q, qd, qdd, 1.0, 0.0, 0.0, ws.R, ws.A, runtime(False), runtime(False), runtime(False), None)
     if any_driven:
         record_drive_torques(lay.flows, driven, ws.R, q_old, q, flows, accumulate)
     if lay.stiffening:
@@ -261,14 +256,14 @@ def track_tips(lay, q, max_tip):
 
 def _numpy_newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, c_q, c_v, c_qdd):
     """Residual and Newton matrix at ``(q, qd, qdd)``, the free matrix LU-factored into
-    ``ws.factors`` (:class:`DenseFactors`); False if it is singular."""
+    ``ws.factors`` (:class:`DenseFactors`): ``DENSE``, or ``NO_FACTORS`` if it is singular."""
     from scipy.linalg import lu_factor
 
     R, A, _ = system.residual_and_tangent(q, qd, qdd, c_q, c_v, c_qdd, want_mass=False)
     ws.Rf[:] = R[perm]
     lu, piv = lu_factor(A[np.ix_(perm, perm)], check_finite=False)
     ws.factors.lu, ws.factors.piv = lu, piv
-    return bool(np.all(np.diag(lu) != 0.0))
+    return DENSE if np.all(np.diag(lu) != 0.0) else NO_FACTORS
 
 
 def _numpy_newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd):
@@ -276,7 +271,7 @@ def _numpy_newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd):
     ws.Rf[:] = system.residual(q, qd, qdd)[perm]
 
 
-def _numpy_newton_solve(system, arrow, ws, lr, dx):
+def _numpy_newton_solve(system, arrow, ws, lr, dx, kind):
     """Overwrite ``dx`` with the solution of the factored matrix's system."""
     from scipy.linalg import lu_solve
 

@@ -147,10 +147,8 @@ class Scratch(NamedTuple):
     v1v: np.ndarray  # (nq,)
     f_int: np.ndarray  # (nq,) internal (elastic and damping) forces
     fC: np.ndarray  # (nq,)
-    a_zero: np.ndarray  # (1,) bool: the caller left A all zero (the assembly skips its reset)
     Pc: np.ndarray  # (n, nf, 3) low-rank factors of the frame couplings
     Qc: np.ndarray  # (n, nf, 3)
-    lr_on: np.ndarray  # (1,) bool: assemble in the low-rank arrowhead form
     ownb: np.ndarray  # (n, w) int: own border DOFs of each link (_own_border)
     has_int: np.ndarray  # (n,) bool: the link has interior DOFs
     Uc: np.ndarray  # (n, nf, 3) the frame-frame factor of each link
@@ -184,8 +182,8 @@ def new_scratch(lay) -> Scratch:
     return Scratch(yM=z(nq), yG=z(nq), yMd=z(nq), yGd=z(nq), yMdd=z(nq), yGdd=z(nq), JR=z((2, nq)),
                    ER=z((2, nq)), DR=z((2, nq)), AR=z(2), cols=z(nf, dtype=np.int64), JRl=z((2, nf)),
                    XRl=z((2, nf)), ya=z(n), yb=z(n), betas=z(n), v_own=z(nq), w_own=z(nq), g_own=z(nq),
-                   F_own=z((n, 2)), s2_own=z(n), v1v=z(nq), f_int=z(nq), fC=z(nq), a_zero=z(1, dtype=np.bool_),
-                   Pc=z((n, nf1, 3)), Qc=z((n, nf1, 3)), lr_on=z(1, dtype=np.bool_), ownb=ownb, has_int=has_int,
+                   F_own=z((n, 2)), s2_own=z(n), v1v=z(nq), f_int=z(nq), fC=z(nq),
+                   Pc=z((n, nf1, 3)), Qc=z((n, nf1, 3)), ownb=ownb, has_int=has_int,
                    Uc=z((n, nf1, 3)), rc_link=_rotary_links(lay), **_momentum_scratch(lay),
                    **_stiffening_scratch(lay))
 

@@ -22,7 +22,7 @@ tip deflections and records an output row every ``output.every`` grid steps.
 Like the Newton step, :func:`advance` is written once for both backends and reaches the
 model only through :mod:`.evaluation`: compiled on the numba backend (the system is the
 chain's layout), interpreted on the numpy backend (:data:`advance_numpy`, the system is the
-chain itself). :class:`Stepper` is its Python driver.
+chain itself). :class:`.stepper.Stepper` is its Python driver.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..integrate import StepState
 from ..interpreted import interpreted
 from .evaluation import (
     NUMPY_EVALUATION,
@@ -47,11 +46,20 @@ from .evaluation import (
     track_tips,
 )
 from .events import crossing, illinois_next
-from .free_system import new_factors
+from .free_system import NO_FACTORS, new_factors
 from .layout import Arrow, new_scratch
 from .lowrank import LowRank
 from .momentum import hold_momentum
-from .newton import CONVERGED, KAPPA, STATUS_NAMES, THETA_CHORD, THETA_MAX, NewtonWorkspace, newton_step
+from .newton import (
+    CONVERGED,
+    KAPPA,
+    THETA_CHORD,
+    THETA_MAX,
+    NewtonMemory,
+    NewtonWorkspace,
+    fresh_memory,
+    newton_step,
+)
 from .numba_internals import NO_REFCOUNT, load_quickly
 from .ordering import arrow_leftover, lowrank_structure
 
@@ -90,12 +98,23 @@ class EventTargets(NamedTuple):
     direction: np.ndarray  # (m,) +1 or -1
 
 
+class StepCounts(NamedTuple):
+    """What a call of :func:`advance` counts."""
+
+    iterations: int  # Newton iterations (linear solves)
+    factorizations: int  # of the Newton matrix
+    steps: int  # steps taken
+    step_cuts: int  # halvings of steps that did not converge
+    location_trials: int  # trial steps of lock locations
+
+
 class Outcome(NamedTuple):
     """What :func:`advance` returns: the next grid step to take, the time reached, the rows
-    recorded, why it stopped (``code``), the event target of an event, the predictor's history
-    length and the step length the next step may double (to continue from), and for a
-    failure the step tried, its cuts and the Newton step's last :class:`.newton.NewtonOutcome`
-    fields (``status``: ``newton.STATUS_NAMES``)."""
+    recorded, why it stopped (``code``), the event target of an event, what the next call
+    continues from (the predictor's history length, the step length the next step may
+    double, the Newton step's memory), what it counted, and for a failure the step tried,
+    its cuts and the Newton step's last :class:`.newton.NewtonOutcome` fields (``status``:
+    ``newton.STATUS_NAMES``)."""
 
     k: int
     t: float
@@ -104,6 +123,8 @@ class Outcome(NamedTuple):
     target: int
     n_hist: int
     h_ok: float
+    memory: NewtonMemory
+    counts: StepCounts
     h: float
     cuts: int
     status: int
@@ -130,36 +151,24 @@ class LoopWorkspace(NamedTuple):
 
 
 class LoopTally(NamedTuple):
-    """What :func:`advance` accumulates over its steps (one-element arrays, so that the
-    compiled loop adds to them in place)."""
+    """What :func:`advance` accumulates over its steps, in place."""
 
     flows: np.ndarray  # (n_flows,) the energy flows from the run's start [J] (flexdeploy.columns.flows)
-    iterations: np.ndarray  # (1,) int: Newton iterations (linear solves) of this call
-    factorizations: np.ndarray  # (1,) int: Newton-matrix factorizations of this call
-    steps: np.ndarray  # (1,) int: steps taken by this call
-    step_cuts: np.ndarray  # (1,) int: halvings of steps that did not converge
-    location_trials: np.ndarray  # (1,) int: trial steps of lock locations
     max_tip: np.ndarray  # (n,) the largest |tip deflection| of each link in this call [m]
-
-
-@njit(cache=True, inline="always")
-def _fresh(ws):
-    """The next Newton step starts afresh: its matrix at the predictor (no kept factors,
-    no pause)."""
-    ws.factors_valid[0] = False
-    ws.pause_steps[0] = 0
 
 
 @njit(cache=True, **NO_REFCOUNT)
 def consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
     """``qdd`` (and ``aux``) at time ``t`` from ``M_ff qdd_f = -R(q, qd, qdd)_f`` with
     ``qdd`` zero on the locked coordinates and the drives' on the driven ones (R is affine
-    in qdd); False if the mass matrix is singular."""
+    in qdd); False if the mass matrix is singular. The factors then hold the mass matrix:
+    the next step starts afresh (:func:`.newton.fresh_memory`)."""
     for r in range(q.size):
         qdd[r] = 0.0
     prescribe(system, t, q, qd, qdd, aux)
     if perm.size:
-        if not newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, 0.0, 0.0, 1.0):
+        kind = newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, 0.0, 0.0, 1.0)
+        if kind == NO_FACTORS:
             return False
         dx = ws.dx
         # and one step of iterative refinement from the residual there: M_ff of a flexible
@@ -170,28 +179,27 @@ def consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
                 newton_residual(system, perm, ws, q, qd, qdd, 0.0, 1.0)
             for a in range(perm.size):
                 dx[a] = -ws.Rf[a]
-            newton_solve(system, arrow, ws, lr, dx)
+            newton_solve(system, arrow, ws, lr, dx, kind)
             for a in range(perm.size):
                 qdd[perm[a]] += dx[a]
     for r in range(q.size):
         aux[r] = qdd[r]
-    _fresh(ws)  # the factors hold the mass matrix
     return True
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, h, guess, careful, p):
+def _step(system, perm, arrow, wk, lr, memory, t, q, qd, qdd, aux, h, guess, careful, p):
     """One Newton step of length ``h`` from ``(q, qd, qdd, aux)`` at ``t`` into ``wk.qn,
-    qdn, qddn, auxn`` (:func:`.newton.newton_step` with the run's constants ``p``, the driven
-    joints at their drives' motion at ``t + h``; ``careful``: a fresh matrix at every iterate
-    and damped increments from the start)."""
+    qdn, qddn, auxn`` (:func:`.newton.newton_step` with the run's constants ``p`` and the
+    previous step's ``memory``, the driven joints at their drives' motion at ``t + h``;
+    ``careful``: a fresh matrix at every iterate and damped increments from the start)."""
     qn = wk.qn
     for r in range(q.size):
         qn[r] = q[r]
     prescribe(system, t + h, qn, wk.qdn, wk.qddn, wk.auxn)
-    return newton_step(system, perm, arrow, wk.newton, lr, q, qd, qdd, aux, guess, h, p.beta, p.gamma, p.alpha_m,
-                       p.alpha_f, p.x_rtol, p.x_atol, p.max_iter, p.reuse, THETA_MAX, THETA_CHORD, KAPPA, careful, qn,
-                       wk.qdn, wk.qddn, wk.auxn)
+    return newton_step(system, perm, arrow, wk.newton, lr, memory, q, qd, qdd, aux, guess, h, p.beta, p.gamma,
+                       p.alpha_m, p.alpha_f, p.x_rtol, p.x_atol, p.max_iter, p.reuse, THETA_MAX, THETA_CHORD, KAPPA,
+                       careful, qn, wk.qdn, wk.qddn, wk.auxn)
 
 
 @njit(cache=True, inline="always")
@@ -213,7 +221,7 @@ def _accept(system, wk, q, qd, qdd, aux, tally):
     the work of the joint torques, of damping, of the
     drives and of the geometric stiffening over it (:func:`.evaluation.energy_flows`, trapezoidal;
     :func:`.evaluation.step_loads`), the new state into ``q, qd, qdd, aux``, the joints'
-    memory advanced, the tip deflections tracked."""
+    memory advanced, the tip deflections tracked (the caller counts the step)."""
     qn, qdn, qddn, auxn = wk.qn, wk.qdn, wk.qddn, wk.auxn
     hold_momentum(system, wk.newton, qn, qdn)
     energy_flows(system, q, qd, qn, qdn, tally.flows)
@@ -226,13 +234,12 @@ def _accept(system, wk, q, qd, qdd, aux, tally):
         qdd[r] = qddn[r]
         aux[r] = auxn[r]
     step_accepted(system, q)
-    tally.steps[0] += 1
     track_tips(system, q, tally.max_tip)
 
 
 @njit(cache=True, **NO_REFCOUNT)
-def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_ok, restart, p, targets, out_t, out_q,
-            out_qd, out_w, tally):
+def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_ok, memory, restart, p, targets, out_t,
+            out_q, out_qd, out_w, tally):
     """Take grid steps ``k0 .. k1`` (step ``k`` ends at ``t_k = k dt``, the last one at
     ``t_end``) from the state ``(q, qd, qdd, aux)`` at time ``t``, updating it in place;
     ``t`` may lie before ``t_(k0-1)``'s successor's end anywhere in step ``k0`` (after an
@@ -241,11 +248,12 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
     ``restart``: first make the accelerations consistent with the state (the start of a
     run, or after an event changed the state or the free coordinates); ``n_hist``: how many
     ordinary steps of ``wk``'s predictor history lead up to this state, ``h_ok`` the last
-    step length that converged (what the previous call returned, to continue it: a run
+    step length that converged, ``memory`` what the last Newton step left
+    (:class:`.newton.NewtonMemory`; what the previous call returned, to continue it: a run
     split into several calls takes exactly the steps of one); ``p``: :class:`StepParams`;
     ``targets``: :class:`EventTargets`. Every ``p.every``-th grid step (and the last) records
     ``t``, ``q``, ``qd`` and the energy flows so far into ``out_t``, ``out_q``, ``out_qd``,
-    ``out_w``; ``tally``: a :class:`LoopTally`, accumulated.
+    ``out_w``; ``tally``: a :class:`LoopTally`, accumulated; the counts are returned.
 
     ``system``: the model as :mod:`.evaluation` evaluates it (compiled: the chain's layout;
     interpreted: the chain); ``wk``: :func:`new_workspace` (:func:`reference_workspace` on the
@@ -257,10 +265,15 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
     every array belongs to the caller."""
     nq = q.size
     ws, hist, guess = wk.newton, wk.hist, wk.guess
+    mem = memory
+    # the counts: Newton iterations, factorizations, steps, step cuts, location trials
+    n_it = n_fa = n_st = n_cut = n_loc = 0
     if restart:
         step_accepted(system, q)  # (a latch may have moved the state by its tolerance)
+        mem = fresh_memory()
         if not consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
-            return Outcome(k0, t, 0, SINGULAR_MASS, -1, 0, h_ok, 0.0, 0, 0, 0, 0.0, 0.0)
+            return Outcome(k0, t, 0, SINGULAR_MASS, -1, 0, h_ok, mem, StepCounts(0, 0, 0, 0, 0), 0.0, 0, 0, 0, 0.0,
+                           0.0)
         step_loads(system, ws, q, q, qd, qdd, tally.flows, False)
         n_hist = 0
     rows = 0
@@ -270,7 +283,8 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
         t_target = k * dt if k < p.n_steps else p.t_end
         record = k % p.every == 0 or k == p.n_steps
         if record and rows == cap:
-            return Outcome(k, t, rows, BUFFER_FULL, -1, n_hist, h_ok, 0.0, 0, 0, 0, 0.0, 0.0)
+            return Outcome(k, t, rows, BUFFER_FULL, -1, n_hist, h_ok, mem, StepCounts(n_it, n_fa, n_st, n_cut, n_loc),
+                           0.0, 0, 0, 0, 0.0, 0.0)
         eps = 1e-12 * max(1.0, t_target)
         while t < t_target - eps:
             h = min(t_target - t, 2.0 * h_ok)
@@ -281,7 +295,7 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
             ordinary = abs(t - (k - 1) * dt) <= 1e-12 * max(1.0, t) and h == t_target - t and t_target == k * dt
             if not ordinary:
                 n_hist = 0
-                _fresh(ws)
+                mem = fresh_memory()
             hh = h
             cuts = 0
             retried = False
@@ -293,26 +307,28 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
                     for r in range(nq):
                         guess[r] = 2.0 * hist[a1, r] - hist[a3, r]
                 careful = not (ordinary and hh == h) or retried
-                st = _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, hh, guess if use_guess else wk.no_guess,
-                           careful, p)
-                tally.iterations[0] += st.iterations
-                tally.factorizations[0] += st.factorizations
+                st = _step(system, perm, arrow, wk, lr, mem, t, q, qd, qdd, aux, hh,
+                           guess if use_guess else wk.no_guess, careful, p)
+                mem = st.memory
+                n_it += st.iterations
+                n_fa += st.factorizations
                 if st.status == CONVERGED:
                     break
                 if ordinary and hh == h and not retried:
                     # once more from the predictor alone, before the step is cut
                     retried = True
                     n_hist = 0
-                    _fresh(ws)
+                    mem = fresh_memory()
                     continue
-                tally.step_cuts[0] += 1
+                n_cut += 1
                 if cuts == p.max_cuts:
-                    return Outcome(k, t, rows, STEP_FAILED, -1, 0, h_ok, hh, cuts, st.status, st.iterations,
+                    return Outcome(k, t, rows, STEP_FAILED, -1, 0, h_ok, mem,
+                                   StepCounts(n_it, n_fa, n_st, n_cut, n_loc), hh, cuts, st.status, st.iterations,
                                    st.residual_norm, st.increment_norm)
                 cuts += 1
                 hh *= 0.5
                 n_hist = 0
-                _fresh(ws)
+                mem = fresh_memory()
             # only a cut lowers the step the next one starts from: a step shortened to land
             # on the grid (after a lock split one) is no sign of trouble
             h_ok = hh if hh < h else max(h_ok, hh)
@@ -333,13 +349,15 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
                 located = False
                 grazing = False
                 for trial in range(LOCATE_MAX_TRIALS + 1):
-                    _fresh(ws)
-                    st = _step(system, perm, arrow, wk, lr, t, q, qd, qdd, aux, x, wk.no_guess, True, p)
-                    tally.iterations[0] += st.iterations
-                    tally.factorizations[0] += st.factorizations
-                    tally.location_trials[0] += 1
+                    st = _step(system, perm, arrow, wk, lr, fresh_memory(), t, q, qd, qdd, aux, x, wk.no_guess, True,
+                               p)
+                    mem = st.memory
+                    n_it += st.iterations
+                    n_fa += st.factorizations
+                    n_loc += 1
                     if st.status != CONVERGED:
-                        return Outcome(k, t, rows, LOCATE_FAILED, e, 0, h_ok, x, 0, st.status, st.iterations,
+                        return Outcome(k, t, rows, LOCATE_FAILED, e, 0, h_ok, mem,
+                                       StepCounts(n_it, n_fa, n_st, n_cut, n_loc), x, 0, st.status, st.iterations,
                                        st.residual_norm, st.increment_norm)
                     fx = d * (wk.qn[j] - tl)
                     if abs(fx) <= p.lock_tol:
@@ -369,7 +387,8 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
                 if grazing:
                     _keep(wk, True)
                 elif not located:
-                    return Outcome(k, t, rows, LOCATE_FAILED, e, 0, h_ok, x, 0, CONVERGED, 0, 0.0, 0.0)
+                    return Outcome(k, t, rows, LOCATE_FAILED, e, 0, h_ok, mem,
+                                   StepCounts(n_it, n_fa, n_st, n_cut, n_loc), x, 0, CONVERGED, 0, 0.0, 0.0)
                 else:
                     event = e
             if ordinary and hh == h and event < 0:
@@ -378,11 +397,13 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
                 n_hist += 1
             else:
                 n_hist = 0
-                _fresh(ws)
+                mem = fresh_memory()
             _accept(system, wk, q, qd, qdd, aux, tally)
+            n_st += 1
             t = t + h_used
             if event >= 0:
-                return Outcome(k, t, rows, EVENT, event, 0, h_ok, h_used, 0, 0, 0, 0.0, 0.0)
+                return Outcome(k, t, rows, EVENT, event, 0, h_ok, mem, StepCounts(n_it, n_fa, n_st, n_cut, n_loc),
+                               h_used, 0, 0, 0, 0.0, 0.0)
         if record:
             out_t[rows] = t
             for r in range(nq):
@@ -391,7 +412,8 @@ def advance(system, perm, arrow, wk, lr, q, qd, qdd, aux, t, k0, k1, n_hist, h_o
             for f in range(out_w.shape[1]):
                 out_w[rows, f] = tally.flows[f]
             rows += 1
-    return Outcome(k1 + 1, t, rows, OK, -1, n_hist, h_ok, 0.0, 0, 0, 0, 0.0, 0.0)
+    return Outcome(k1 + 1, t, rows, OK, -1, n_hist, h_ok, mem, StepCounts(n_it, n_fa, n_st, n_cut, n_loc), 0.0, 0, 0,
+                   0, 0.0, 0.0)
 
 
 #: :func:`advance` as plain Python with the numpy evaluation: the numpy backend's loop
@@ -414,19 +436,15 @@ def free_set_structure(lay, perm: np.ndarray, arrow: Arrow) -> FreeSetStructure:
 
 def new_workspace(lay, perm: np.ndarray, arrow: Arrow, structure: FreeSetStructure | None = None) -> LoopWorkspace:
     """Work arrays of :func:`advance` for the free coordinates ``perm`` in arrowhead order
-    (structure ``arrow``; ``A`` zeroed, factors marked invalid). ``structure``:
-    :func:`free_set_structure` of ``perm`` if known (with the low-rank arrowhead, the
-    scratch's ``lr_on`` tells the assembly)."""
+    (structure ``arrow``; ``A`` zeroed). ``structure``: :func:`free_set_structure` of
+    ``perm`` if known."""
     st = free_set_structure(lay, perm, arrow) if structure is None else structure
     lr = st.lowrank
     nq = lay.B.shape[1]
     nf = perm.size
-    sc = new_scratch(lay)
-    sc.lr_on[0] = lr is not None
     ws = NewtonWorkspace(R=np.empty(nq), A=np.zeros((nq, nq)), Rf=np.empty(nf), Af=np.empty((nf, nf)),
-                         factors=new_factors(nf, arrow.n_int), factors_valid=np.zeros(1, dtype=np.bool_),
-                         factors_h=np.zeros(1), pause_steps=np.zeros(1, dtype=np.int64), scratch=sc,
-                         x=np.empty(nf), q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf),
+                         factors=new_factors(nf, arrow.n_int), scratch=new_scratch(lay), x=np.empty(nf),
+                         q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf),
                          leftover=st.leftover)
     return _loop_workspace(ws, nq, lr)
 
@@ -435,9 +453,8 @@ def reference_workspace(nq: int, perm: np.ndarray) -> LoopWorkspace:
     """Work arrays of :func:`advance` on the numpy backend (the evaluation's are made by
     it: :mod:`.evaluation`), for the free coordinates ``perm``."""
     nf = perm.size
-    ws = NewtonWorkspace(R=None, A=None, Rf=np.empty(nf), Af=None, factors=DenseFactors(),
-                         factors_valid=np.zeros(1, dtype=np.bool_), factors_h=np.zeros(1),
-                         pause_steps=np.zeros(1, dtype=np.int64), scratch=None, x=np.empty(nf),
+    ws = NewtonWorkspace(R=None, A=None, Rf=np.empty(nf), Af=None, factors=DenseFactors(), scratch=None,
+                         x=np.empty(nf),
                          q_base=np.empty(nq), v_base=np.empty(nq), dx=np.empty(nf), leftover=None)
     return _loop_workspace(ws, nq, None)
 
@@ -447,152 +464,3 @@ def _loop_workspace(ws: NewtonWorkspace, nq: int, lowrank: LowRank | None) -> Lo
     return LoopWorkspace(newton=ws, hist=np.zeros((3, nq)), guess=np.empty(nq), no_guess=np.empty(0),
                          qn=np.empty(nq), qdn=np.zeros(nq), qddn=np.zeros(nq), auxn=np.zeros(nq),
                          kept=np.zeros((4, nq)), lowrank=lowrank)
-
-
-class LoopRows(NamedTuple):
-    """The output rows a call of :meth:`Stepper.run` recorded (views into buffers)."""
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    flows: np.ndarray  # (rows, n_flows)
-
-
-class StepFailure(NamedTuple):
-    """Where and why a run could not go on (:meth:`Stepper.run`, codes ``STEP_FAILED`` and
-    ``LOCATE_FAILED``): the step length tried last, its cuts and the Newton step's last
-    status (a name of ``newton.STATUS_NAMES``), iterations and norms."""
-
-    h: float
-    cuts: int
-    reason: str
-    iterations: int
-    residual_norm: float
-    increment_norm: float
-
-
-class LoopRun(NamedTuple):
-    """What a call of :meth:`Stepper.run` returns: the state reached, the next grid step to
-    take, why it stopped (``OK``, ``EVENT``, ``BUFFER_FULL``, ``STEP_FAILED``,
-    ``LOCATE_FAILED``, ``SINGULAR_MASS``), the event target (its index in the call's
-    :class:`EventTargets`) of an event or of a failed location, the rows recorded, the tally
-    and the failure (None unless one)."""
-
-    state: StepState
-    k_next: int
-    code: int
-    target: int
-    rows: LoopRows
-    tally: LoopTally
-    failure: StepFailure | None
-
-
-class _Continuation(NamedTuple):
-    """What a call of :meth:`Stepper.run` leaves for the next call to continue from: the
-    state it returned, the free set's key, its workspace (factors, predictor history), the
-    history length and the last step length that converged."""
-
-    state: StepState
-    key: bytes
-    workspace: LoopWorkspace
-    n_hist: int
-    h_ok: float
-
-
-class Stepper:
-    """The stepping of one run (:func:`advance`: compiled on the numba backend, interpreted
-    with the numpy evaluation on the numpy backend), with the output buffers kept between
-    calls.
-
-    A call that starts from the state the previous call returned, with the same free
-    coordinates and no restart, continues that call: same workspace, same predictor history.
-    So where a run is split into calls (progress-bar updates, output buffers) never changes
-    a number."""
-
-    OK, EVENT, BUFFER_FULL = OK, EVENT, BUFFER_FULL
-    STEP_FAILED, LOCATE_FAILED, SINGULAR_MASS = STEP_FAILED, LOCATE_FAILED, SINGULAR_MASS
-
-    def __init__(self, chain, params: StepParams, rows_per_call: int = ROWS_PER_CALL):
-        from ..columns import flows
-
-        self.chain = chain
-        self.params = params
-        self.rows_per_call = rows_per_call
-        self.out_t = np.empty(rows_per_call)
-        self.out_w = np.empty((rows_per_call, flows(chain.n_links).n_flows))
-        self._out_q = self._out_qd = None  # made at the first run that needs them
-        self._per_free: dict[bytes, FreeSetStructure] = {}
-        self._continuation: _Continuation | None = None
-
-    def run(self, state: StepState, k0: int, k1: int, free: np.ndarray, targets: EventTargets,
-            flows: np.ndarray, restart: bool, out: tuple | None = None) -> LoopRun:
-        """Grid steps ``k0 .. k1`` from ``state`` (``restart``: make its accelerations
-        consistent first), the events ``targets``, the energy flows so far ``flows``: a
-        :class:`LoopRun` (its rows are views into the buffers: copy or use them before the
-        next call).
-
-        ``out = (q, qd)``: C-contiguous arrays of at most ``rows_per_call`` rows to record
-        the states into (the recorder's own storage); else buffers of this object. The
-        call stops with ``BUFFER_FULL`` when they are full."""
-        ch = self.chain
-        if out is None:
-            if self._out_q is None:
-                self._out_q = np.empty((self.rows_per_call, ch.n_q))
-                self._out_qd = np.empty((self.rows_per_call, ch.n_q))
-            out = (self._out_q, self._out_qd)
-        out_q, out_qd = out
-        m = out_q.shape[0]
-        if not (m <= self.rows_per_call and out_qd.shape[0] == m and out_q.flags.c_contiguous
-                and out_qd.flags.c_contiguous):
-            raise ValueError(f"out: two C-contiguous arrays of the same 1..{self.rows_per_call} rows expected")
-        compiled = ch.backend == "numba"
-        if compiled:
-            perm, arrow = ch.arrow_order(free)
-        else:
-            perm, arrow = np.ascontiguousarray(free, dtype=np.int64), None
-        q, qd, qdd, aux = (np.array(a, dtype=float) for a in (state.q, state.qd, state.qdd, state.aux))
-        tally = LoopTally(flows=np.array(flows, dtype=float),
-                          iterations=np.zeros(1, dtype=np.int64), factorizations=np.zeros(1, dtype=np.int64),
-                          steps=np.zeros(1, dtype=np.int64), step_cuts=np.zeros(1, dtype=np.int64),
-                          location_trials=np.zeros(1, dtype=np.int64), max_tip=np.zeros(ch.n_links))
-        key = perm.tobytes()
-        cont = self._continuation
-        if cont is not None and cont.key == key:
-            wk = cont.workspace  # the same free coordinates: the same work arrays
-        elif compiled:
-            if key not in self._per_free:
-                self._per_free[key] = free_set_structure(ch._layout, perm, arrow)
-            wk = new_workspace(ch._layout, perm, arrow, self._per_free[key])
-        else:
-            wk = reference_workspace(ch.n_q, perm)
-        if cont is not None and cont.state is state and cont.key == key:
-            n_hist, h_ok = cont.n_hist, cont.h_ok
-        else:
-            restart = True  # a state not from the previous call: its accelerations are made consistent
-            # (after an event at the instant the previous call ended, its last converged step
-            # length still bounds the next step)
-            n_hist = 0
-            h_ok = cont.h_ok if cont is not None and state.t == cont.state.t else self.params.dt
-        step_run, system = (advance, ch._layout) if compiled else (advance_numpy, ch)
-        res = step_run(system, perm, arrow, wk, wk.lowrank, q, qd, qdd, aux, float(state.t), int(k0), int(k1),
-                       int(n_hist), float(h_ok), bool(restart), self.params, targets, self.out_t[:m], out_q, out_qd,
-                       self.out_w[:m], tally)
-        nr = int(res.rows)
-        rows = LoopRows(t=self.out_t[:nr], q=out_q[:nr], qd=out_qd[:nr], flows=self.out_w[:nr])
-        new = StepState(float(res.t), q, qd, qdd, aux)
-        self._continuation = _Continuation(state=new, key=key, workspace=wk, n_hist=int(res.n_hist),
-                                           h_ok=float(res.h_ok))
-        failure = None
-        if res.code in (STEP_FAILED, LOCATE_FAILED):
-            failure = StepFailure(h=float(res.h), cuts=int(res.cuts), reason=STATUS_NAMES[int(res.status)],
-                                  iterations=int(res.iterations), residual_norm=float(res.residual_norm),
-                                  increment_norm=float(res.increment_norm))
-        return LoopRun(state=new, k_next=int(res.k), code=int(res.code), target=int(res.target), rows=rows,
-                       tally=tally, failure=failure)
-
-
-def event_targets(joints, angles, directions) -> EventTargets:
-    """The :class:`EventTargets` of the lists ``joints`` (0-based), ``angles`` [rad] and
-    ``directions`` (+1 rising, -1 falling)."""
-    return EventTargets(joint=np.array(joints, dtype=np.int64), angle=np.array(angles, dtype=float),
-                        direction=np.array(directions, dtype=float))

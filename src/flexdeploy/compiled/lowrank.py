@@ -42,7 +42,7 @@ class LowRank(NamedTuple):
 def gather_lowrank(A, perm, arrow, Af, lr, lay, sc, clear):
     """(Not inlined, as ``lowrank_apply_inplace``: compiled once rather than into each
     caller.) The free Newton matrix in the *low-rank arrowhead* form (assembled with the
-    scratch's ``lr_on``, see :func:`assemble`): each interior block ``b`` (of link
+    assembly's ``lowrank``, see :func:`.assembly.assemble`): each interior block ``b`` (of link
     ``i``) within its band into ``Af``, the border block into ``Af``, and the block's
     couplings with its border prefix ``P`` as
 

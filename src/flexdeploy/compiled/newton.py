@@ -35,7 +35,7 @@ from numba import njit
 
 from ..integrate.newmark import increment_tolerance, max_abs, newmark_predictor, newton_weights, state_from_free
 from .evaluation import newton_matrix, newton_residual, newton_solve
-from .free_system import Factors
+from .free_system import NO_FACTORS, Factors
 from .layout import Scratch
 from .numba_internals import NO_REFCOUNT
 
@@ -59,27 +59,47 @@ CONVERGED, MAX_ITER, DIVERGED, NONFINITE, SINGULAR = 0, 1, 2, 3, 4
 STATUS_NAMES = ("converged", "max_iter", "diverged", "nonfinite", "singular")
 
 
+class NewtonMemory(NamedTuple):
+    """What a Newton step leaves to the next one (:func:`newton_step` takes and returns it):
+    what the workspace's factors hold (``free_system.ARROW`` or ``DENSE``; ``NO_FACTORS``:
+    none of this run, the next step evaluates the matrix), the step length they were
+    evaluated for, and the steps left of a pause (``B_PAUSE``) that start from them."""
+
+    factors: int
+    factors_h: float
+    pause_steps: int
+
+
+@njit(cache=True, inline="always")
+def fresh_memory():
+    """The :class:`NewtonMemory` of a step that starts afresh: its matrix at the predictor
+    (no kept factors, no pause)."""
+    return NewtonMemory(NO_FACTORS, 0.0, 0)
+
+
 class NewtonOutcome(NamedTuple):
     """What :func:`newton_step` returns: ``status`` (``CONVERGED`` or why it gave up), the
-    linear solves and factorizations it took, and the max-norms of the last residual and
-    increment (of the free coordinates)."""
+    linear solves and factorizations it took, the max-norms of the last residual and
+    increment (of the free coordinates), and the :class:`NewtonMemory` for the next step."""
 
     status: int
     iterations: int
     factorizations: int
     residual_norm: float
     increment_norm: float
+    memory: NewtonMemory
 
 
 # inlined into its one caller, loop.advance: compiled once there instead of as a library of
-# its own that advance links and optimizes again (first compilation 30-34 s against 34-37 s)
+# its own that advance links and optimizes again (a shorter first compilation)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
-def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m, alpha_f,
-                x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, careful, q, qd, qdd, aux):
+def newton_step(system, perm, arrow, ws, lr, memory, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m,
+                alpha_f, x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, careful, q, qd, qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
     method, the model evaluated by ``system`` (:mod:`.evaluation`), the work arrays in the
     :class:`NewtonWorkspace` ``ws`` (``lr``: the low-rank arrays or None, see
-    :func:`.free_system.factor_free`); writes the new state
+    :func:`.free_system.factor_free`), what the previous step left in ``memory``
+    (:class:`NewtonMemory`); writes the new state
     into ``q, qd, qdd, aux`` (``q`` must hold ``sq``; ``qd, qdd, aux`` zero on locked
     coordinates). ``aux_guess`` (empty: none) replaces the predictor's
     acceleration.
@@ -91,8 +111,8 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
       ``theta <= theta_chord`` (Newton's quadratic regime, or a chord step from it; the
       first increment from the predictor's own matrix counts as contracted) the next
       solve uses the same factors. A step done so that needed more than three solves or
-      a second factorization starts a pause of ``B_PAUSE`` steps (``ws.pause_steps`` counts
-      them down) in which the first increment comes from the previous step's factors
+      a second factorization starts a pause of ``B_PAUSE`` steps (``memory.pause_steps``
+      counts them down) in which the first increment comes from the previous step's factors
       instead (a corrector of the predictor, never accepted as the last one), and the
       matrix is then evaluated at the corrected iterate;
     * ``reuse = True`` (``"reuse"``): only when the step length changed or an iteration
@@ -112,7 +132,7 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
     beyond 1e3 times the first one after four iterations.
 
     Returns a :class:`NewtonOutcome`: converged, or why it gave up (``DIVERGED``,
-    ``NONFINITE``, ``SINGULAR``, ``MAX_ITER``)."""
+    ``NONFINITE``, ``SINGULAR``, ``MAX_ITER``), and the memory for the next step."""
     Rf = ws.Rf
     x, q_base, v_base, dx = ws.x, ws.q_base, ws.v_base, ws.dx
     x_tol = increment_tolerance(sq, sqd, h, x_rtol, x_atol)
@@ -127,14 +147,14 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
     # fresh mode: the matrix at the predictor while that converges within one
     # factorization and three solves (it saves the corrector's residual and solve when the
     # predictor is good); after a step that did not, B_PAUSE steps from the previous
-    # factors (ws.pause_steps: steps left)
-    pause = ws.pause_steps
-    at_predictor = not reuse and pause[0] <= 0
-    if pause[0] > 0:
-        pause[0] -= 1
+    # factors (pause: steps left)
+    kind, factors_h, pause = memory.factors, memory.factors_h, memory.pause_steps
+    at_predictor = not reuse and pause <= 0
+    if pause > 0:
+        pause -= 1
     # refactor: evaluate and factor the matrix at the current iterate before the next solve
     # (one place for it, so that the compiled evaluation is inlined here once)
-    refactor = at_predictor or not ws.factors_valid[0] or abs(h - ws.factors_h[0]) > 1e-3 * h
+    refactor = at_predictor or kind == NO_FACTORS or abs(h - factors_h) > 1e-3 * h
     fresh = False  # whether the factors are those of the current iterate
     if not refactor:
         newton_residual(system, perm, ws, q, qd, qdd, c_v, c_qdd)
@@ -146,22 +166,21 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
     while True:
         if refactor:
             n_fact += 1
-            ok = newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, 1.0, c_v, c_qdd)
-            ws.factors_valid[0] = ok
-            ws.factors_h[0] = h
-            if not ok:
-                return NewtonOutcome(SINGULAR, its, n_fact, _norm(Rf), np.inf)
+            kind = newton_matrix(system, perm, arrow, ws, lr, q, qd, qdd, 1.0, c_v, c_qdd)
+            factors_h = h
+            if kind == NO_FACTORS:
+                return NewtonOutcome(SINGULAR, its, n_fact, _norm(Rf), np.inf, NewtonMemory(kind, factors_h, pause))
             fresh = True
             refactor = False
         if its >= max_iter:
-            return NewtonOutcome(MAX_ITER, its, n_fact, _norm(Rf), dxn)
+            return NewtonOutcome(MAX_ITER, its, n_fact, _norm(Rf), dxn, NewtonMemory(kind, factors_h, pause))
         for a in range(nf):
             dx[a] = -Rf[a]
-        newton_solve(system, arrow, ws, lr, dx)
+        newton_solve(system, arrow, ws, lr, dx, kind)
         its += 1
         dxn = max_abs(dx) if nf else 0.0
         if not np.isfinite(dxn):
-            return NewtonOutcome(NONFINITE, its, n_fact, _norm(Rf), dxn)
+            return NewtonOutcome(NONFINITE, its, n_fact, _norm(Rf), dxn, NewtonMemory(kind, factors_h, pause))
         # contraction of this iteration; unknown (taken as 1: never accepted) for a first
         # increment from a kept matrix
         theta = dxn / prev if prev < np.inf else (0.0 if fresh else 1.0)
@@ -170,8 +189,8 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
                 x[a] += dx[a]
             state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
             if at_predictor and (its > 3 or n_fact > 1):
-                pause[0] = B_PAUSE
-            return NewtonOutcome(CONVERGED, its, n_fact, _norm(Rf), dxn)
+                pause = B_PAUSE
+            return NewtonOutcome(CONVERGED, its, n_fact, _norm(Rf), dxn, NewtonMemory(kind, factors_h, pause))
         if its == 1:
             dx_first = dxn
         if dxn >= prev and not damped:
@@ -186,7 +205,7 @@ def newton_step(system, perm, arrow, ws, lr, sq, sqd, sqdd, saux, aux_guess, h, 
             damped = True
         if damped:
             if its >= 4 and dxn > 1e3 * dx_first:
-                return NewtonOutcome(DIVERGED, its, n_fact, _norm(Rf), dxn)
+                return NewtonOutcome(DIVERGED, its, n_fact, _norm(Rf), dxn, NewtonMemory(kind, factors_h, pause))
             r2 = _norm2(Rf)
             s = 1.0
             for bt in range(MAX_BACKTRACKS + 1):
@@ -246,10 +265,7 @@ class NewtonWorkspace(NamedTuple):
     A: np.ndarray  # (nq, nq) Newton matrix as assembled (zeroed at the start)
     Rf: np.ndarray  # (nf,) residual on the free coordinates, in the order of perm
     Af: np.ndarray  # (nf, nf) Newton matrix on them, then its arrowhead factors
-    factors: Factors
-    factors_valid: np.ndarray  # (1,) bool: the factors hold a matrix of this run
-    factors_h: np.ndarray  # (1,) the step length they were evaluated for
-    pause_steps: np.ndarray  # (1,) int: steps left to start from the previous factors (B_PAUSE)
+    factors: Factors  # what they hold: the run's NewtonMemory says
     scratch: Scratch
     x: np.ndarray  # (nf,) the free coordinates' iterate
     q_base: np.ndarray  # (nq,) Newmark's predictor parts

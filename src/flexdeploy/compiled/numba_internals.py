@@ -3,7 +3,8 @@
 Kernels that allocate nothing are compiled without numba's reference counting, numba's
 private but long-standing ``_nrt=False`` target option (:data:`NO_REFCOUNT`): every array
 they touch belongs to a caller that holds it, and the incref/decref pairs numba's pruner
-leaves would cost about 0.9 us per call of the assembly. The whole compiled step runs so
+leaves cost more than the rigid model's whole assembly (docs/performance.md, "Measurements
+behind the code"). The whole compiled step runs so
 (:func:`.loop.advance` and everything it calls). A kernel compiled so cannot allocate
 (numba refuses to compile it). What it is worth is measured in docs/performance.md
 ("Private numba internals").

@@ -64,10 +64,8 @@ def arrow_order(chain, lay, free: np.ndarray, pc: np.ndarray) -> tuple:
     return np.array(perm, dtype=np.int64), arrow
 
 
-# the low-rank arrowhead (gather_lowrank) from a border of this many coordinates on.
-# Measured (simulate, 0.3 s, medians of 9, the two forms alternating),
-# us per step dense-coupled against low-rank: 2 links (border 4) 36.8 against 37.9,
-# 4 links (border 10) 76.2 against 71.1
+# the low-rank arrowhead (gather_lowrank) from a border of this many coordinates on: where
+# it began to pay (docs/performance.md, "Measurements behind the code")
 LOWRANK_MIN_BORDER = 8
 
 
