@@ -22,7 +22,7 @@ compiled kernels), then ``--repeat`` pairs of runs to 4.9 s and to 9.8 s. Printe
   2 s after the lock (``flexdeploy.analysis.vibration``).
 
 With ``--against CHECKOUT`` every row runs in both trees (the other's ``src`` on
-``PYTHONPATH``, a numba cache of its own), the order flipping each of ``--rounds`` rounds,
+``PYTHONPATH``, the numba cache keyed by its sources), the order flipping each of ``--rounds`` rounds,
 and the medians over the rounds are printed side by side: the machine's speed drifts, so
 only an alternating comparison is fair. Not a test.
 """
@@ -35,7 +35,6 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -93,10 +92,13 @@ def child(overrides: list[str], repeat: int) -> dict:
             "lock_s": r.events[0]["t_s"] if r.events else None, "amps": amps}
 
 
-def run_child(tree: Path, cache: Path, overrides: list[str], repeat: int) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree / "src"), "NUMBA_CACHE_DIR": str(cache)}
-    out = subprocess.run([sys.executable, str(HERE), "--child", json.dumps(overrides), "--repeat", str(repeat)],
-                         env=env, capture_output=True, text=True, check=True)
+def run_child(tree: Path, overrides: list[str], repeat: int) -> dict:
+    """One row in a fresh process on ``tree``'s sources, with the numba cache keyed by them
+    (that tree's ``testkit.use_source_keyed_numba_cache``)."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(tree / "src")
+    out = subprocess.run([sys.executable, str(HERE), "--child", json.dumps(overrides), "--repeat", str(repeat),
+                          "--tree", str(tree)], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -118,16 +120,20 @@ def main() -> None:
     ap.add_argument("--against", type=Path, metavar="CHECKOUT", help="another checkout, alternating")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--tree", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
+        sys.path.insert(0, str(args.tree))
+        import testkit
+
+        testkit.use_source_keyed_numba_cache()  # before numba is imported
         print(json.dumps(child(json.loads(args.child), args.repeat)))
         return
     trees = {"new": HERE.parents[1]}
     if args.against:
         trees["old"] = args.against.resolve()
-    caches = {k: Path(tempfile.mkdtemp(prefix=f"flexdeploy-reduction-{k}-")) for k in trees}
-    ref = run_child(trees["new"], caches["new"], args.set + REFERENCE, 1)
-    check = run_child(trees["new"], caches["new"], args.set + CHECK, 1)
+    ref = run_child(trees["new"], args.set + REFERENCE, 1)
+    check = run_child(trees["new"], args.set + CHECK, 1)
     print(f"converged full model (dt 1.25e-4): lock {ref['lock_s']:.5f} s, amplitudes {ref['amps'][0]:.5f}, "
           f"{ref['amps'][1]:.5f} m; at dt 2.5e-4: {_accuracy(check, ref)} (s, %)")
     print(f"load average {os.getloadavg()[0]:.2f}; medians of {args.rounds} process(es) x {args.repeat} pairs")
@@ -141,7 +147,7 @@ def main() -> None:
         got: dict[str, list[dict]] = {k: [] for k in names}
         for rnd in range(args.rounds):
             for k in (names if rnd % 2 == 0 else names[::-1]):
-                got[k].append(run_child(trees[k], caches[k], ov, args.repeat))
+                got[k].append(run_child(trees[k], ov, args.repeat))
         cells = []
         for k in names:
             whole = statistics.median(g["whole_ms"] for g in got[k])
