@@ -11,8 +11,12 @@ import sys
 
 # xarray and pandas (0.5-0.7 s), matplotlib, dask and distributed, tqdm; scipy.linalg, scipy.io
 # and scipy.sparse (0.25 s: results.nc is written with numpy alone, and the cached kernels
-# load without numba's registries, whose arraymath imports scipy.linalg)
-HEAVY = ("xarray", "pandas", "matplotlib", "dask", "distributed", "tqdm", "scipy.linalg", "scipy.io", "scipy.sparse")
+# load without numba's registries, whose arraymath imports scipy.linalg); numba.np.arrayobj
+# (the cached code of a kernel that allocates imports it: the kernels a run loads allocate
+# nothing); the other sub-commands' modules and the sweep file's reader (the parser of
+# ``flexdeploy run`` is built without them)
+HEAVY = ("xarray", "pandas", "matplotlib", "dask", "distributed", "tqdm", "scipy.linalg", "scipy.io", "scipy.sparse",
+         "numba.np.arrayobj", "flexdeploy.commands.sweep", "flexdeploy.commands.plot", "flexdeploy.sweep_file")
 
 _CHILD = """
 import json, sys

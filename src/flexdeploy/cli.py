@@ -45,19 +45,26 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: tuple[str, ...] = COMMANDS) -> argparse.ArgumentParser:
+    """The parser of ``flexdeploy`` with the sub-commands ``commands`` (default: all)."""
     from . import __version__
 
     p = _OneLineParser(prog="flexdeploy", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"flexdeploy {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    for name in COMMANDS:
+    for name in commands:
         importlib.import_module(f".commands.{name}", __package__).register(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    """Parse ``argv`` (default ``sys.argv[1:]``), run the command, return its exit code.
+
+    A command line that starts with a sub-command's name is parsed by a parser of that
+    sub-command alone, which parses it as the whole parser would: the other sub-commands'
+    modules are not imported (``sweep``'s imports the sweep file's reader)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser((argv[0],) if argv and argv[0] in COMMANDS else COMMANDS)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -48,6 +48,8 @@ class Recorder:
         self.storage = None
         self._files = None
         self._n = 0
+        # the compiled output kernel's work arrays: the tip positions, products, momenta
+        self._work = (np.empty((chain.n_links, 2)), np.empty((4, chain.n_q)), np.empty(4))
         if stream:
             import tempfile
 
@@ -139,7 +141,7 @@ class Recorder:
         output_rows(ch._layout, self.columns, self.flows, self.latch_joints, self.driven_joints,
                     np.ascontiguousarray(Q, dtype=f64),
                     np.ascontiguousarray(QD, dtype=f64), np.ascontiguousarray(t, dtype=f64), flows,
-                    float(phase), float(lost), ch.has_gravity, ch._kappa_EI, ch._rigid, out)
+                    float(phase), float(lost), ch.has_gravity, ch._kappa_EI, ch._rigid, out, *self._work)
 
     def _grow(self, m: int) -> None:
         need = self._n + m

@@ -194,7 +194,7 @@ def _link_moments(ms, i, q):
 
 @njit(cache=True)
 def output_rows(lay, cols, fl, latch_joints, driven_joints, Q, QD, t, flows, phase, lost, has_gravity, kappa_EI,
-                rigid, out):
+                rigid, out, tips, y, momenta):
     """The output rows of the states ``Q[k], QD[k]`` at ``t[k]`` with the energy flows
     ``flows[k]`` so far (:class:`flexdeploy.columns.Flows` ``fl``), written into ``out`` (m,
     columns) at the offsets ``cols`` (:class:`flexdeploy.columns.Columns`), with the
@@ -206,13 +206,12 @@ def output_rows(lay, cols, fl, latch_joints, driven_joints, Q, QD, t, flows, pha
     ``driven_joints``: the joints with a lock angle and with a drive, in the order of their
     columns; the tip deflections from
     the layout's tip columns, as :func:`tip_w`), in one pass instead of some twenty array
-    operations per batch."""
+    operations per batch. ``tips`` (links, 2), ``y`` (4, coordinates) and ``momenta`` (4):
+    work arrays of the caller's. The kernel allocates nothing: code that allocates imports
+    ``numba.np.arrayobj`` when its cache loads (docs/performance.md, "Process start")."""
     m, nq = Q.shape
     n = lay.B.shape[0]
     tc, tcy, laws, js = lay.tc, lay.tcy, lay.joints, lay.joint_state
-    tips = np.empty((n, 2))
-    y = np.empty((4, nq))
-    momenta = np.empty(4)
     to_deg = 180.0 / np.pi
     bx = lay.base_cols[0]
     m_all = lay.total_mass
