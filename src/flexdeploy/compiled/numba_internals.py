@@ -29,9 +29,10 @@ from __future__ import annotations
 
 import os
 
+import llvmlite.binding as ll
 from numba.core.caching import FunctionCache
 from numba.core.cpu import CPUTargetOptions
-from numba.core.runtime import rtsys
+from numba.core.runtime import _nrt_python
 
 #: ``FLEXDEPLOY_PLAIN_NUMBA=1``: compile with public numba features only.
 PLAIN = os.environ.get("FLEXDEPLOY_PLAIN_NUMBA", "") not in ("", "0")
@@ -52,9 +53,18 @@ class _QuickLoadCache(FunctionCache):
     """numba's cache of one function, loading without the refresh of numba's registries."""
 
     def load_overload(self, sig, target_context):
-        rtsys.initialize(target_context)  # what loaded code needs of the refresh: the runtime (NRT)
+        _runtime_symbols()  # what loaded code needs of the refresh: the runtime's (NRT's) C functions
         with self._guard_against_spurious_io_errors():
             return self._load_overload(sig, target_context)
+
+
+def _runtime_symbols() -> None:
+    """The addresses of numba's runtime (NRT) C functions given to the JIT's linker: the first
+    half of numba's ``rtsys.initialize``. The second half compiles NRT's own LLVM module
+    (atomic reference counts, 20 ms), which compiled code links a copy of: code loaded from
+    the cache carries it, and numba initializes the runtime in full before it compiles."""
+    for name, address in _nrt_python.c_helpers.items():
+        ll.add_symbol(name if name.startswith("_") else "NRT_" + name, address)
 
 
 def load_quickly(*dispatchers) -> None:
