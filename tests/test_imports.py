@@ -1,7 +1,9 @@
 """What ``flexdeploy run`` imports: none of the heavy modules a plain run does not use
 (docs/performance.md, "Process start"). Run in a process of its own, whose ``sys.modules``
 is inspected when the run has ended; the kernels are loaded from numba's cache, which the
-session's start filled (a run that compiles imports more: numba's compiler needs scipy.linalg)."""
+session's start filled (a run that compiles imports more: numba's compiler needs scipy.linalg).
+And what loading the kernels skips: numba's runtime is not initialized in full, and loaded
+code that allocates still runs."""
 
 from __future__ import annotations
 
@@ -46,3 +48,35 @@ def test_the_check_sees_an_imported_module(tmp_path):
     assert r.returncode == 0, r.stderr
     code, imported = json.loads(r.stdout.strip().splitlines()[-1])
     assert code == 0 and "scipy.io" in imported and "scipy.sparse" in imported
+
+
+_ALLOCATING = """
+import json
+import numpy as np
+from flexdeploy import load_model
+from flexdeploy.chain import Chain
+from numba.core.runtime import rtsys
+model = load_model()[0]
+fast, ref = Chain(model), Chain(model, backend="numpy")
+q, v = fast.initial_state()
+rng = np.random.default_rng(3)
+Q, QD = q + rng.normal(0, 1e-2, (4, q.size)), rng.normal(0, 0.5, (4, q.size))
+a = np.concatenate([np.ravel(x) for x in fast.point_outputs_many(Q, QD)])
+b = np.concatenate([np.ravel(x) for x in ref.point_outputs_many(Q, QD)])
+print(json.dumps([float(np.max(np.abs(a - b)) / np.max(np.abs(b))), rtsys._init]))
+"""
+
+
+def test_loaded_kernels_that_allocate_run_on_the_runtime_s_c_functions():
+    """A kernel that allocates and returns arrays (``point_outputs_many``), loaded from the
+    cache in a process that compiles nothing, gives the numpy path's numbers, with numba's
+    runtime not initialized in full (``numba_internals._runtime_symbols``). The first child
+    may compile the kernel (then numba initializes the runtime); the second loads it."""
+    from flexdeploy.compiled import numba_internals
+
+    for _ in range(2):
+        r = subprocess.run([sys.executable, "-c", _ALLOCATING], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        err, full_runtime = json.loads(r.stdout.strip().splitlines()[-1])
+        assert err < 1e-12
+    assert full_runtime is (not numba_internals.QUICK_LOAD)
