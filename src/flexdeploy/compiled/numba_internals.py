@@ -1,4 +1,4 @@
-"""The two private numba features flexdeploy uses, and their public fallback.
+"""The private numba features flexdeploy uses, and their public fallback.
 
 Kernels that allocate nothing are compiled without numba's reference counting, numba's
 private but long-standing ``_nrt=False`` target option (:data:`NO_REFCOUNT`): every array
@@ -13,10 +13,14 @@ target registries (:func:`load_quickly`): numba runs that refresh before loading
 function, and it imports and registers numba's whole library of implementations (among
 them ``numba.np.arraymath``, which imports ``scipy.linalg``): ``compile_s`` of the default
 benchmark 0.51 s with it, 0.18 s without (docs/performance.md, "Process start"). Loading
-cached code needs none of it but numba's runtime (NRT), which is initialized instead; numba
-still refreshes before it compiles anything. The kernels' code calls no numpy function whose
-numba implementation lives in ``numba.np.arraymath`` (``np.any``, ``np.dot``, ...): loading
-code that does imports that module, and ``scipy.linalg`` with it, all the same.
+cached code needs none of it but the addresses of the C functions of numba's runtime (NRT),
+which are given to the JIT instead (numba's own initialization of the runtime also compiles
+the runtime's LLVM module, which loaded code carries a copy of: 20 ms); numba still refreshes,
+and initializes the runtime in full, before it compiles anything. The kernels' code calls no
+numpy function whose numba implementation lives in ``numba.np.arraymath`` (``np.any``,
+``np.dot``, ...), and the kernels a run loads allocate nothing: loading code that calls such
+a function imports that module, and ``scipy.linalg`` with it, all the same, and loading code
+that allocates imports ``numba.np.arrayobj`` (30-50 ms).
 
 The fallback: with ``FLEXDEPLOY_PLAIN_NUMBA=1`` in the environment (read at import), or a
 numba without these internals, the kernels compile with plain ``njit`` and load as numba
