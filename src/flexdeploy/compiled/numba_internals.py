@@ -34,6 +34,7 @@ from __future__ import annotations
 import os
 
 import llvmlite.binding as ll
+from numba.core import config
 from numba.core.caching import FunctionCache
 from numba.core.cpu import CPUTargetOptions
 from numba.core.runtime import _nrt_python
@@ -49,8 +50,8 @@ NO_REFCOUNT = {"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") and not PLAIN
 
 
 #: Whether :func:`load_quickly` takes effect (numba has the private methods it relies on).
-QUICK_LOAD = not PLAIN and all(hasattr(FunctionCache, name)
-                               for name in ("_load_overload", "_guard_against_spurious_io_errors"))
+QUICK_LOAD = not PLAIN and hasattr(_nrt_python, "c_helpers") and all(
+    hasattr(FunctionCache, name) for name in ("_load_overload", "_guard_against_spurious_io_errors"))
 
 
 class _QuickLoadCache(FunctionCache):
@@ -66,7 +67,10 @@ def _runtime_symbols() -> None:
     """The addresses of numba's runtime (NRT) C functions given to the JIT's linker: the first
     half of numba's ``rtsys.initialize``. The second half compiles NRT's own LLVM module
     (atomic reference counts, 20 ms), which compiled code links a copy of: code loaded from
-    the cache carries it, and numba initializes the runtime in full before it compiles."""
+    the cache carries it, and numba initializes the runtime in full before it compiles.
+    ``NUMBA_NRT_STATS=1`` switches the runtime's allocation counts on, as numba's does."""
+    if config.NRT_STATS:
+        _nrt_python.memsys_enable_stats()
     for name, address in _nrt_python.c_helpers.items():
         ll.add_symbol(name if name.startswith("_") else "NRT_" + name, address)
 
