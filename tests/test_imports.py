@@ -11,6 +11,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 # xarray and pandas (0.5-0.7 s), matplotlib, dask and distributed, tqdm; scipy.linalg, scipy.io
 # and scipy.sparse (0.25 s: results.nc is written with numpy alone, and the cached kernels
 # load without numba's registries, whose arraymath imports scipy.linalg); numba.np.arrayobj
@@ -80,3 +82,18 @@ def test_loaded_kernels_that_allocate_run_on_the_runtime_s_c_functions():
         err, full_runtime = json.loads(r.stdout.strip().splitlines()[-1])
         assert err < 1e-12
     assert full_runtime is (not numba_internals.QUICK_LOAD)
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--out", "o", "--set", "solver.dt_s=2e-3", "--quiet"],
+    ["run", "case.toml", "--preset", "paper-fitted"],
+    ["sweep", "s.toml", "--workers", "2", "--dry-run"],
+    ["plot", "results", "--what", "angles"],
+    ["modes", "--out", "m"],
+])
+def test_a_sub_command_s_parser_alone_parses_as_the_whole_parser(argv):
+    """``main`` parses a command line that starts with a sub-command's name by a parser of
+    that sub-command alone: the same arguments, defaults included, as the whole parser's."""
+    from flexdeploy.cli import build_parser
+
+    assert vars(build_parser((argv[0],)).parse_args(argv)) == vars(build_parser().parse_args(argv))
