@@ -77,9 +77,9 @@ def entry() -> None:
     """The ``flexdeploy`` console script: :func:`main`, then exit with its code.
 
     ``gc.freeze()`` before the exit: the interpreter's last garbage collections walk every
-    object that numba's type system and compiler left in the process, 0.4-0.5 s of a cold
-    ``flexdeploy run`` of 2.2-2.8 s on the development machine (measured with and
-    without ``os._exit`` after ``main``). Objects freed by reference counting are freed as usual and atexit
+    object that numba's type system and compiler left in the process, a sizeable part of a
+    cold ``flexdeploy run`` (docs/performance.md, "Measurements behind the code"). Objects
+    freed by reference counting are freed as usual and atexit
     handlers run; only garbage in reference cycles is no longer finalized at the exit
     (flexdeploy closes its files and removes its temporary directories before ``main``
     returns). ``main`` itself leaves the caller's collector alone."""

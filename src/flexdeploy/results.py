@@ -15,8 +15,8 @@ an earlier run; a directory that is not a flexdeploy result is never touched):
 * ``results.nc`` - NetCDF (v3, 64-bit offsets) with the same series plus the generalized
   coordinates ``q``, ``qd``, units as attributes and the configuration as an attribute:
   the file ``to_dataset().to_netcdf(path, engine="scipy")`` writes, byte for byte, written
-  with numpy alone (:func:`_write_netcdf`: importing xarray and pandas took 0.5-0.7 s of a
-  cold ``flexdeploy run``, scipy.io 0.14-0.18 s);
+  with numpy alone (:func:`_write_netcdf`: importing xarray and pandas, or scipy.io, for
+  it cost a plain run more than the writing; docs/performance.md, "Process start");
   for a streamed run (``output.stream = true``) ``q.npy`` and ``qd.npy`` instead, written
   from the memory-mapped series without loading them.
 """

@@ -410,8 +410,8 @@ def check_values(spec: SweepSpec) -> None:
     if they are not numbers). Checked: those corners (in a grid each is a case), in a grid
     also one case for each listed value between them; every case instead when that is
     fewer. A corner that fails in a zip or random sweep only means that some case may: then
-    every case is checked, to the first that fails. A model is built for each check, about
-    0.5 ms: 100,000 random draws of 6 parameters cost 64 models, not 100,000."""
+    every case is checked, to the first that fails. A model is built for each check: 100,000
+    random draws of 6 parameters cost 64 models, not 100,000."""
     params, cases = spec.parameters, spec.cases()
 
     def error_of(values: tuple) -> ConfigError | None:

@@ -187,7 +187,9 @@ def consistent_accelerations(system, perm, arrow, ws, lr, t, q, qd, qdd, aux):
     return True
 
 
-@njit(cache=True, **NO_REFCOUNT)
+# inlined into advance: as a function of its own, taking and returning the Newton step's
+# memory, it made a rigid step far slower (docs/performance.md, "Measurements behind the code")
+@njit(cache=True, inline="always", **NO_REFCOUNT)
 def _step(system, perm, arrow, wk, lr, memory, t, q, qd, qdd, aux, h, guess, careful, p):
     """One Newton step of length ``h`` from ``(q, qd, qdd, aux)`` at ``t`` into ``wk.qn,
     qdn, qddn, auxn`` (:func:`.newton.newton_step` with the run's constants ``p`` and the

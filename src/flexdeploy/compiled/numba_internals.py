@@ -12,16 +12,16 @@ behind the code"). The whole compiled step runs so
 The kernels Python calls load their cached code without numba's refresh of its typing and
 target registries (:func:`load_quickly`): numba runs that refresh before loading any cached
 function, and it imports and registers numba's whole library of implementations (among
-them ``numba.np.arraymath``, which imports ``scipy.linalg``): ``compile_s`` of the default
-benchmark 0.51 s with it, 0.18 s without (docs/performance.md, "Process start"). Loading
+them ``numba.np.arraymath``, which imports ``scipy.linalg``): most of the time a process
+spent loading its kernels (docs/performance.md, "Process start"). Loading
 cached code needs none of it but the addresses of the C functions of numba's runtime (NRT),
 which are given to the JIT instead (numba's own initialization of the runtime also compiles
-the runtime's LLVM module, which loaded code carries a copy of: 20 ms); numba still refreshes,
+the runtime's LLVM module, which loaded code carries a copy of); numba still refreshes,
 and initializes the runtime in full, before it compiles anything. The kernels' code calls no
 numpy function whose numba implementation lives in ``numba.np.arraymath`` (``np.any``,
 ``np.dot``, ...), and the kernels a run loads allocate nothing: loading code that calls such
 a function imports that module, and ``scipy.linalg`` with it, all the same, and loading code
-that allocates imports ``numba.np.arrayobj`` (30-50 ms).
+that allocates imports ``numba.np.arrayobj``.
 
 The fallback: with ``FLEXDEPLOY_PLAIN_NUMBA=1`` in the environment (read at import), or a
 numba without these internals, the kernels compile with plain ``njit`` and load as numba
@@ -67,7 +67,7 @@ class _QuickLoadCache(FunctionCache):
 def _runtime_symbols() -> None:
     """The addresses of numba's runtime (NRT) C functions given to the JIT's linker: the first
     half of numba's ``rtsys.initialize``. The second half compiles NRT's own LLVM module
-    (atomic reference counts, 20 ms), which compiled code links a copy of: code loaded from
+    (atomic reference counts), which compiled code links a copy of: code loaded from
     the cache carries it, and numba initializes the runtime in full before it compiles.
     ``NUMBA_NRT_STATS=1`` switches the runtime's allocation counts on, as numba's does."""
     if config.NRT_STATS:
