@@ -59,3 +59,58 @@ def test_reduced_link_frequencies_bound_the_full_ones_from_above():
 def test_too_many_modes_is_an_input_error():
     with pytest.raises(ConfigError, match="modes_per_link"):
         Chain(paper(*BASE, 'model.reduction="modes"', "model.modes_per_link=40"))
+
+
+def _arrays(fe):
+    """Every array of a LinkFE (its grams' and its full discretization's too), by name."""
+    out = {}
+    for name, v in vars(fe).items():
+        if isinstance(v, np.ndarray):
+            out[name] = v
+        elif name == "grams" and v is not None:
+            out.update({f"grams.{k}": g for k, g in v._asdict().items()})
+        elif name == "full" and v is not None:
+            out.update({f"full.{k}": g for k, g in _arrays(v).items()})
+    return out
+
+
+def test_kept_links_are_the_same_numbers_shared_read_only():
+    from flexdeploy.elements.kept import link_fe
+
+    model = paper('model.reduction="modes"', "model.modes_per_link=3")
+    lk = model.links[1]
+    anew = modal_reduction(discretize(lk, "timoshenko", model.mesh), 3, lk.tip_rotary_inertia_kg_m2)
+    kept = link_fe(lk, "timoshenko", model.mesh, 3)
+    assert link_fe(lk, "timoshenko", model.mesh, 3) is kept  # the second model's link is the first's
+    assert link_fe(lk, "timoshenko", model.mesh, None) is kept.full
+    a, b = _arrays(anew), _arrays(kept)
+    assert a.keys() == b.keys() and "basis" in b and "full.K" in b and "grams.mass" in b
+    for name in a:
+        assert np.array_equal(a[name], b[name]), name  # bit for bit
+        assert not b[name].flags.writeable, name
+    with pytest.raises(ValueError, match="read-only"):
+        kept.K[0, 0] = 1.0
+    # another link, mesh or mode count is another entry
+    assert link_fe(model.links[0], "timoshenko", model.mesh, 3) is not kept
+    assert link_fe(lk, "timoshenko", paper("mesh.elements_per_link=4").mesh, 3) is not kept
+    assert link_fe(lk, "timoshenko", model.mesh, 4).n_dof == 6
+    assert link_fe(lk, "rigid", model.mesh, 3) is link_fe(lk, "rigid", model.mesh)  # nothing to reduce
+
+
+def test_chains_of_equal_links_share_them_and_run_the_same():
+    import dataclasses
+
+    overrides = (*BASE, 'model.reduction="modes"', "model.modes_per_link=2", "solver.t_end_s=0.5")
+    first = paper(*overrides)
+    other = dataclasses.replace(first, joints=(dataclasses.replace(first.joints[0], torque_nm=-0.03),
+                                               *first.joints[1:]))
+    a, b = Chain(first), Chain(other)
+    assert all(x is y for x, y in zip(a.fe, b.fe))
+    from flexdeploy.elements import kept
+
+    kept._kept.cache_clear()
+    anew = simulate(first)  # its links built anew
+    again = simulate(first)  # its links kept
+    for name in ("tip_w_1_m", "tip_w_2_m", "theta_2_deg", "energy_residual_j"):
+        assert np.array_equal(anew[name], again[name]), name
+    assert anew.summary["run_id"] == again.summary["run_id"]

@@ -37,7 +37,8 @@ import numpy as np
 
 from .chain_outputs import ChainOutputs, _rot
 from .chain_stiffening import chain_grams, point_grams, stiffening_forms, stiffening_terms
-from .elements import LinkFE, discretize, modal_reduction
+from .elements import LinkFE
+from .elements.kept import link_fe
 from .model import ConfigError, Model
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])  # d T(beta)/d beta = T S
@@ -94,15 +95,15 @@ class Chain(ChainOutputs):
         self.model = model
         n = model.n_links
         self.n_links = n
-        self.fe: list[LinkFE] = [discretize(lk, model.beam_theory, model.mesh) for lk in model.links]
+        # (kept per process: the cases of a sweep share their links; read-only arrays)
+        self.fe: list[LinkFE] = [link_fe(lk, model.beam_theory, model.mesh) for lk in model.links]
         if model.reduction == "modes" and model.beam_theory != "rigid":
             n_full = self.fe[0].n_dof
             if model.modes_per_link + 2 > min(fe.n_dof for fe in self.fe):
                 raise ConfigError("model.modes_per_link", model.modes_per_link,
                                   f"must be at most {n_full - 2}: the mesh has {n_full} elastic DOFs per "
                                   "link and the basis adds two static tip shapes")
-            self.fe = [modal_reduction(fe, model.modes_per_link, lk.tip_rotary_inertia_kg_m2)
-                       for fe, lk in zip(self.fe, model.links)]
+            self.fe = [link_fe(lk, model.beam_theory, model.mesh, model.modes_per_link) for lk in model.links]
         self.slices: list[slice] = []
         off = n
         for fe in self.fe:
