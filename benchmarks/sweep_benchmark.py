@@ -1,6 +1,7 @@
 """Sweep throughput: a serial loop in one process against ``flexdeploy.sweep`` on 1 and 2 workers.
 
     PYTHONPATH=src python benchmarks/sweep_benchmark.py [--cases 64] [--workers 1 2] [--tiny 200]
+        [--reduced 500] [--reduced-set KEY=VALUE ...]
 
 The cases are the paper benchmark, flexible (Timoshenko, 8 cubic elements a link, dt 1e-3,
 5 s), on an 8 x 8 grid of joint 2's spring stiffness and joint 1's friction torque. The
@@ -14,7 +15,11 @@ and warm-up apart), the start-up, and the overhead per case beyond ``simulate``:
 * in all: (time for the cases x workers / cases) minus the mean ``simulate`` time, which
   adds scheduling, transfer, the client's row writing and idle workers at the end.
 
-``--tiny N`` adds a sweep of N rigid runs of 0.05 s (milliseconds each), where the
+``--reduced N`` adds the Monte Carlo example of docs/sweeps.md
+(``examples/monte_carlo_tolerances.toml``) with ``samples = N``, at the mode-reduced setting
+``--reduced-set`` (default: REDUCED, the setting docs/sweeps.md shows converged against the
+full model), in the serial loop and on each number of workers, with the time 10,000 such
+cases would take. ``--tiny N`` adds a sweep of N rigid runs of 0.05 s (milliseconds each), where the
 overhead is most of the time. The machine's load average is printed: other processes on
 the same cores slow every line.
 """
@@ -23,15 +28,24 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # testkit, at the repository root
 
-import flexdeploy
-from flexdeploy.config import apply_overrides, model_from_dict, preset_dict
+import testkit  # noqa: E402
 
+testkit.use_source_keyed_numba_cache()  # (before numba is imported; the workers inherit it)
+
+import numpy as np  # noqa: E402
+
+import flexdeploy  # noqa: E402
+from flexdeploy.config import apply_overrides, model_from_dict, preset_dict  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+REDUCED = ['model.reduction="modes"', "model.modes_per_link=6"]  # the example's dt and scheme
 FLEX = {"title": "sweep benchmark", "base": "paper-natural", "mode": "grid", "parameters": [
     {"key": "joints.2.spring_stiffness_nm_per_rad", "start": 0.07, "stop": 0.084, "num": 8},
     {"key": "joints.1.torque_nm", "start": -0.042, "stop": -0.034, "num": 8}]}
@@ -73,18 +87,38 @@ def swept(sweep: dict, workers: int, label: str) -> dict:
             "failed": s["failed"]}
 
 
+def monte_carlo(samples: int, overrides: list[str]) -> dict:
+    """The docs' Monte Carlo example as a dict, ``samples`` cases, ``overrides`` in its ``set``."""
+    import tomllib
+
+    mc = tomllib.loads((ROOT / "examples" / "monte_carlo_tolerances.toml").read_text())
+    return dict(mc, samples=samples, set=list(mc.get("set", [])) + list(overrides))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=64, help="flexible cases (a square grid; default 64)")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--tiny", type=int, default=200, help="rigid 0.05 s cases for the overhead line (0: none)")
+    ap.add_argument("--reduced", type=int, default=500,
+                    help="cases of the Monte Carlo example at the reduced setting (0: none)")
+    ap.add_argument("--reduced-set", nargs="+", default=REDUCED, metavar="KEY=VALUE",
+                    help=f"the reduced setting (default: {' '.join(REDUCED)})")
     args = ap.parse_args()
     side = int(round(args.cases ** 0.5))
     flex = dict(FLEX, parameters=[dict(p, num=side) for p in FLEX["parameters"]])
     n = side * side
-    lines = [serial(flex)]
-    for w in args.workers:
-        lines.append(swept(flex, w, f"sweep, {w} worker{'s' if w > 1 else ''}"))
+    lines = []
+    if args.cases:
+        lines.append(serial(flex))
+        for w in args.workers:
+            lines.append(swept(flex, w, f"sweep, {w} worker{'s' if w > 1 else ''}"))
+    if args.reduced:
+        mc = monte_carlo(args.reduced, args.reduced_set)
+        what = f"{args.reduced} reduced Monte Carlo cases"
+        lines.append({**serial(mc), "label": f"serial loop, {what}"})
+        for w in args.workers:
+            lines.append(swept(mc, w, f"sweep, {w} worker{'s' if w > 1 else ''}, {what}"))
     if args.tiny:
         tiny = {"base": "paper-natural", "set": ["model.beam_theory=rigid", "solver.t_end_s=0.05"],
                 "mode": "grid", "parameters": [{"key": "joints.1.torque_nm", "start": -0.05, "stop": -0.03,
@@ -93,16 +127,20 @@ def main() -> None:
         for w in args.workers:
             lines.append(swept(tiny, w, f"sweep, {w} worker{'s' if w > 1 else ''}, {args.tiny} rigid 0.05 s cases"))
     nominal = preset_dict("paper-natural")
-    print(f"\n{n} flexible cases of the paper benchmark ({nominal['model']['beam_theory']}, "
+    print(f"\n{n if args.cases else 'no'} flexible cases of the paper benchmark ({nominal['model']['beam_theory']}, "
           f"{nominal['mesh']['elements_per_link']} elements/link, dt {nominal['solver']['dt_s']} s, "
           f"{nominal['solver']['t_end_s']} s); {os.cpu_count()} cores; load average before: {LOAD0}, "
-          f"after: {os.getloadavg()[0]:.2f}\n")
-    print("| run | workers | cases/min | start-up + warm-up [s] | simulate per case [s] "
+          f"after: {os.getloadavg()[0]:.2f}")
+    if args.reduced:
+        print(f"reduced Monte Carlo cases: examples/monte_carlo_tolerances.toml with {' '.join(args.reduced_set)}")
+    print()
+    print("| run | workers | cases/min | 10,000 cases [min] | start-up + warm-up [s] | simulate per case [s] "
           "| overhead in the worker [ms/case] | overhead in all [ms/case] | wall [s] |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in lines:
         start = f"{r['startup_s']:.2f}" if r["startup_s"] else "-"
-        print(f"| {r['label']} | {r['workers']} | {r['cases_per_minute']:.0f} | {start} | {r['simulate_s_mean']:.4f} "
+        print(f"| {r['label']} | {r['workers']} | {r['cases_per_minute']:.0f} | {1e4 / r['cases_per_minute']:.1f} "
+              f"| {start} | {r['simulate_s_mean']:.4f} "
               f"| {r['worker_overhead_ms']:.1f} | {r['total_overhead_ms']:.1f} | {r['wall_s']:.1f} |")
 
 
