@@ -95,6 +95,10 @@ def test_kept_links_are_the_same_numbers_shared_read_only():
     assert link_fe(lk, "timoshenko", paper("mesh.elements_per_link=4").mesh, 3) is not kept
     assert link_fe(lk, "timoshenko", model.mesh, 4).n_dof == 6
     assert link_fe(lk, "rigid", model.mesh, 3) is link_fe(lk, "rigid", model.mesh)  # nothing to reduce
+    # a link's name (for messages only) is not part of the key: identical panels share one entry
+    import dataclasses
+
+    assert link_fe(dataclasses.replace(lk, name="links[7]"), "timoshenko", model.mesh, 3) is kept
 
 
 def test_chains_of_equal_links_share_them_and_run_the_same():
@@ -108,9 +112,29 @@ def test_chains_of_equal_links_share_them_and_run_the_same():
     assert all(x is y for x, y in zip(a.fe, b.fe))
     from flexdeploy.elements import kept
 
-    kept._kept.cache_clear()
+    kept.forget()
     anew = simulate(first)  # its links built anew
     again = simulate(first)  # its links kept
     for name in ("tip_w_1_m", "tip_w_2_m", "theta_2_deg", "energy_residual_j"):
         assert np.array_equal(anew[name], again[name]), name
     assert anew.summary["run_id"] == again.summary["run_id"]
+
+
+def test_kept_links_are_bounded_least_recently_used_first_out(monkeypatch):
+    import dataclasses
+
+    from flexdeploy.elements import kept
+
+    monkeypatch.setattr(kept, "KEPT", 2)
+    kept.forget()
+    model = paper()
+    a, b, c = (dataclasses.replace(model.links[0], length_m=x) for x in (0.5, 0.6, 0.7))
+    fa = kept.link_fe(a, "euler-bernoulli", model.mesh)
+    fb = kept.link_fe(b, "euler-bernoulli", model.mesh)
+    assert kept.link_fe(a, "euler-bernoulli", model.mesh) is fa  # a used last: b goes first
+    kept.link_fe(c, "euler-bernoulli", model.mesh)
+    assert len(kept._KEPT) == 2
+    assert kept.link_fe(a, "euler-bernoulli", model.mesh) is fa
+    again = kept.link_fe(b, "euler-bernoulli", model.mesh)
+    assert again is not fb and np.array_equal(again.K, fb.K)  # built again, the same numbers
+    kept.forget()

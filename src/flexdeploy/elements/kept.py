@@ -5,14 +5,16 @@ by :func:`~flexdeploy.elements.reduction.modal_reduction`, remembered for the la
 :data:`KEPT` distinct ``(link, theory, mesh, n_modes)``. The model's dataclasses are frozen
 and compare by value, so the cases of a sweep that vary only the joints (a Monte Carlo over
 hinge tolerances) build their links' matrices and modes once per process instead of once
-per case. The arrays of a kept :class:`~flexdeploy.elements.beam.LinkFE` are read-only:
-every chain made from it shares them, and none may change them.
+per case, and the identical panels of a chain share one entry (a link's ``name``, which only
+error messages use, is not part of the key). The arrays of a kept
+:class:`~flexdeploy.elements.beam.LinkFE` are read-only: every chain made from it shares
+them, and none may change them.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache
+from collections import OrderedDict
 
 import numpy as np
 
@@ -20,7 +22,8 @@ from ..model import Link, Mesh
 from .beam import LinkFE, discretize
 from .reduction import modal_reduction
 
-KEPT = 64  # distinct links kept per process (a least-recently-used cache)
+KEPT = 32  # distinct links kept per process (least recently used first out; a link of 8 cubic
+# elements and its modes hold about 0.2 MB, of 32 elements about 2 MB)
 
 
 def link_fe(link: Link, theory: str, mesh: Mesh, n_modes: int | None = None) -> LinkFE:
@@ -29,17 +32,29 @@ def link_fe(link: Link, theory: str, mesh: Mesh, n_modes: int | None = None) -> 
     inertia in the modes' mass). The same numbers as building it anew, shared read-only."""
     if n_modes is not None and theory == "rigid":
         n_modes = None  # a rigid link has no elastic DOFs to reduce
-    return _kept(link, theory, mesh, None if n_modes is None else int(n_modes))
-
-
-@lru_cache(maxsize=KEPT)
-def _kept(link: Link, theory: str, mesh: Mesh, n_modes: int | None) -> LinkFE:
-    if n_modes is None:
-        fe = discretize(link, theory, mesh)
+    key = (tuple(getattr(link, f) for f in _LINK_KEY), theory, mesh, None if n_modes is None else int(n_modes))
+    fe = _KEPT.get(key)
+    if fe is None:
+        if n_modes is None:
+            fe = discretize(link, theory, mesh)
+        else:
+            fe = modal_reduction(link_fe(link, theory, mesh), n_modes, link.tip_rotary_inertia_kg_m2)
+        _freeze(fe)
+        _KEPT[key] = fe
+        while len(_KEPT) > KEPT:
+            _KEPT.popitem(last=False)
     else:
-        fe = modal_reduction(_kept(link, theory, mesh, None), n_modes, link.tip_rotary_inertia_kg_m2)
-    _freeze(fe)
+        _KEPT.move_to_end(key)
     return fe
+
+
+def forget() -> None:
+    """Drop every kept link (the next model builds its links anew)."""
+    _KEPT.clear()
+
+
+_LINK_KEY = tuple(f.name for f in dataclasses.fields(Link) if f.name != "name")  # (name: messages only)
+_KEPT: OrderedDict = OrderedDict()
 
 
 def _freeze(x) -> None:
