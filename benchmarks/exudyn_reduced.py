@@ -6,7 +6,8 @@
 
 The whole deployment of the paper benchmark to 4.9 s: phase 1, the latch of joint 2 at
 2.92 s, and 2 s after it. Exudyn: ``ObjectBeamGeometricallyExact2D``, ``--elements`` a link
-(4), h 1e-3, Newmark, the latch a constraint switched on at the located crossing
+(4), h 1e-3, generalized-alpha with ``--rho`` (0.9; its Newmark rule stops in phase 2 at
+4 elements), the latch a constraint switched on at the located crossing
 (``exudyn_peer.run_exudyn_latched``); timed from building its model to the end. flexdeploy:
 the reduced settings below (``model.reduction = "modes"``), each timed from
 ``load_model`` to the result of ``simulate`` (set-up included: the FE matrices and modes,
@@ -69,6 +70,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--elements", type=int, default=4, help="Exudyn's elements per link")
+    ap.add_argument("--rho", type=float, default=0.9, help="Exudyn's generalized-alpha spectral radius")
     args = ap.parse_args()
     import exudyn
 
@@ -84,14 +86,14 @@ def main() -> None:
         for name in order:
             if name == "exudyn":
                 t0 = time.perf_counter()
-                results[name] = run_exudyn_latched(model, 1e-3, args.elements, None)
+                results[name] = run_exudyn_latched(model, 1e-3, args.elements, args.rho)
                 walls[name].append(time.perf_counter() - t0)
             else:
                 wall, results[name] = flexdeploy_run(reduced[name])
                 walls[name].append(wall)
     peer = statistics.median(walls["exudyn"])
     print(f"paper benchmark to {T_END} s (latch included); exudyn {exudyn.__version__} ({args.elements} GE2D "
-          f"elements a link, h 1e-3, Newmark), flexdeploy {fd.__version__}; medians of {args.rounds} alternating "
+          f"elements a link, h 1e-3, generalized-alpha {args.rho:g}), flexdeploy {fd.__version__}; medians of {args.rounds} alternating "
           f"rounds; load average {os.getloadavg()[0]:.2f}")
     print(f"converged full model (dt 1.25e-4): lock {ref['lock_t_s']:.5f} s, amplitudes "
           f"{1e3 * ref['amp'][0]:.3f}, {1e3 * ref['amp'][1]:.3f} mm")
