@@ -13,8 +13,8 @@ import sys
 
 import pytest
 
-# xarray and pandas (0.5-0.7 s), matplotlib, dask and distributed, tqdm; scipy.linalg, scipy.io
-# and scipy.sparse (0.25 s: results.nc is written with numpy alone, and the cached kernels
+# xarray and pandas, matplotlib, dask and distributed, tqdm; scipy.linalg, scipy.io and
+# scipy.sparse (results.nc is written with numpy alone, and the cached kernels
 # load without numba's registries, whose arraymath imports scipy.linalg); numba.np.arrayobj
 # (the cached code of a kernel that allocates imports it: the kernels a run loads allocate
 # nothing); the other sub-commands' modules and the sweep file's reader (the parser of
