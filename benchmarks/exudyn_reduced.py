@@ -93,8 +93,8 @@ def main() -> None:
                 walls[name].append(wall)
     peer = statistics.median(walls["exudyn"])
     print(f"paper benchmark to {T_END} s (latch included); exudyn {exudyn.__version__} ({args.elements} GE2D "
-          f"elements a link, h 1e-3, generalized-alpha {args.rho:g}), flexdeploy {fd.__version__}; medians of {args.rounds} alternating "
-          f"rounds; load average {os.getloadavg()[0]:.2f}")
+          f"elements a link, h 1e-3, generalized-alpha {args.rho:g}), flexdeploy {fd.__version__}; medians of "
+          f"{args.rounds} alternating rounds; load average {os.getloadavg()[0]:.2f}")
     print(f"converged full model (dt 1.25e-4): lock {ref['lock_t_s']:.5f} s, amplitudes "
           f"{1e3 * ref['amp'][0]:.3f}, {1e3 * ref['amp'][1]:.3f} mm")
     print(f"{'':32s} {'steps':>6s} {'run ms':>8s} {'x faster':>8s} {'lock err s':>10s} {'amp errs %':>15s}  meets")
