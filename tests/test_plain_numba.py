@@ -3,14 +3,20 @@
 loaded as numba loads cached code.
 Reference counting changes no arithmetic, so the results must be those of the default build
 bit for bit: the paper case through its first lock, and an 8-link chain (a border of 22
-coordinates: the low-rank arrowhead)."""
+coordinates: the low-rank arrowhead).
+
+The fallback's whole build runs in a process of its own, started when the suite's collection
+ends (``conftest.pytest_collection_finish`` calls :func:`start_build`), so that it compiles
+on the second core while the other tests run; the test waits for it, bounded."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +45,46 @@ def _env(**extra) -> dict:
     return env
 
 
-@pytest.mark.timeout(1800)  # (a whole second build of the kernels, in a process of its own)
+#: the fallback's build: the child process and the files its output goes to (start_build)
+_build: dict = {}
+
+BUILD_TIMEOUT_S = 1800  # a whole second build of the kernels, on a busy machine
+
+
+def start_build() -> None:
+    """Start the fallback's build and runs (``_CHILD``) in a process of its own, its output
+    to files (no pipe to fill); once per session."""
+    if _build:
+        return
+    folder = Path(tempfile.mkdtemp(prefix="flexdeploy-plain-"))
+    out, err = open(folder / "stdout", "w+"), open(folder / "stderr", "w+")
+    proc = subprocess.Popen([sys.executable, "-c", _CHILD.format(root=str(ROOT))], env=_env(FLEXDEPLOY_PLAIN_NUMBA="1"),
+                            stdout=out, stderr=err, text=True)
+    _build.update(proc=proc, stdout=out, stderr=err, folder=folder)
+
+
+def stop_build() -> None:
+    """At the session's end: the fallback's build ended if it still runs (its test did not
+    wait for it), its files removed."""
+    if not _build:
+        return
+    if _build["proc"].poll() is None:
+        _build["proc"].kill()
+        _build["proc"].wait(timeout=60)
+    _build["stdout"].close()
+    _build["stderr"].close()
+    shutil.rmtree(_build["folder"], ignore_errors=True)
+    _build.clear()
+
+
+@pytest.mark.timeout(BUILD_TIMEOUT_S + 60)
 def test_plain_numba_gives_the_default_builds_results_bit_for_bit():
-    out = subprocess.run([sys.executable, "-c", _CHILD.format(root=str(ROOT))], env=_env(FLEXDEPLOY_PLAIN_NUMBA="1"),
-                         check=True, capture_output=True, text=True).stdout
+    start_build()  # (already started, unless the test runs without the conftest's hook)
+    rc = _build["proc"].wait(timeout=BUILD_TIMEOUT_S)
+    _build["stdout"].seek(0)
+    _build["stderr"].seek(0)
+    out, err = _build["stdout"].read(), _build["stderr"].read()
+    assert rc == 0, err
     plain = json.loads(out.strip().splitlines()[-1])
     from flexdeploy.compiled import numba_internals
 
