@@ -21,6 +21,7 @@ from flexdeploy.model import (
     FRICTION_PRESLIDING_DEG,
     LATCHES,
     NEWTON_MATRIX,
+    NEWTON_STOP,
     REDUCTIONS,
     SCHEMES,
     SHEAR_INTEGRATIONS,
@@ -141,8 +142,8 @@ MEANING = {
         "scheme": f"{_one_of(SCHEMES)}: average acceleration (no numerical damping) or "
                   "Chung-Hulbert generalized-alpha",
         "rho_inf": "generalized-alpha spectral radius at infinite frequency, in [0, 1]",
-        "newton_rtol": "Newton relative tolerance on the residual, > 0",
-        "newton_atol": "Newton absolute tolerance on the residual, > 0",
+        "newton_rtol": "Newton tolerance on the increment, relative to max|q| + dt max|qd|, > 0",
+        "newton_atol": "Newton absolute tolerance on the increment, > 0",
         "newton_max_iter": "Newton iterations per step before the step is cut, 1 to 1000",
         "max_step_cuts": "halvings of a failing step before the run stops, 0 to 60",
         "lock_tol_rad": "tolerance on the joint angle at a located lock [rad], > 0",
@@ -151,6 +152,11 @@ MEANING = {
                          "(results of full Newton), or kept across steps while it contracts fast (modified "
                          "Newton: fewer factorizations, leaves errors of up to 1e-3 of the Newton tolerance per "
                          "step, amplified ~2/dt in the rates; see performance.md)",
+        "newton_stop": f"{_one_of(NEWTON_STOP)}: a step's Newton iteration stops at an increment below the "
+                       "tolerance (the state converged far below it), or also where the error left, estimated "
+                       "from the iteration's contraction, is below the tolerance (one linear solve fewer in "
+                       "most steps of a flexible chain; errors of up to the tolerance a step, which a flexible "
+                       "chain's phase 1 grows: the paper case's lock moves by 4e-6 s; see performance.md)",
         "max_energy_residual_ratio": "the run fails (`status = \"failed\"`, exit 1) when the energy-balance residual "
                                      "exceeds this fraction of the largest energy of the run; > 0 (converged runs "
                                      "stay below 0.004, runs that blow up reach 1; see outputs.md)",

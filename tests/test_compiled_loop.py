@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import testkit  # the repository root's shared helpers (on sys.path by conftest.py)
 
+from conftest import paper
 from flexdeploy import simulate
 from flexdeploy.chain import Chain
 from flexdeploy.recorder import Recorder
@@ -99,6 +100,36 @@ def test_kept_newton_matrix_is_close_and_factors_rarely():
     assert abs(np.radians(kept.events[0]["theta_1_deg"] - full.events[0]["theta_1_deg"])) < 1e-6
     assert kept.summary["newton_matrix_factorizations"] < 0.5 * kept.summary["steps"]
     assert kept.summary["newton_matrix_factorizations"] < 0.5 * full.summary["newton_matrix_factorizations"]
+
+
+@pytest.mark.parametrize("name", ["paper_timoshenko_p3", "paper_timoshenko_galpha", "paper_modes_6"])
+def test_estimated_stop_saves_solves_and_stays_near_the_converged_state(name):
+    """``solver.newton_stop = "estimate"`` (stop where the error left, estimated from the
+    contraction, is below the tolerance) against the default (stop at an increment below it),
+    at the default tolerance, through the first lock: at most 80 % of the linear solves a
+    step (measured 71-76 %), the same steps and events, the lock time within 1e-4 s
+    (measured 4e-6 to 3e-5 s), the joint angles within 1e-4 of their size (measured up to
+    1.4e-5) and the tip deflections before the lock within 2e-3 (measured up to 3.4e-4: the
+    unresolved modes' ringing). Errors left at the tolerance grow through phase 1 as a
+    round-off change does (tests/test_regression.py). The numpy backend takes the same
+    steps with it."""
+    short = ["mesh.elements_per_link=2", "solver.dt_s=1e-3", "solver.t_end_s=3.0"]
+    model = {"paper_timoshenko_p3": paper(*short),
+             "paper_timoshenko_galpha": paper('solver.scheme="generalized-alpha"', *short),
+             "paper_modes_6": paper('model.reduction="modes"', "model.modes_per_link=6", *short[1:])}[name]
+    model = _with(model, stop_at_lock=True)
+    ref, est = simulate(model), simulate(_with(model, newton_stop="estimate"))
+    assert est.summary["steps"] == ref.summary["steps"] and len(est.events) == len(ref.events) == 1
+    assert est.summary["newton_iterations_per_step"] <= 0.8 * ref.summary["newton_iterations_per_step"]
+    assert abs(est.events[0]["t_s"] - ref.events[0]["t_s"]) < 1e-4
+    for key, bound in (("theta_1_deg", 1e-4), ("theta_2_deg", 1e-4), ("tip_w_1_m", 2e-3), ("tip_w_2_m", 2e-3)):
+        scale = float(np.max(np.abs(ref.columns[key])))
+        assert np.max(np.abs(est.columns[key][:-1] - ref.columns[key][:-1])) < bound * scale, key
+    slow = simulate(_with(model, newton_stop="estimate", t_end_s=0.5), backend="numpy")
+    fast = simulate(_with(model, newton_stop="estimate", t_end_s=0.5))
+    assert slow.summary["steps"] == fast.summary["steps"]
+    assert slow.summary["newton_iterations"] == pytest.approx(fast.summary["newton_iterations"], rel=0.01)
+    assert np.max(np.abs(slow.q - fast.q)) < 1e-8 * np.max(np.abs(fast.q))
 
 
 def test_assembly_from_inertia_invariants_is_the_point_sum():

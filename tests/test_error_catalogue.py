@@ -141,6 +141,7 @@ CASES = [
     (RUN + ["--set", "solver.dt_s="], "solver.dt_s", "''"),
     (RUN + ["--set", "solver.scheme=newmark2"], "solver.scheme", "'newmark2'"),
     (RUN + ["--set", "solver.newton_matrix=sometimes"], "solver.newton_matrix", "'sometimes'"),
+    (RUN + ["--set", "solver.newton_stop=early"], "solver.newton_stop", "'early'"),
     (RUN + ["--set", "output.every=1.5"], "output.every", "1.5"),
     (RUN + ["--set", "output.every=-3"], "output.every", "-3"),
     (RUN + ["--set", 'model.gravity_m_s2=[0, "down"]'], "model.gravity_m_s2", "'down'"),

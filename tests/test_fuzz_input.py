@@ -131,6 +131,7 @@ VALID = {
         "lock_tol_rad": _num(1e-12, 1e-3),
         "stop_at_lock": st.booleans(),
         "newton_matrix": st.sampled_from(["fresh", "reuse"]),
+        "newton_stop": st.sampled_from(["increment", "estimate"]),
         "max_energy_residual_ratio": _num(1e-3, 10),
         "max_tip_deflection_ratio": _num(1e-3, 10),
     },

@@ -80,21 +80,24 @@ def test_rigid_trajectory_matches_reference_at_all_times():
     assert np.allclose(r["omega_2_deg_s"], np.degrees(ref["omega"][1]), atol=1e-3)
 
 
-def _free_vibration(theory, dt):
+def _free_vibration(theory, dt, newton_stop="increment"):
     # links 1000 x softer than aluminium: the bending modes are resolved by every step
     # tried, which is where the asymptotic order shows (with the paper's stiff links the
     # error is smaller still but irregular in dt: unresolved modes, omega dt >> 1)
     return paper(f'model.beam_theory="{theory}"', "joints.*.torque_nm=0", f"solver.dt_s={dt}",
                  "solver.t_end_s=0.4", "mesh.elements_per_link=2", "mesh.element_order=2",
-                 "links.*.youngs_modulus_pa=7e7")
+                 "links.*.youngs_modulus_pa=7e7", f'solver.newton_stop="{newton_stop}"')
 
 
-@pytest.mark.parametrize("theory", ["rigid", "timoshenko", "euler-bernoulli"])
-def test_energy_is_conserved_at_second_order_without_torques(theory):
+@pytest.mark.parametrize("theory, newton_stop", [("rigid", "increment"), ("timoshenko", "increment"),
+                                                 ("euler-bernoulli", "increment"), ("timoshenko", "estimate")])
+def test_energy_is_conserved_at_second_order_without_torques(theory, newton_stop):
+    """The energy residual of a free vibration falls at second order in dt, also with the
+    Newton iteration stopped on its error estimate (``solver.newton_stop = "estimate"``)."""
     dts = np.array([4e-3, 2e-3, 1e-3, 5e-4])
     errs = []
     for dt in dts:
-        r = simulate(_free_vibration(theory, dt))
+        r = simulate(_free_vibration(theory, dt, newton_stop))
         assert r.summary["energy_residual_final_j"] == pytest.approx(r["energy_residual_j"][-1])
         assert np.all(r["work_torque_j"] == 0.0)
         errs.append(r.summary["energy_residual_max_j"])

@@ -39,11 +39,12 @@ from .validation import (
 )
 
 __all__ = ["BEAM_THEORIES", "DRIVE_PROFILES", "DRIVES", "FRICTION_PRESLIDING_DEG", "LATCHES", "MISSING",
-           "NEWTON_MATRIX", "REDUCTIONS", "SCHEMES", "SHEAR_INTEGRATIONS", "TORQUE_MODELS", "Base", "CableLoop",
-           "ConfigError", "Joint", "Link", "Mesh", "Model", "Output", "Solver"]
+           "NEWTON_MATRIX", "NEWTON_STOP", "REDUCTIONS", "SCHEMES", "SHEAR_INTEGRATIONS", "TORQUE_MODELS", "Base",
+           "CableLoop", "ConfigError", "Joint", "Link", "Mesh", "Model", "Output", "Solver"]
 
 BEAM_THEORIES = ("timoshenko", "euler-bernoulli", "rigid")
 NEWTON_MATRIX = ("fresh", "reuse")
+NEWTON_STOP = ("increment", "estimate")
 SCHEMES = ("newmark", "generalized-alpha")
 SHEAR_INTEGRATIONS = ("reduced", "full")
 REDUCTIONS = ("none", "modes")
@@ -250,6 +251,15 @@ class Solver:
     Newton: fewer factorizations, but it leaves errors of up to 1e-3 of the Newton
     tolerance in q per step, which the step turns into ~2/dt larger errors in the rates;
     the convergence-order tests do not pass with it; see docs/performance.md).
+    ``newton_stop = "increment"``: a step's iteration stops at an increment below the
+    tolerance (an increment from a kept matrix also leaving an estimated error below
+    1e-3 of it), so the state is converged far below the tolerance; ``"estimate"`` also
+    stops where the error left, estimated from the iteration's contraction, is below the
+    tolerance itself (the rule of simplified Newton in implicit Runge-Kutta codes): one
+    linear solve fewer in most steps of a flexible chain (2.3 instead of 3.2 a step on the
+    paper case), results that carry errors of up to the tolerance a step, which phase 1 of
+    a flexible chain grows as it grows round-off (the paper case's lock moves by 4e-6 s,
+    with 6 modes a link by 3e-5 s; see docs/performance.md).
 
     The run's verdict (``summary.json`` ``status``, docs/outputs.md): it has ``failed`` when
     the energy-balance residual exceeds ``max_energy_residual_ratio`` of the largest energy
@@ -269,6 +279,7 @@ class Solver:
     lock_tol_rad: float = 1e-10
     stop_at_lock: bool = False
     newton_matrix: str = "fresh"
+    newton_stop: str = "increment"
     max_energy_residual_ratio: float = 0.1
     max_tip_deflection_ratio: float = 0.25
 
@@ -294,6 +305,7 @@ class Solver:
         if not isinstance(self.stop_at_lock, bool):
             raise ConfigError("solver.stop_at_lock", self.stop_at_lock, "must be true or false")
         _choice("solver.newton_matrix", self.newton_matrix, NEWTON_MATRIX)
+        _choice("solver.newton_stop", self.newton_stop, NEWTON_STOP)
         _positive("solver.max_energy_residual_ratio", self.max_energy_residual_ratio)
         _positive("solver.max_tip_deflection_ratio", self.max_tip_deflection_ratio)
         _as_floats(self, "dt_s", "t_end_s", "rho_inf", "newton_rtol", "newton_atol", "lock_tol_rad",

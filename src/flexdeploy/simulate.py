@@ -74,7 +74,8 @@ def step_params(model: Model):
     return StepParams(dt=float(sv.dt_s), t_end=float(sv.t_end_s), n_steps=int(sv.n_steps_nominal),
                       beta=scheme.beta, gamma=scheme.gamma, alpha_m=scheme.alpha_m, alpha_f=scheme.alpha_f,
                       x_rtol=float(sv.newton_rtol), x_atol=float(sv.newton_atol), max_iter=int(sv.newton_max_iter),
-                      reuse=sv.newton_matrix == "reuse", max_cuts=int(sv.max_step_cuts),
+                      reuse=sv.newton_matrix == "reuse", by_estimate=sv.newton_stop == "estimate",
+                      max_cuts=int(sv.max_step_cuts),
                       lock_tol=float(sv.lock_tol_rad), every=int(model.output.every))
 
 

@@ -84,6 +84,7 @@ class StepParams(NamedTuple):
     x_atol: float
     max_iter: int  # Newton iterations (linear solves) of a step
     reuse: bool  # solver.newton_matrix = "reuse"
+    by_estimate: bool  # solver.newton_stop = "estimate"
     max_cuts: int  # halvings of a step that does not converge
     lock_tol: float  # a lock is located when |theta - theta_lock| <= lock_tol [rad]
     every: int  # an output row every this many grid steps
@@ -201,7 +202,7 @@ def _step(system, perm, arrow, wk, lr, memory, t, q, qd, qdd, aux, h, guess, car
     prescribe(system, t + h, qn, wk.qdn, wk.qddn, wk.auxn)
     return newton_step(system, perm, arrow, wk.newton, lr, memory, q, qd, qdd, aux, guess, h, p.beta, p.gamma,
                        p.alpha_m, p.alpha_f, p.x_rtol, p.x_atol, p.max_iter, p.reuse, THETA_MAX, THETA_CHORD, KAPPA,
-                       careful, qn, wk.qdn, wk.qddn, wk.auxn)
+                       careful, p.by_estimate, qn, wk.qdn, wk.qddn, wk.auxn)
 
 
 @njit(cache=True, inline="always")

@@ -94,7 +94,8 @@ class NewtonOutcome(NamedTuple):
 # its own that advance links and optimizes again (a shorter first compilation)
 @njit(cache=True, inline="always", **NO_REFCOUNT)
 def newton_step(system, perm, arrow, ws, lr, memory, sq, sqd, sqdd, saux, aux_guess, h, beta, gamma, alpha_m,
-                alpha_f, x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, careful, q, qd, qdd, aux):
+                alpha_f, x_rtol, x_atol, max_iter, reuse, theta_max, theta_chord, kappa, careful, by_estimate, q, qd,
+                qdd, aux):
     """One generalized-alpha step from ``(sq, sqd, sqdd, saux)`` over ``h`` by Newton's
     method, the model evaluated by ``system`` (:mod:`.evaluation`), the work arrays in the
     :class:`NewtonWorkspace` ``ws`` (``lr``: the low-rank arrays or None, see
@@ -122,7 +123,12 @@ def newton_step(system, perm, arrow, ws, lr, memory, sq, sqd, sqdd, saux, aux_gu
     a matrix not evaluated at that iterate, ``theta |dx| <= kappa (1 - theta) tol``: the
     error left, estimated from the observed contraction ``theta``, is below ``kappa tol``
     (a first increment from a kept matrix has no observed contraction: taken as 1, it is
-    never accepted).
+    never accepted). With ``by_estimate`` (``solver.newton_stop = "estimate"``) an
+    increment with an observed contraction ``theta < 1`` (not in the damped iteration) is
+    also accepted when the error it leaves is estimated below the tolerance itself,
+    ``theta |dx| <= (1 - theta) tol``, whatever ``|dx|``: the stopping rule of the
+    simplified Newton iterations of implicit Runge-Kutta codes (Hairer and Wanner, Solving
+    ODEs II, IV.8).
 
     Where an increment from a fresh matrix does not contract (a hard step: a large step on a
     stiff nonlinearity), and from the start with ``careful`` (a step taken again after a
@@ -184,7 +190,9 @@ def newton_step(system, perm, arrow, ws, lr, memory, sq, sqd, sqdd, saux, aux_gu
         # contraction of this iteration; unknown (taken as 1: never accepted) for a first
         # increment from a kept matrix
         theta = dxn / prev if prev < np.inf else (0.0 if fresh else 1.0)
-        if dxn <= x_tol and (fresh or theta * dxn <= kappa * (1.0 - theta) * x_tol):
+        if (dxn <= x_tol and (fresh or theta * dxn <= kappa * (1.0 - theta) * x_tol)) or (
+                by_estimate and not damped and prev < np.inf and theta < 1.0
+                and theta * dxn <= (1.0 - theta) * x_tol):
             for a in range(nf):
                 x[a] += dx[a]
             state_from_free(x, perm, q_base, v_base, sqdd, saux, h, beta, gamma, alpha_m, alpha_f, q, qd, qdd, aux)
