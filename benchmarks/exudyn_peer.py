@@ -4,6 +4,7 @@
     python benchmarks/exudyn_peer.py              # dt 1e-3 and 2.5e-4, median of 3 runs each
     python benchmarks/exudyn_peer.py --dt 1e-3 --repeat 5
     python benchmarks/exudyn_peer.py --phase2     # also 2 s after the latch, side by side
+    python benchmarks/exudyn_peer.py --dt 1e-3 --set 'solver.newton_stop="estimate"'   # on flexdeploy's runs
 
 The Exudyn model is built by ``exudyn_common.build_exudyn`` from ``flexdeploy.load_model()[0]``
 (the embedded Table 1 benchmark, natural configuration), element by element:
@@ -126,8 +127,9 @@ def run_exudyn_latched(model, dt: float, n_el: int, rho: float | None, after_s: 
                           "wall_s": wall, "steps": steps, "us_per_step": 1e6 * wall / steps}
 
 
-def run_flexdeploy(dt: float, repeat: int, order: int = 3) -> dict:
-    ov = [f"solver.dt_s={dt}", "solver.stop_at_lock=true", "solver.t_end_s=3.5", f"mesh.element_order={order}"]
+def run_flexdeploy(dt: float, repeat: int, order: int = 3, extra: tuple[str, ...] = ()) -> dict:
+    ov = [f"solver.dt_s={dt}", "solver.stop_at_lock=true", "solver.t_end_s=3.5", f"mesh.element_order={order}",
+          *extra]
     model, _ = fd.load_model(overrides=ov)
     fd.simulate(fd.load_model(overrides=ov + ["solver.t_end_s=5e-3"])[0])
     walls = []
@@ -232,16 +234,19 @@ def main() -> None:
                     help="also run Exudyn's generalized-alpha with these spectral radii (besides Newmark)")
     ap.add_argument("--phase2", action="store_true",
                     help="also 2 s after the latch: Exudyn's latch constraint switched on at the located crossing")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="an override of flexdeploy's runs (phase 1), e.g. 'solver.newton_stop=\"estimate\"'")
     args = ap.parse_args()
     import exudyn
 
+    with_set = " with " + " ".join(args.set) if args.set else ""
     print(f"paper case phase 1 (Table 1, natural configuration), {args.elements} elements per link; "
-          f"exudyn {exudyn.__version__}, flexdeploy {fd.__version__}; median of {args.repeat} run(s)")
+          f"exudyn {exudyn.__version__}, flexdeploy {fd.__version__}{with_set}; median of {args.repeat} run(s)")
     for dt in args.dt:
         if args.elements != 8:
             raise SystemExit("flexdeploy side uses the embedded mesh (8 elements per link)")
-        fx3 = run_flexdeploy(dt, args.repeat, order=3)
-        fx1 = run_flexdeploy(dt, args.repeat, order=1)
+        fx3 = run_flexdeploy(dt, args.repeat, order=3, extra=tuple(args.set))
+        fx1 = run_flexdeploy(dt, args.repeat, order=1, extra=tuple(args.set))
         ex = run_peer(dt, args.repeat, args.elements, None)
         cols = [("flexdeploy cubic", fx3), ("flexdeploy linear", fx1), ("exudyn Newmark", ex)]
         for rho in args.rho:

@@ -3,6 +3,7 @@
     pip install ".[bench]"                        # brings exudyn
     python benchmarks/exudyn_reduced.py           # 5 alternating rounds
     python benchmarks/exudyn_reduced.py --rounds 9 --elements 4
+    python benchmarks/exudyn_reduced.py --set 'solver.newton_stop="estimate"'   # on every reduced run
 
 The whole deployment of the paper benchmark to 4.9 s: phase 1, the latch of joint 2 at
 2.92 s, and 2 s after it. Exudyn: ``ObjectBeamGeometricallyExact2D``, ``--elements`` a link
@@ -71,11 +72,13 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--elements", type=int, default=4, help="Exudyn's elements per link")
     ap.add_argument("--rho", type=float, default=0.9, help="Exudyn's generalized-alpha spectral radius")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="an override of the reduced runs, e.g. 'solver.newton_stop=\"estimate\"'")
     args = ap.parse_args()
     import exudyn
 
     _, ref = flexdeploy_run(["solver.dt_s=1.25e-4"])
-    reduced = {name: ['model.reduction="modes"', *ov] for name, ov in SETTINGS.items()}
+    reduced = {name: ['model.reduction="modes"', *ov, *args.set] for name, ov in SETTINGS.items()}
     for ov in reduced.values():
         flexdeploy_run(ov)  # warm-up: the compiled kernels of each setting loaded
     model = fd.load_model(overrides=["solver.dt_s=1e-3"])[0]
@@ -94,7 +97,8 @@ def main() -> None:
     peer = statistics.median(walls["exudyn"])
     print(f"paper benchmark to {T_END} s (latch included); exudyn {exudyn.__version__} ({args.elements} GE2D "
           f"elements a link, h 1e-3, generalized-alpha {args.rho:g}), flexdeploy {fd.__version__}; medians of "
-          f"{args.rounds} alternating rounds; load average {os.getloadavg()[0]:.2f}")
+          f"{args.rounds} alternating rounds; load average {os.getloadavg()[0]:.2f}"
+          f"{'; reduced runs with ' + ' '.join(args.set) if args.set else ''}")
     print(f"converged full model (dt 1.25e-4): lock {ref['lock_t_s']:.5f} s, amplitudes "
           f"{1e3 * ref['amp'][0]:.3f}, {1e3 * ref['amp'][1]:.3f} mm")
     print(f"{'':32s} {'steps':>6s} {'run ms':>8s} {'x faster':>8s} {'lock err s':>10s} {'amp errs %':>15s}  meets")
