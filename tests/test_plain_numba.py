@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import IO, NamedTuple
 
 import numpy as np
 import pytest
@@ -45,45 +46,53 @@ def _env(**extra) -> dict:
     return env
 
 
-#: the fallback's build: the child process and the files its output goes to (start_build)
-_build: dict = {}
+class _Build(NamedTuple):
+    """The fallback's build (:func:`start_build`): the child process, the files its output
+    goes to, and their folder."""
+
+    proc: subprocess.Popen
+    stdout: IO[str]
+    stderr: IO[str]
+    folder: Path
+
+
+_build: list[_Build] = []  # the session's build, once started
 
 BUILD_TIMEOUT_S = 1800  # a whole second build of the kernels, on a busy machine
 
 
-def start_build() -> None:
+def start_build() -> _Build:
     """Start the fallback's build and runs (``_CHILD``) in a process of its own, its output
     to files (no pipe to fill); once per session."""
-    if _build:
-        return
-    folder = Path(tempfile.mkdtemp(prefix="flexdeploy-plain-"))
-    out, err = open(folder / "stdout", "w+"), open(folder / "stderr", "w+")
-    proc = subprocess.Popen([sys.executable, "-c", _CHILD.format(root=str(ROOT))], env=_env(FLEXDEPLOY_PLAIN_NUMBA="1"),
-                            stdout=out, stderr=err, text=True)
-    _build.update(proc=proc, stdout=out, stderr=err, folder=folder)
+    if not _build:
+        folder = Path(tempfile.mkdtemp(prefix="flexdeploy-plain-"))
+        out, err = open(folder / "stdout", "w+"), open(folder / "stderr", "w+")
+        proc = subprocess.Popen([sys.executable, "-c", _CHILD.format(root=str(ROOT))],
+                                env=_env(FLEXDEPLOY_PLAIN_NUMBA="1"), stdout=out, stderr=err, text=True)
+        _build.append(_Build(proc, out, err, folder))
+    return _build[0]
 
 
 def stop_build() -> None:
     """At the session's end: the fallback's build ended if it still runs (its test did not
     wait for it), its files removed."""
-    if not _build:
-        return
-    if _build["proc"].poll() is None:
-        _build["proc"].kill()
-        _build["proc"].wait(timeout=60)
-    _build["stdout"].close()
-    _build["stderr"].close()
-    shutil.rmtree(_build["folder"], ignore_errors=True)
+    for b in _build:
+        if b.proc.poll() is None:
+            b.proc.kill()
+            b.proc.wait(timeout=60)
+        b.stdout.close()
+        b.stderr.close()
+        shutil.rmtree(b.folder, ignore_errors=True)
     _build.clear()
 
 
 @pytest.mark.timeout(BUILD_TIMEOUT_S + 60)
 def test_plain_numba_gives_the_default_builds_results_bit_for_bit():
-    start_build()  # (already started, unless the test runs without the conftest's hook)
-    rc = _build["proc"].wait(timeout=BUILD_TIMEOUT_S)
-    _build["stdout"].seek(0)
-    _build["stderr"].seek(0)
-    out, err = _build["stdout"].read(), _build["stderr"].read()
+    build = start_build()  # (already started, unless the test runs without the conftest's hook)
+    rc = build.proc.wait(timeout=BUILD_TIMEOUT_S)
+    build.stdout.seek(0)
+    build.stderr.seek(0)
+    out, err = build.stdout.read(), build.stderr.read()
     assert rc == 0, err
     plain = json.loads(out.strip().splitlines()[-1])
     from flexdeploy.compiled import numba_internals
